@@ -1,0 +1,65 @@
+"""shelljax: differentiable thin shells for designing 3D objects from flat sheets.
+
+Public API (explicit re-exports; submodules hold the rest):
+
+* :class:`Sheet` — flat triangle meshes and their topology (:mod:`shelljax.mesh`)
+* :class:`Scene`, :class:`Material` — immutable designs (:mod:`shelljax.scene`)
+* :class:`Handle`, :class:`Pin` — pin handles (:mod:`shelljax.pins`)
+* :func:`solve`, :func:`step`, :class:`Result` — Newton equilibrium and implicit Euler
+* :func:`energy`, :func:`gradient`, :func:`hessian` — the assembled scene energy
+"""
+
+from __future__ import annotations
+
+import jax as _jax
+
+_jax.config.update("jax_enable_x64", True)
+
+import numpy as _np  # noqa: E402
+
+from .assembly import Assembler, ElementSet, compile_count  # noqa: E402
+from .mesh import MeshError, Sheet, SurfacePoint  # noqa: E402
+from .newton import Result, solve, step  # noqa: E402
+from .pins import Handle, Pin  # noqa: E402
+from .scene import Crease, Drag, Load, Material, Scene, SceneError  # noqa: E402
+
+__version__ = "0.1.0"
+
+
+def energy(scene: Scene, x) -> float:
+    """Total energy of ``scene`` at x (n, 3)."""
+    return scene.assembler.energy(x)
+
+
+def gradient(scene: Scene, x) -> _np.ndarray:
+    """(n, 3) gradient of the total energy at x (fixed nodes included, not zeroed)."""
+    return scene.assembler.energy_gradient(x, eliminate=False)[1]
+
+
+def hessian(scene: Scene, x, mode: str = "exact"):
+    """(3n, 3n) ``scipy.sparse.csr_matrix`` Hessian of the total energy at x."""
+    return scene.assembler.hessian(x, mode)
+
+
+__all__ = [
+    "Assembler",
+    "Crease",
+    "Drag",
+    "ElementSet",
+    "Handle",
+    "Load",
+    "Material",
+    "MeshError",
+    "Pin",
+    "Result",
+    "Scene",
+    "SceneError",
+    "Sheet",
+    "SurfacePoint",
+    "compile_count",
+    "energy",
+    "gradient",
+    "hessian",
+    "solve",
+    "step",
+]

@@ -1,0 +1,7 @@
+"""Element types: each module has a pure energy on a local stencil and a builder of
+its stencil arrays. Energies are ``energy(x_local, params) -> scalar``; gradients and
+Hessians come from JAX (see :mod:`shelljax.assembly`)."""
+
+from . import gravity, hinge, load, membrane, pin, spring
+
+__all__ = ["gravity", "hinge", "load", "membrane", "pin", "spring"]

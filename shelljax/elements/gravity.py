@@ -1,0 +1,27 @@
+"""Gravity on a triangle of area density ρ, lumped to its corners (a third each).
+
+Stencil: ``(x0, x1, x2)``, the triangle. Energy ``-ρ Ā g · (x0 + x1 + x2)/3``.
+Linear in x; its Hessian is zero and is never assembled.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from . import membrane
+
+__all__ = ["energy", "prepare", "stencil"]
+
+stencil = membrane.stencil
+
+
+def prepare(rest, density, g):
+    """Per-triangle parameters. rest: (3, 2); density: area density; g: (3,) gravity."""
+    d1, d2 = rest[1] - rest[0], rest[2] - rest[0]
+    area = 0.5 * (d1[0] * d2[1] - d1[1] * d2[0])
+    return {"mass": density * area, "g": g}
+
+
+def energy(x, p):
+    """Potential energy of the lumped masses; x: (3, 3)."""
+    return -p["mass"] * jnp.dot(p["g"], jnp.mean(x, axis=0))

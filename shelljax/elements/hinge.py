@@ -1,0 +1,69 @@
+"""Discrete-shells hinge bending (thesis 2.2; Grinspun et al. 2003, Tamstorf 2013).
+
+Stencil: ``(x0, x1, x2, x3)``: ``x0, x1`` on the edge; triangles ``(x0, x1, x2)`` and
+``(x1, x0, x3)`` counter-clockwise in the rest plane. ``θ`` is the signed dihedral
+angle (0 when flat, positive when ``x2`` and ``x3`` fold towards ``+n``).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["energy", "residual", "prepare", "stencil", "dihedral_angle"]
+
+
+def _cross(a, b):
+    return jnp.stack(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def dihedral_angle(x):
+    """Signed bend angle θ in (-π, π] of a hinge x: (4, 3), via ``atan2``.
+
+    Finite with finite derivatives for every configuration with non-degenerate
+    triangles, flat and nearly folded ones included; a collapsed triangle (zero
+    normal) gives θ = 0 with zero gradient instead of NaN.
+    """
+    e = x[1] - x[0]
+    n1 = _cross(e, x[2] - x[0])
+    n2 = _cross(x[3] - x[0], e)
+    # atan2(sin, cos) with both scaled by |n1||n2||e|: no normalisation needed
+    s = jnp.dot(_cross(n1, n2), e)
+    c = jnp.dot(n1, n2) * jnp.sqrt(jnp.dot(e, e))
+    ok = s * s + c * c > 1e-300
+    return jnp.where(ok, jnp.arctan2(jnp.where(ok, s, 0.0), jnp.where(ok, c, 1.0)), 0.0)
+
+
+def prepare(rest, kb, stiffness=1.0, rest_angle=0.0):
+    """Per-hinge parameters from rest corners.
+
+    Args:
+        rest: (4, 2) rest stencil; kb: global bending stiffness; stiffness: per-hinge
+            factor (fold lines < 1); rest_angle: θ̄ (creases).
+    Returns:
+        dict with ``weight = kb·stiffness·3|ē₀|²/Ā`` and ``rest_angle``.
+    """
+    e0 = rest[1] - rest[0]
+    a1 = rest[1] - rest[0], rest[2] - rest[0]
+    a2 = rest[3] - rest[0], rest[1] - rest[0]
+    area = 0.5 * (a1[0][0] * a1[1][1] - a1[0][1] * a1[1][0]) + 0.5 * (
+        a2[0][0] * a2[1][1] - a2[0][1] * a2[1][0]
+    )
+    return {"weight": kb * stiffness * 3.0 * jnp.dot(e0, e0) / area, "rest_angle": rest_angle}
+
+
+def residual(x, p):
+    """(1,) residual ``sqrt(w)(θ - θ̄)`` with ``energy = r²``."""
+    return (jnp.sqrt(p["weight"]) * (dihedral_angle(x) - p["rest_angle"]))[None]
+
+
+def energy(x, p):
+    """``kb 3|ē₀|²/Ā (θ - θ̄)²`` of one hinge; x: (4, 3)."""
+    return p["weight"] * (dihedral_angle(x) - p["rest_angle"]) ** 2
+
+
+def stencil(sheet) -> np.ndarray:
+    """(h, 4) the sheet's hinge stencils."""
+    return np.asarray(sheet.hinges)

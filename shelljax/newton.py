@@ -1,0 +1,237 @@
+"""Newton's method for static equilibrium, and implicit-Euler time steps.
+
+Each iteration assembles ``(E, g, H)``, factorises ``H + τI`` and takes a backtracked
+step along ``d = -(H + τI)⁻¹ g``. The Hessian treatment ``hessian=`` is one of
+``"gauss-newton"`` (default: ``2JᵀJ`` per element, PSD by construction, cheapest),
+``"project"`` (per-element PSD projection of the exact Hessian) or ``"exact"``.
+The shift τ is adaptive: a floor ``τ₀ = 1e-9·mean(diag H)`` keeps free rigid-body
+modes well posed; when a factorisation fails or ``d`` is not a descent direction τ
+grows tenfold, and it shrinks tenfold after each accepted step.
+
+A solve never returns NaN silently: :class:`Result` says whether it converged and
+why it stopped.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .linsolve import FactorizationError, factorize
+
+__all__ = ["Result", "solve", "step", "newton", "STATUS"]
+
+STATUS = {
+    "converged": "gradient norm below tolerance",
+    "converged_roundoff": "energy can no longer decrease within round-off; gradient small",
+    "max_iterations": "iteration limit reached",
+    "line_search_failed": "no step along the Newton direction decreased the energy",
+    "non_finite": "energy or gradient became NaN or Inf",
+}
+
+
+@dataclass
+class Result:
+    """Outcome of a solve.
+
+    Attributes:
+        x: (n, 3) final positions (the last finite iterate).
+        converged: whether the tolerance was met.
+        status: key of :data:`STATUS` saying why it stopped.
+        iterations: Newton iterations taken.
+        energy, grad_norm: at x (max-norm over free degrees of freedom).
+        history: per iteration: energy, grad_norm, step (line-search α), shift (τ),
+            time (s since start).
+        factor: the last factorisation's ``solve(b)`` (for the adjoint), or None.
+    """
+
+    x: np.ndarray
+    converged: bool
+    status: str
+    iterations: int
+    energy: float
+    grad_norm: float
+    history: list[dict] = field(default_factory=list)
+    time: float = 0.0
+    factor: object = field(default=None, repr=False)
+
+    @property
+    def message(self) -> str:
+        return STATUS[self.status]
+
+    def summary(self) -> str:
+        return (
+            f"{'converged' if self.converged else 'NOT converged'} ({self.status}) in "
+            f"{self.iterations} iterations: energy {self.energy:.6g}, |g| {self.grad_norm:.3g}, "
+            f"{self.time:.2f} s"
+        )
+
+
+def newton(
+    asm,
+    x0: np.ndarray,
+    *,
+    hessian: str = "gauss-newton",
+    gtol: float = 1e-9,
+    rtol: float = 1e-9,
+    max_iter: int = 200,
+    linear_solver: str = "auto",
+    max_step: float | None = None,
+    callback=None,
+    verbose: bool = False,
+) -> Result:
+    """Minimise an :class:`~shelljax.assembly.Assembler`'s energy from x0 (n, 3).
+
+    Converged when ``max|g| <= gtol + rtol·max|g(x0)|`` over free degrees of freedom.
+    ``callback(iteration, x, record)`` is called after every iteration; a True return
+    stops the solve (status ``max_iterations``).
+    """
+    t0 = time.perf_counter()
+    x = np.array(x0, dtype=float)
+    if x.shape != (asm.n_nodes, 3):
+        raise ValueError(f"x0 must have shape ({asm.n_nodes}, 3), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("x0 contains NaN or Inf")
+    history: list[dict] = []
+    tau_rel = 0.0
+    factor = None
+    e, g, H = asm.evaluate(x, hessian)
+    g0 = float(np.abs(g).max())
+    tol = gtol + rtol * g0
+    status = "max_iterations"
+    it = 0
+    for it in range(max_iter + 1):
+        gn = float(np.abs(g).max())
+        if not (np.isfinite(e) and np.isfinite(gn)):
+            status = "non_finite"
+            break
+        if gn <= tol:
+            status = "converged"
+            break
+        if it == max_iter:
+            break
+        diag = H.diagonal()
+        free = ~asm.fixed_dof
+        dscale = float(np.mean(np.abs(diag[free]))) if free.any() else 1.0
+        dscale = dscale if dscale > 0 and np.isfinite(dscale) else 1.0
+        tau_floor = 1e-9
+        tau_rel = max(tau_rel, tau_floor)
+        gf = g.ravel()
+        d = None
+        while tau_rel <= 1e8:
+            A = H.copy()
+            A.data[asm.diag_slots] += tau_rel * dscale
+            try:
+                factor = factorize(A, linear_solver)
+                d = -factor(gf)
+            except FactorizationError:
+                d = None
+            if d is not None and gf @ d < -1e-14 * np.linalg.norm(gf) * np.linalg.norm(d):
+                break
+            tau_rel = max(10.0 * tau_rel, 1e-6)
+            d = None
+        if d is None:  # fall back to steepest descent, scaled by the diagonal
+            d = -gf / dscale
+        d = d.reshape(-1, 3)
+        if max_step is not None:
+            dmax = float(np.sqrt((d * d).sum(1)).max())
+            if dmax > max_step:
+                d *= max_step / dmax
+        slope = float(gf @ d.ravel())
+        alpha, accepted = 1.0, False
+        for _ in range(40):
+            xn = x + alpha * d
+            en = asm.energy(xn)
+            if np.isfinite(en) and en <= e + 1e-4 * alpha * slope:
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            # At round-off level a decrease is not measurable: accept the full step if
+            # the gradient still shrinks, otherwise stop and say so.
+            en, gn_new = asm.energy_gradient(x + d)
+            if (
+                np.isfinite(en)
+                and abs(en - e) <= 1e-12 * max(abs(e), 1.0)
+                and np.abs(gn_new).max() < gn
+            ):
+                xn, alpha, accepted = x + d, 1.0, True
+            else:
+                status = "converged_roundoff" if gn <= 1e3 * tol else "line_search_failed"
+                break
+        x = xn
+        e, g, H = asm.evaluate(x, hessian)
+        rec = {
+            "iteration": it + 1,
+            "energy": float(e),
+            "grad_norm": float(np.abs(g).max()),
+            "step": alpha,
+            "shift": tau_rel,
+            "time": time.perf_counter() - t0,
+        }
+        history.append(rec)
+        if verbose:
+            print(
+                f"  iter {it + 1:3d}  E={e:.8g}  |g|={rec['grad_norm']:.3e}  "
+                f"alpha={alpha:.3g}  shift={tau_rel:.1e}",
+                flush=True,
+            )
+        tau_rel = max(tau_rel / 10.0, tau_floor)
+        if callback is not None and callback(it + 1, x, rec):
+            break
+    gn = float(np.abs(g).max())
+    converged = status in ("converged", "converged_roundoff")
+    return Result(
+        x=x,
+        converged=converged,
+        status=status,
+        iterations=len(history),
+        energy=float(e),
+        grad_norm=gn,
+        history=history,
+        time=time.perf_counter() - t0,
+        factor=factor,
+    )
+
+
+def solve(scene, x0: np.ndarray | None = None, **options) -> Result:
+    """Static equilibrium of ``scene`` from x0 (default: :meth:`Scene.initial_state`).
+
+    Options are those of :func:`newton`. Fixed nodes are placed at their positions.
+    """
+    x = scene.initial_state() if x0 is None else np.array(x0, dtype=float)
+    for n, p in scene.fixed:
+        x[n] = p
+    return newton(scene.assembler, x, **options)
+
+
+def step(
+    scene, x: np.ndarray, v: np.ndarray, dt: float, **options
+) -> tuple[np.ndarray, np.ndarray, Result]:
+    """One implicit-Euler step with lumped mass (density × nodal area).
+
+    Minimises ``E(x') + 1/(2dt²) (x' - x̂)ᵀ M (x' - x̂)``, ``x̂ = x + dt v``, with Newton;
+    returns ``(x', v' = (x' - x)/dt, result)``.
+    """
+    from .assembly import Assembler, ElementSet
+    from .elements import spring
+
+    if not dt > 0:
+        raise ValueError(f"dt must be positive, got {dt}")
+    x = np.asarray(x, float)
+    v = np.asarray(v, float)
+    xhat = x + dt * v
+    n = scene.sheet.n_nodes
+    mass = scene.material.density * scene.sheet.nodal_areas
+    inertia = ElementSet(
+        "inertia",
+        spring.energy,
+        np.arange(n)[:, None],
+        {"w": np.ones((n, 1)), "target": xhat, "k": mass / dt**2},
+        spring.residual,
+    )
+    asm = Assembler(n, scene.element_sets() + [inertia], fixed=scene.fixed_mask)
+    res = newton(asm, xhat, **options)
+    return res.x, (res.x - x) / dt, res

@@ -1,0 +1,119 @@
+"""Pin handles: small equilateral triangles on the sheet, located in the rest mesh.
+
+A :class:`Handle` is given in template coordinates by its centre, rotation angle,
+size (circumradius) and a flip flag. Its corners are ``centre + size·(cos, sin)(angle
++ 2πk/3)`` for k = 0, 1, 2; flipping swaps the order ABC → ACB, i.e. glues the other
+side of the paper. A :class:`Pin` joins corner k of handle ``a`` to corner k of handle
+``b`` with a zero-length spring.
+
+Location: the centre is found with a k-d tree over triangle centroids; each corner is
+then reached by walking through the mesh from the centre's triangle across interior
+edges only. A walk that meets a boundary edge means the handle runs off the sheet or
+straddles a cut or hole, and is refused. Because corners are reached from the centre,
+a handle on a cut sheet always lands on the side its centre belongs to.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .mesh import MeshError, Sheet, SurfacePoint
+
+__all__ = ["Handle", "Pin", "locate_handle", "handle_corners"]
+
+
+@dataclass(frozen=True)
+class Handle:
+    """One end of a pin. centre: template (x, y); angle in radians; size: circumradius."""
+
+    center: tuple[float, float]
+    angle: float = 0.0
+    size: float = 0.05
+    flip: bool = False
+
+    def __post_init__(self):
+        c = tuple(float(v) for v in np.asarray(self.center, dtype=float).ravel())
+        if len(c) != 2 or not all(np.isfinite(c)):
+            raise MeshError(f"handle centre must be two finite numbers, got {self.center}")
+        if not (np.isfinite(self.angle) and np.isfinite(self.size) and self.size > 0):
+            raise MeshError(
+                f"handle angle must be finite and size positive, got {self.angle}, {self.size}"
+            )
+        object.__setattr__(self, "center", c)
+        object.__setattr__(self, "angle", float(self.angle))
+        object.__setattr__(self, "size", float(self.size))
+        object.__setattr__(self, "flip", bool(self.flip))
+
+    def moved(self, center) -> Handle:
+        return replace(self, center=center)
+
+    def rotated(self, angle: float) -> Handle:
+        return replace(self, angle=self.angle + angle)
+
+    def flipped(self) -> Handle:
+        return replace(self, flip=not self.flip)
+
+
+@dataclass(frozen=True)
+class Pin:
+    """Two handles glued corner to corner."""
+
+    a: Handle
+    b: Handle
+
+
+def handle_corners(center, angle, size, flip, xp=np):
+    """(3, 2) corners of a handle (works with NumPy or ``jax.numpy`` as ``xp``)."""
+    k = xp.asarray([0.0, 2.0, 1.0] if flip else [0.0, 1.0, 2.0])
+    phi = angle + 2.0 * np.pi * k / 3.0
+    return xp.stack([center[0] + size * xp.cos(phi), center[1] + size * xp.sin(phi)], axis=1)
+
+
+def _walk(sheet: Sheet, start: int, q: np.ndarray, tol: float) -> int | None:
+    """Triangle containing q reached from ``start`` across interior edges, or None."""
+    et = sheet.edge_triangles
+    he2e = sheet._half_edge_to_edge
+    t = start
+    for _ in range(4 * sheet.n_triangles + 8):
+        w = sheet._barycentric(t, q)
+        if w.min() >= -tol:
+            return t
+        k = int(np.argmin(w))  # cross the edge opposite the most negative coordinate
+        # local half-edge (k+1 -> k+2) is opposite corner k
+        e = he2e[3 * t + (k + 1) % 3]
+        a, b = et[e]
+        if b < 0:
+            return None
+        t = int(b if a == t else a)
+    return None
+
+
+def locate_handle(
+    sheet: Sheet, h: Handle, tol: float = 1e-9
+) -> tuple[np.ndarray, list[SurfacePoint]]:
+    """Locate a handle's corners.
+
+    Returns:
+        (3, 2) corner positions and one :class:`SurfacePoint` per corner.
+    Raises:
+        MeshError: the centre is off the sheet, or a corner is off the sheet or
+            across a cut or hole from the centre.
+    """
+    try:
+        centre = sheet.locate(np.asarray(h.center)[None], tol=tol)[0]
+    except MeshError:
+        raise MeshError(f"pin handle at {h.center} is off the sheet") from None
+    corners = handle_corners(np.asarray(h.center), h.angle, h.size, h.flip)
+    out = []
+    for c in corners:
+        t = _walk(sheet, centre.triangle, c, tol)
+        if t is None:
+            raise MeshError(
+                f"pin handle at {h.center} (size {h.size}) runs off the sheet or "
+                f"straddles a cut or hole at corner {tuple(np.round(c, 6))}"
+            )
+        w = np.clip(sheet._barycentric(t, c), 0.0, None)
+        out.append(SurfacePoint(t, tuple(float(v) for v in w / w.sum())))
+    return corners, out

@@ -1,0 +1,439 @@
+"""Scenes: immutable designs (sheet + cuts + pins + drags + loads + material + effects).
+
+Every operation returns a new :class:`Scene`; keeping old scenes is undo. A scene
+builds its element sets only for what it uses: no pins, no pin term; gravity only
+when switched on.
+
+The scene's continuous values live in a *design parameter* dict (see
+:meth:`Scene.default_params`); :meth:`Scene.element_sets` maps such a dict to element
+parameters with ``jax.numpy`` only, so the map can be differentiated (see
+:mod:`shelljax.adjoint`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import pins as _pins
+from .assembly import Assembler, ElementSet
+from .elements import gravity, hinge, load, membrane, pin, spring
+from .mesh import MeshError, Sheet, SurfacePoint
+
+__all__ = ["Material", "Scene", "Drag", "Load", "Crease", "SceneError"]
+
+jax.config.update("jax_enable_x64", True)
+
+
+class SceneError(ValueError):
+    """An operation on a scene was refused; the scene is unchanged."""
+
+
+@dataclass(frozen=True)
+class Material:
+    """Material constants (the thesis' values by default; units are the sheet's).
+
+    lam, mu: Lamé parameters of the StVK membrane; kb: hinge bending stiffness;
+    kp: pin spring stiffness; kd: drag spring stiffness; density: area density;
+    g: gravity vector, used only when the scene turns gravity on.
+    """
+
+    lam: float = 0.5
+    mu: float = 750.0
+    kb: float = 0.0008
+    kp: float = 100.0
+    kd: float = 100.0
+    density: float = 1.0
+    g: tuple[float, float, float] = (0.0, 0.0, -9.81)
+
+    def __post_init__(self):
+        for name in ("lam", "mu", "kb", "kp", "kd", "density"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise SceneError(f"material.{name} must be finite and >= 0, got {v}")
+        g = tuple(float(v) for v in self.g)
+        if len(g) != 3 or not all(np.isfinite(g)):
+            raise SceneError(f"material.g must be 3 finite numbers, got {self.g}")
+        object.__setattr__(self, "g", g)
+
+
+@dataclass(frozen=True)
+class Drag:
+    """Zero-length spring from a node (int) or a surface point to a 3D target.
+
+    ``permanent`` marks the thesis' CTRL-drag (kept after release).
+    """
+
+    point: int | SurfacePoint
+    target: tuple[float, float, float]
+    permanent: bool = False
+
+
+@dataclass(frozen=True)
+class Load:
+    """Constant force ``vector`` (3,) on each of ``nodes``."""
+
+    nodes: tuple[int, ...]
+    vector: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Crease:
+    """Per-edge bending override: rest angle θ̄ (radians) and stiffness factor."""
+
+    edge: tuple[int, int]
+    rest_angle: float = 0.0
+    stiffness: float = 1.0
+
+
+def _vec3(v, what: str) -> tuple[float, float, float]:
+    a = np.asarray(v, dtype=float).ravel()
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise SceneError(f"{what} must be 3 finite numbers, got {v!r}")
+    return tuple(float(t) for t in a)
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """An immutable design.
+
+    Args:
+        sheet: the current sheet (after cuts).
+        material: material constants.
+        pins, drags, loads, creases: the design's pins, drag springs, loads, creases.
+        fixed: ((node, (x, y, z)), ...) nodes held fixed (hard constraints).
+        gravity: whether gravity acts.
+        template: how the original sheet was made (for scene files).
+        cuts: the cut history (for scene files).
+    """
+
+    sheet: Sheet
+    material: Material = field(default_factory=Material)
+    pins: tuple[_pins.Pin, ...] = ()
+    drags: tuple[Drag, ...] = ()
+    loads: tuple[Load, ...] = ()
+    creases: tuple[Crease, ...] = ()
+    fixed: tuple[tuple[int, tuple[float, float, float]], ...] = ()
+    gravity: bool = False
+    template: dict | None = None
+    cuts: tuple = ()
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def rectangle(
+        cls,
+        width: float = 2.1,
+        height: float = 3.0,
+        nx: int = 20,
+        ny: int = 30,
+        pattern: str = "regular",
+        **kw,
+    ) -> Scene:
+        """A scene on a fresh rectangular sheet (A4, 20x30 cells by default)."""
+        sheet = Sheet.rectangle(width, height, nx, ny, pattern)
+        tpl = {
+            "kind": "rectangle",
+            "width": width,
+            "height": height,
+            "nx": nx,
+            "ny": ny,
+            "pattern": pattern,
+        }
+        return cls(sheet, template=tpl, **kw)
+
+    def _with(self, **kw) -> Scene:
+        return replace(self, **kw)
+
+    # ------------------------------------------------------------------ operations
+    def with_material(self, material: Material | None = None, **kw) -> Scene:
+        """New scene with a new material (or some constants changed)."""
+        m = material if material is not None else replace(self.material, **kw)
+        return self._with(material=m)
+
+    def with_gravity(self, on: bool = True) -> Scene:
+        return self._with(gravity=bool(on))
+
+    def _point(self, point) -> int | SurfacePoint:
+        if isinstance(point, SurfacePoint):
+            if not (0 <= point.triangle < self.sheet.n_triangles):
+                raise SceneError(f"unknown triangle id {point.triangle}")
+            w = np.asarray(point.weights, float)
+            if w.shape != (3,) or not np.all(np.isfinite(w)) or abs(w.sum() - 1) > 1e-9:
+                raise SceneError(
+                    f"barycentric weights must be 3 finite numbers summing to 1, got {point.weights}"
+                )
+            return point
+        if isinstance(point, (int, np.integer)):
+            try:
+                self.sheet._check_nodes([int(point)])
+            except MeshError as e:
+                raise SceneError(str(e)) from None
+            return int(point)
+        p = np.asarray(point, dtype=float)
+        if p.shape == (2,):
+            try:
+                return self.sheet.locate(p[None])[0]
+            except MeshError as e:
+                raise SceneError(str(e)) from None
+        raise SceneError(f"a point is a node id, a SurfacePoint or template (x, y), got {point!r}")
+
+    def drag(self, point, target, permanent: bool = False) -> Scene:
+        """Add a drag spring from ``point`` (node id, SurfacePoint or template (x, y)) to ``target``.
+
+        A new drag on a node or point replaces a temporary drag of the same point.
+        """
+        p = self._point(point)
+        d = Drag(p, _vec3(target, "drag target"), bool(permanent))
+        drags = tuple(o for o in self.drags if not (o.point == p and not o.permanent)) + (d,)
+        return self._with(drags=drags)
+
+    def release(self, point=None, permanent: bool = False) -> Scene:
+        """Remove temporary drags (of ``point``, or all); with ``permanent`` also permanent ones."""
+        p = None if point is None else self._point(point)
+        keep = tuple(
+            d
+            for d in self.drags
+            if not ((p is None or d.point == p) and (permanent or not d.permanent))
+        )
+        return self._with(drags=keep)
+
+    def fix(self, nodes, positions=None) -> Scene:
+        """Hold ``nodes`` fixed at ``positions`` (k, 3) (default: their rest positions, z = 0)."""
+        try:
+            nodes = self.sheet._check_nodes(np.atleast_1d(nodes))
+        except MeshError as e:
+            raise SceneError(str(e)) from None
+        if positions is None:
+            pos = np.column_stack([self.sheet.vertices[nodes], np.zeros(len(nodes))])
+        else:
+            pos = np.asarray(positions, float).reshape(len(nodes), 3)
+            if not np.all(np.isfinite(pos)):
+                raise SceneError("fixed positions must be finite")
+        d = dict(self.fixed)
+        d.update({int(n): tuple(map(float, p)) for n, p in zip(nodes, pos, strict=True)})
+        return self._with(fixed=tuple(sorted(d.items())))
+
+    def unfix(self, nodes=None) -> Scene:
+        """Free ``nodes`` (default: all)."""
+        if nodes is None:
+            return self._with(fixed=())
+        drop = set(int(n) for n in np.atleast_1d(nodes))
+        return self._with(fixed=tuple((n, p) for n, p in self.fixed if n not in drop))
+
+    def force(self, nodes, vector) -> Scene:
+        """Add a constant force ``vector`` (3,) on each of ``nodes``."""
+        try:
+            nodes = self.sheet._check_nodes(np.atleast_1d(nodes))
+        except MeshError as e:
+            raise SceneError(str(e)) from None
+        ld = Load(tuple(int(n) for n in nodes), _vec3(vector, "force"))
+        return self._with(loads=self.loads + (ld,))
+
+    def crease(self, edge, rest_angle: float = 0.0, stiffness: float = 1.0) -> Scene:
+        """Give an interior edge (node pair) a rest angle and/or stiffness factor (fold lines)."""
+        a, b = sorted(int(v) for v in edge)
+        if self._hinge_of_edge(a, b) is None:
+            raise SceneError(f"({a}, {b}) is not an interior edge of the sheet")
+        if not (np.isfinite(rest_angle) and np.isfinite(stiffness) and stiffness >= 0):
+            raise SceneError("crease rest angle must be finite and stiffness >= 0")
+        cs = tuple(c for c in self.creases if c.edge != (a, b)) + (
+            Crease((a, b), float(rest_angle), float(stiffness)),
+        )
+        return self._with(creases=cs)
+
+    def _hinge_of_edge(self, a: int, b: int) -> int | None:
+        e = self.sheet.edges
+        n = self.sheet.n_nodes
+        key = e[self.sheet.hinge_edges]
+        k = key[:, 0] * n + key[:, 1]
+        i = np.searchsorted(k, a * n + b)
+        return int(i) if i < len(k) and k[i] == a * n + b else None
+
+    def add_pin(self, a, b) -> Scene:
+        """Add a pin between handles ``a`` and ``b`` (:class:`Handle`, or template (x, y))."""
+        ha = a if isinstance(a, _pins.Handle) else _pins.Handle(a)
+        hb = b if isinstance(b, _pins.Handle) else _pins.Handle(b)
+        if abs(ha.size - hb.size) > 1e-12 * max(ha.size, hb.size):
+            raise SceneError(
+                f"the two handles of a pin must have equal size, got {ha.size}, {hb.size}"
+            )
+        for h in (ha, hb):
+            try:
+                _pins.locate_handle(self.sheet, h)
+            except MeshError as e:
+                raise SceneError(str(e)) from None
+        return self._with(pins=self.pins + (_pins.Pin(ha, hb),))
+
+    # ------------------------------------------------------------------ structure
+    @cached_property
+    def _located_pins(self):
+        """Per pin and handle: corner triangles (P, 2, 3) and corner node ids (P, 2, 3, 3)."""
+        tris = np.zeros((len(self.pins), 2, 3), dtype=np.int64)
+        for i, p in enumerate(self.pins):
+            for j, h in enumerate((p.a, p.b)):
+                try:
+                    _, sps = _pins.locate_handle(self.sheet, h)
+                except MeshError as e:
+                    raise SceneError(f"pin {i}: {e}") from None
+                tris[i, j] = [s.triangle for s in sps]
+        return tris
+
+    @cached_property
+    def _drag_stencil(self):
+        idx, w = [], []
+        for d in self.drags:
+            if isinstance(d.point, SurfacePoint):
+                idx.append(self.sheet.triangles[d.point.triangle])
+                w.append(d.point.weights)
+            else:
+                idx.append([d.point] * 3)
+                w.append((1.0, 0.0, 0.0))
+        return np.array(idx, dtype=np.int64).reshape(-1, 3), np.array(w, float).reshape(-1, 3)
+
+    @cached_property
+    def _load_stencil(self):
+        idx = [n for ld in self.loads for n in ld.nodes]
+        f = [ld.vector for ld in self.loads for _ in ld.nodes]
+        return np.array(idx, dtype=np.int64).reshape(-1, 1), np.array(f, float).reshape(-1, 3)
+
+    @property
+    def fixed_mask(self) -> np.ndarray:
+        m = np.zeros(self.sheet.n_nodes, dtype=bool)
+        m[[n for n, _ in self.fixed]] = True
+        return m
+
+    def default_params(self) -> dict[str, np.ndarray]:
+        """The scene's continuous values as a dict of arrays (the design parameters).
+
+        Keys: ``rest`` (n, 2) template positions; ``lam``, ``mu``, ``kb``, ``kp``,
+        ``kd``, ``density`` (scalars); ``g`` (3,); ``hinge_stiffness`` and
+        ``rest_angle`` (h,) per hinge; ``drag_targets`` (d, 3); ``pin_centers``
+        (P, 2, 2) and ``pin_angles`` (P, 2) of the pin handles; ``forces`` (l, 3).
+        """
+        m = self.material
+        h = len(self.sheet.hinges)
+        stiff, rest_angle = np.ones(h), np.zeros(h)
+        for c in self.creases:
+            i = self._hinge_of_edge(*c.edge)
+            if i is not None:
+                stiff[i], rest_angle[i] = c.stiffness, c.rest_angle
+        return {
+            "rest": np.array(self.sheet.vertices),
+            "lam": np.float64(m.lam),
+            "mu": np.float64(m.mu),
+            "kb": np.float64(m.kb),
+            "kp": np.float64(m.kp),
+            "kd": np.float64(m.kd),
+            "density": np.float64(m.density),
+            "g": np.array(m.g),
+            "hinge_stiffness": stiff,
+            "rest_angle": rest_angle,
+            "drag_targets": np.array([d.target for d in self.drags], float).reshape(-1, 3),
+            "pin_centers": np.array([[p.a.center, p.b.center] for p in self.pins], float).reshape(
+                -1, 2, 2
+            ),
+            "pin_angles": np.array([[p.a.angle, p.b.angle] for p in self.pins], float).reshape(
+                -1, 2
+            ),
+            "forces": self._load_stencil[1],
+        }
+
+    def element_sets(self, params: dict | None = None) -> list[ElementSet]:
+        """Element sets of this scene with element parameters computed from ``params``.
+
+        Pure ``jax.numpy`` in ``params`` (differentiable); ``None`` uses the scene's own.
+        Only terms the scene uses are built.
+        """
+        P = self.default_params() if params is None else {**self.default_params(), **params}
+        sheet = self.sheet
+        rest = jnp.asarray(P["rest"])
+        sets = [
+            ElementSet(
+                "membrane",
+                membrane.energy,
+                sheet.triangles,
+                jax.vmap(membrane.prepare, (0, None, None))(
+                    rest[sheet.triangles], P["lam"], P["mu"]
+                ),
+                membrane.residual,
+            )
+        ]
+        if len(sheet.hinges):
+            hp = jax.vmap(hinge.prepare, (0, None, 0, 0))(
+                rest[sheet.hinges],
+                P["kb"],
+                jnp.asarray(P["hinge_stiffness"]),
+                jnp.asarray(P["rest_angle"]),
+            )
+            sets.append(ElementSet("hinge", hinge.energy, sheet.hinges, hp, hinge.residual))
+        if self.pins:
+            tris = self._located_pins  # (P, 2, 3)
+            nodes = sheet.triangles[tris]  # (P, 2, 3 corners, 3 nodes)
+            ws = []
+            for i, p in enumerate(self.pins):
+                for j, h in enumerate((p.a, p.b)):
+                    c = _pins.handle_corners(
+                        P["pin_centers"][i, j], P["pin_angles"][i, j], h.size, h.flip, jnp
+                    )
+                    ws.append(jax.vmap(_bary)(rest[nodes[i, j]], c))
+            W = jnp.stack(ws).reshape(len(self.pins), 2, 3, 3)
+            idx = np.concatenate([nodes[:, 0], nodes[:, 1]], axis=2).reshape(
+                -1, 6
+            )  # spring per corner
+            pp = jax.vmap(pin.prepare, (0, 0, None))(
+                W[:, 0].reshape(-1, 3), W[:, 1].reshape(-1, 3), P["kp"]
+            )
+            sets.append(ElementSet("pin", pin.energy, idx, pp, pin.residual))
+        if self.drags:
+            idx, w = self._drag_stencil
+            k = jnp.broadcast_to(jnp.asarray(P["kd"]), (len(idx),))
+            sets.append(
+                ElementSet(
+                    "drag",
+                    spring.energy,
+                    idx,
+                    {"w": jnp.asarray(w), "target": jnp.asarray(P["drag_targets"]), "k": k},
+                    spring.residual,
+                )
+            )
+        if self.loads:
+            idx, _ = self._load_stencil
+            sets.append(
+                ElementSet(
+                    "load",
+                    load.energy,
+                    idx,
+                    {"w": jnp.ones((len(idx), 1)), "f": jnp.asarray(P["forces"])},
+                    linear=True,
+                )
+            )
+        if self.gravity:
+            gp = jax.vmap(gravity.prepare, (0, None, None))(
+                rest[sheet.triangles], P["density"], jnp.asarray(P["g"])
+            )
+            sets.append(ElementSet("gravity", gravity.energy, sheet.triangles, gp, linear=True))
+        return sets
+
+    @cached_property
+    def assembler(self) -> Assembler:
+        """The scene's assembler (pattern built once per scene)."""
+        return Assembler(self.sheet.n_nodes, self.element_sets(), fixed=self.fixed_mask)
+
+    def initial_state(self, curvature: float = 0.05) -> np.ndarray:
+        """(n, 3) the slightly curved flat sheet (see :meth:`Sheet.flat_state`), fixed nodes placed."""
+        x = self.sheet.flat_state(curvature)
+        for n, p in self.fixed:
+            x[n] = p
+        return x
+
+
+def _bary(tri_rest, q):
+    """Barycentric weights (3,) of q (2,) in a rest triangle (3, 2); jnp, differentiable."""
+    a, b, c = tri_rest
+    T = jnp.stack([b - a, c - a], axis=1)
+    l12 = jnp.linalg.solve(T, q - a)
+    return jnp.concatenate([1.0 - jnp.sum(l12)[None], l12])
