@@ -2,7 +2,9 @@
 
 Stencil: ``(x0, x1, x2, x3)``: ``x0, x1`` on the edge; triangles ``(x0, x1, x2)`` and
 ``(x1, x0, x3)`` counter-clockwise in the rest plane. ``θ`` is the signed dihedral
-angle (0 when flat, positive when ``x2`` and ``x3`` fold towards ``+n``).
+angle: 0 when flat, negative when ``x2`` and ``x3`` fold towards the rest normal ``+n``
+(both wings up), positive when they fold towards ``-n`` — the sign of Tamstorf's
+``∇x2 θ = -n̂1/h01`` (checked against the oracle in ``tests/oracles.py``).
 """
 
 from __future__ import annotations
@@ -31,7 +33,9 @@ def dihedral_angle(x):
     n2 = _cross(x[3] - x[0], e)
     # atan2(sin, cos) with both scaled by |n1||n2||e|: no normalisation needed
     s = jnp.dot(_cross(n1, n2), e)
-    c = jnp.dot(n1, n2) * jnp.sqrt(jnp.dot(e, e))
+    # sqrt has an infinite derivative at 0: guard it so a collapsed edge gives 0, not NaN
+    ee = jnp.dot(e, e)
+    c = jnp.dot(n1, n2) * jnp.where(ee > 0, jnp.sqrt(jnp.where(ee > 0, ee, 1.0)), 0.0)
     ok = s * s + c * c > 1e-300
     return jnp.where(ok, jnp.arctan2(jnp.where(ok, s, 0.0), jnp.where(ok, c, 1.0)), 0.0)
 

@@ -1,0 +1,1 @@
+"""Per-element tests (a package, so their module names cannot clash with others)."""
