@@ -7,6 +7,8 @@ Public API (explicit re-exports; submodules hold the rest):
 * :class:`Handle`, :class:`Pin` — pin handles (:mod:`shelljax.pins`)
 * :func:`solve`, :func:`step`, :class:`Result` — Newton equilibrium and implicit Euler
 * :func:`energy`, :func:`gradient`, :func:`hessian` — the assembled scene energy
+* :func:`save`, :func:`load`, :class:`SceneFileError` — scene files (:mod:`shelljax.io`)
+* :class:`History` — undo/redo over scenes (:mod:`shelljax.history`)
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ _jax.config.update("jax_enable_x64", True)
 import numpy as _np  # noqa: E402
 
 from .assembly import Assembler, ElementSet, compile_count  # noqa: E402
+from .history import History  # noqa: E402
+from .io import SceneFileError, load, save  # noqa: E402
 from .mesh import MeshError, Sheet, SurfacePoint  # noqa: E402
 from .newton import Result, solve, step  # noqa: E402
 from .pins import Handle, Pin  # noqa: E402
@@ -47,6 +51,7 @@ __all__ = [
     "Drag",
     "ElementSet",
     "Handle",
+    "History",
     "Load",
     "Material",
     "MeshError",
@@ -54,12 +59,15 @@ __all__ = [
     "Result",
     "Scene",
     "SceneError",
+    "SceneFileError",
     "Sheet",
     "SurfacePoint",
     "compile_count",
     "energy",
     "gradient",
     "hessian",
+    "load",
+    "save",
     "solve",
     "step",
 ]

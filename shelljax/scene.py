@@ -21,7 +21,7 @@ import numpy as np
 
 from . import pins as _pins
 from .assembly import Assembler, ElementSet
-from .elements import gravity, hinge, load, membrane, pin, spring
+from .elements import gravity, hinge, load, membrane, midedge, pin, spring
 from .mesh import MeshError, Sheet, SurfacePoint
 
 __all__ = ["Material", "Scene", "Drag", "Load", "Crease", "SceneError"]
@@ -31,6 +31,9 @@ jax.config.update("jax_enable_x64", True)
 
 class SceneError(ValueError):
     """An operation on a scene was refused; the scene is unchanged."""
+
+
+BENDING_MODELS = ("hinge", "midedge")
 
 
 @dataclass(frozen=True)
@@ -121,6 +124,7 @@ class Scene:
     gravity: bool = False
     template: dict | None = None
     cuts: tuple = ()
+    bending: str = "hinge"
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -156,6 +160,16 @@ class Scene:
 
     def with_gravity(self, on: bool = True) -> Scene:
         return self._with(gravity=bool(on))
+
+    def with_bending(self, model: str) -> Scene:
+        """New scene with bending model ``"hinge"`` (thesis, default) or ``"midedge"``.
+
+        ``"midedge"`` is the convergent plate model of :mod:`shelljax.elements.midedge`
+        (pattern-independent, D = 3·kb, ν from λ, μ); see ``docs/accuracy.md``.
+        """
+        if model not in BENDING_MODELS:
+            raise SceneError(f"unknown bending model {model!r}; use one of {BENDING_MODELS}")
+        return self._with(bending=model)
 
     def _point(self, point) -> int | SurfacePoint:
         if isinstance(point, SurfacePoint):
@@ -362,7 +376,11 @@ class Scene:
                 membrane.residual,
             )
         ]
-        if len(sheet.hinges):
+        if self.bending not in BENDING_MODELS:
+            raise SceneError(f"unknown bending model {self.bending!r}; use one of {BENDING_MODELS}")
+        if self.bending == "midedge":
+            sets.append(_midedge_set(sheet, rest, P))
+        elif len(sheet.hinges):
             hp = jax.vmap(hinge.prepare, (0, None, 0, 0))(
                 rest[sheet.hinges],
                 P["kb"],
@@ -429,6 +447,85 @@ class Scene:
         for n, p in self.fixed:
             x[n] = p
         return x
+
+    # ------------------------------------------------------------------ pin edits (thesis 3.2)
+    def _pin_index(self, i) -> int:
+        if not isinstance(i, (int, np.integer)) or isinstance(i, bool):
+            raise SceneError(f"pin index must be an integer, got {i!r}")
+        if not (-len(self.pins) <= int(i) < len(self.pins)):
+            raise SceneError(f"no pin {i}: the scene has {len(self.pins)} pins")
+        return int(i) % len(self.pins)
+
+    def _edit_handle(self, i, which, edit) -> Scene:
+        """New scene with handle ``which`` ("a"/"b" or 0/1) of pin ``i`` replaced by ``edit(h)``."""
+        k = self._pin_index(i)
+        side = {"a": 0, "b": 1, 0: 0, 1: 1}.get(which if isinstance(which, (str, int)) else None)
+        if side is None or isinstance(which, bool):
+            raise SceneError(f"pin handle must be 'a', 'b', 0 or 1, got {which!r}")
+        p = self.pins[k]
+        try:
+            h = edit((p.a, p.b)[side])
+            _pins.locate_handle(self.sheet, h)
+        except MeshError as e:
+            raise SceneError(f"pin {k} handle {'ab'[side]}: {e}") from None
+        new = _pins.Pin(h, p.b) if side == 0 else _pins.Pin(p.a, h)
+        return self._with(pins=self.pins[:k] + (new,) + self.pins[k + 1 :])
+
+    def move_pin(self, i: int, which: str | int, center) -> Scene:
+        """Move handle ``which`` of pin ``i`` to template point ``center`` (2,)."""
+        return self._edit_handle(i, which, lambda h: h.moved(center))
+
+    def rotate_pin(self, i: int, which: str | int, angle: float) -> Scene:
+        """Rotate handle ``which`` of pin ``i`` by ``angle`` radians about its centre."""
+        if not np.isfinite(angle):
+            raise SceneError(f"rotation angle must be finite, got {angle!r}")
+        return self._edit_handle(i, which, lambda h: h.rotated(float(angle)))
+
+    def flip_pin(self, i: int, which: str | int) -> Scene:
+        """Flip handle ``which`` of pin ``i`` (corner order ABC -> ACB: glue the other side)."""
+        return self._edit_handle(i, which, lambda h: h.flipped())
+
+    def delete_pin(self, i: int) -> Scene:
+        """Remove pin ``i``."""
+        k = self._pin_index(i)
+        return self._with(pins=self.pins[:k] + self.pins[k + 1 :])
+
+    # ------------------------------------------------------------------ cutting (thesis 3.3)
+    def cut(self, path, pins: str = "raise") -> Scene:
+        """New scene cut along ``path``, a list of node ids along mesh edges.
+
+        See :func:`shelljax.cut.cut_sheet` for the rule and :func:`shelljax.cut.cut_scene`
+        for how fixed nodes, drags, loads, creases and pins follow the cut. A pin whose
+        handle the cut would straddle refuses the cut (``pins="raise"``) or is dropped
+        with a warning (``pins="drop"``). Raises :class:`SceneError`.
+        """
+        from .cut import cut_scene
+
+        return cut_scene(self, path, pins=pins)
+
+    def cut_polyline(self, points, pins: str = "raise") -> Scene:
+        """New scene cut along a template polyline (p, 2), snapped to mesh edges.
+
+        The snapped node path is what :attr:`cuts` records (see
+        :func:`shelljax.cut.snap_polyline` for the rule).
+        """
+        from .cut import cut_scene
+
+        return cut_scene(self, polyline=points, pins=pins)
+
+
+def _midedge_set(sheet: Sheet, rest, P) -> ElementSet:
+    """Mid-edge bending set: per-triangle 6-node stencils, creases mapped from hinges."""
+    idx, has, hid = midedge.stencil(sheet)
+    D, nu = midedge.rigidity(P["kb"], P["lam"], P["mu"])
+    h = jnp.maximum(jnp.asarray(hid), 0)
+    inner = jnp.asarray(hid >= 0)
+    ra = jnp.where(inner, jnp.asarray(P["rest_angle"])[h], 0.0)
+    st = jnp.where(inner, jnp.asarray(P["hinge_stiffness"])[h], 1.0)
+    mp = jax.vmap(midedge.prepare, (0, 0, None, None, 0, 0))(
+        rest[idx], jnp.asarray(has), D, nu, ra, st
+    )
+    return ElementSet("midedge", midedge.energy, idx, mp, midedge.residual)
 
 
 def _bary(tri_rest, q):

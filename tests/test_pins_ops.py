@@ -1,0 +1,155 @@
+"""Pin edits (move, rotate, flip, delete) and dragging (temporary, permanent, release)."""
+
+import numpy as np
+import pytest
+
+import shelljax as sj
+from shelljax.mesh import SurfacePoint
+
+
+@pytest.fixture
+def pinned():
+    s = sj.Scene.rectangle(nx=4, ny=6)
+    s = s.add_pin(sj.Handle((0.3, 0.4)), sj.Handle((1.8, 0.4)))
+    return s.add_pin(sj.Handle((0.3, 2.6)), sj.Handle((1.8, 2.6)))
+
+
+def test_move_rotate_flip_delete_return_new_scenes(pinned):
+    s = pinned
+    m = s.move_pin(0, "b", (1.7, 0.5))
+    assert m.pins[0].b.center == (1.7, 0.5) and m.pins[0].a == s.pins[0].a
+    assert m.pins[1] == s.pins[1] and s.pins[0].b.center == (1.8, 0.4)
+    r = s.rotate_pin(1, 0, 0.5).rotate_pin(1, "a", 0.25)
+    assert r.pins[1].a.angle == pytest.approx(0.75) and s.pins[1].a.angle == 0.0
+    f = s.flip_pin(0, 1)
+    assert f.pins[0].b.flip and not s.pins[0].b.flip
+    assert not f.flip_pin(0, "b").pins[0].b.flip
+    d = s.delete_pin(0)
+    assert d.pins == (s.pins[1],) and len(s.pins) == 2
+    assert s.delete_pin(-1).pins == (s.pins[0],)
+
+
+def test_edits_change_the_pin_energy(pinned):
+    x = pinned.initial_state()
+    e0 = sj.energy(pinned, x)
+    # moving a handle, rotating it, or flipping it changes which material points are glued
+    for edited in (
+        pinned.move_pin(0, "a", (0.35, 0.45)),
+        pinned.rotate_pin(0, "a", 0.4),
+        pinned.flip_pin(0, "a"),
+    ):
+        assert sj.energy(edited, x) != pytest.approx(e0, rel=1e-9)
+    # deleting both pins leaves membrane + bending only
+    bare = pinned.delete_pin(1).delete_pin(0)
+    assert not bare.pins and "pin" not in {s.name for s in bare.element_sets()}
+
+
+@pytest.mark.parametrize(
+    "op, match",
+    [
+        (lambda s: s.move_pin(2, "a", (1.0, 1.0)), "no pin 2"),
+        (lambda s: s.move_pin(-3, "a", (1.0, 1.0)), "no pin -3"),
+        (lambda s: s.move_pin(0, "c", (1.0, 1.0)), "handle must be 'a', 'b'"),
+        (lambda s: s.move_pin(0, 2, (1.0, 1.0)), "handle must be 'a', 'b'"),
+        (lambda s: s.move_pin(0, True, (1.0, 1.0)), "handle must be 'a', 'b'"),
+        (lambda s: s.move_pin("0", "a", (1.0, 1.0)), "pin index must be an integer"),
+        (lambda s: s.move_pin(0, "a", (5.0, 1.0)), "off the sheet"),
+        (lambda s: s.move_pin(0, "a", (0.02, 1.0)), "runs off the sheet"),
+        (lambda s: s.move_pin(0, "a", (1.0, np.nan)), "finite"),
+        (lambda s: s.rotate_pin(0, "a", np.inf), "finite"),
+        (lambda s: s.flip_pin(5, "a"), "no pin 5"),
+        (lambda s: s.delete_pin(2), "no pin 2"),
+    ],
+)
+def test_invalid_edits_are_refused_and_leave_the_scene(pinned, op, match):
+    before = pinned.pins
+    with pytest.raises(sj.SceneError, match=match):
+        op(pinned)
+    assert pinned.pins == before
+
+
+def test_handle_straddling_a_slit_is_refused():
+    # two pieces side by side, touching along x = 1 but not connected (a full cut)
+    left = sj.Sheet.rectangle(1.0, 1.0, 4, 4)
+    right = sj.Sheet.rectangle(1.0, 1.0, 4, 4, origin=(1.0, 0.0))
+    n = left.n_nodes
+    sheet = sj.Sheet(
+        np.vstack([left.vertices, right.vertices]),
+        np.vstack([left.triangles, right.triangles + n]),
+    )
+    s = sj.Scene(sheet).add_pin(sj.Handle((0.5, 0.5)), sj.Handle((1.5, 0.5)))  # joins the pieces
+    with pytest.raises(sj.SceneError, match="straddles a cut"):
+        s.move_pin(0, "a", (0.98, 0.5))
+    assert s.move_pin(0, "a", (0.9, 0.5)).pins[0].a.center == (0.9, 0.5)
+
+
+def _pos(scene, x, point):
+    if isinstance(point, SurfacePoint):
+        return scene.sheet.point_position(point, x)
+    return x[point]
+
+
+def test_temporary_drag_then_release():
+    s = sj.Scene.rectangle(nx=3, ny=4)
+    corner = s.sheet.n_nodes - 1
+    d1 = s.drag(0, (0.0, 0.0, 0.3)).drag(corner, (2.0, 2.9, 0.3))
+    res = sj.solve(d1)
+    assert res.converged, res.summary()
+    # moving the temporary drag replaces it (the thesis' mouse drag), it does not add one
+    d2 = d1.drag(corner, (2.0, 2.9, 0.6))
+    assert len(d2.drags) == 2 and d2.drags[-1].target == (2.0, 2.9, 0.6)
+    res2 = sj.solve(d2, res.x)
+    assert res2.converged
+    assert res2.x[corner, 2] > res.x[corner, 2] + 0.1
+    r = d2.release(corner)
+    assert [d.point for d in r.drags] == [0]
+    assert r.release().drags == ()
+    assert len(d2.drags) == 2  # releasing made new scenes
+
+
+def test_permanent_drag_survives_release():
+    s = sj.Scene.rectangle(nx=3, ny=4)
+    p = s.drag(0, (0.0, 0.0, 0.5), permanent=True).drag(5, (1.0, 1.0, 0.0))
+    kept = p.release()
+    assert [d.point for d in kept.drags] == [0] and kept.drags[0].permanent
+    # a temporary drag of the same node does not replace the permanent one
+    assert len(kept.drag(0, (0.0, 0.0, 1.0)).drags) == 2
+    assert kept.release(0, permanent=True).drags == ()
+    assert kept.release(0).drags == kept.drags
+
+
+@pytest.mark.parametrize("by", ["node", "surface point", "template point"])
+def test_drag_reaches_target(by):
+    s = sj.Scene.rectangle(nx=3, ny=4)
+    if by == "node":
+        point = 7
+    elif by == "surface point":
+        point = SurfacePoint(5, (0.2, 0.5, 0.3))
+    else:
+        point = (1.1, 1.3)
+    x0 = s.initial_state()
+    sp = s.drag(point, (0.0, 0.0, 0.0)).drags[0].point
+    target = _pos(s, x0, sp) + (0.3, -0.2, 0.4)
+    ds = s.drag(point, target)
+    if by == "template point":
+        assert isinstance(sp, SurfacePoint)
+        np.testing.assert_allclose(s.sheet.point_position(sp), (1.1, 1.3), atol=1e-12)
+    res = sj.solve(ds, x0)
+    assert res.converged, res.summary()
+    # a single drag: the free sheet follows it, so the point reaches the target exactly
+    np.testing.assert_allclose(_pos(ds, res.x, sp), target, atol=1e-7)
+
+
+def test_drag_rejects_bad_points():
+    s = sj.Scene.rectangle(nx=3, ny=4)
+    with pytest.raises(sj.SceneError, match="unknown triangle"):
+        s.drag(SurfacePoint(999, (1.0, 0.0, 0.0)), (0, 0, 0))
+    with pytest.raises(sj.SceneError, match="sum"):
+        s.drag(SurfacePoint(0, (0.5, 0.0, 0.0)), (0, 0, 0))
+    with pytest.raises(sj.SceneError, match="off the sheet"):
+        s.drag((5.0, 5.0), (0, 0, 0))
+    with pytest.raises(sj.SceneError):
+        s.drag(10_000, (0, 0, 0))
+    with pytest.raises(sj.SceneError, match="3 finite"):
+        s.drag(0, (0, 0))
+    assert s.drags == ()
