@@ -1,0 +1,116 @@
+"""Pin and drag springs (thesis 2.3): zero-length springs between barycentric points."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import oracles as o
+from conftest import FD_STEPS
+
+from shelljax.elements import pin, spring
+
+KP = 100.0
+_energy = jax.jit(jax.vmap(spring.energy))
+_grad = jax.jit(jax.vmap(jax.grad(spring.energy)))
+_hess = jax.jit(jax.vmap(jax.hessian(spring.energy)))
+
+
+def _pins(seed: int, b: int = 5):
+    """b pin springs: weights (barycentric, sum 1 each side) and 6-node states (b, 6, 3)."""
+    r = np.random.default_rng(seed)
+    w0, w1 = r.dirichlet(np.ones(3), size=b), r.dirichlet(np.ones(3), size=b)
+    p = jax.vmap(pin.prepare, (0, 0, None))(jnp.asarray(w0), jnp.asarray(w1), KP)
+    return p, w0, w1, r.normal(size=(b, 6, 3))
+
+
+def test_pin_prepare_signs_and_weights():
+    p, w0, w1, _ = _pins(0)
+    np.testing.assert_array_equal(np.asarray(p["w"]), np.concatenate([w0, -w1], axis=1))
+    assert np.all(np.asarray(p["target"]) == 0) and np.all(np.asarray(p["k"]) == KP)
+
+
+def test_pin_matches_thesis_formulas():
+    p, w0, w1, x = _pins(1)
+    E, g, H = (np.asarray(f(x, p)) for f in (_energy, _grad, _hess))
+    for i in range(len(x)):
+        p0, p1 = w0[i] @ x[i, :3], w1[i] @ x[i, 3:]
+        np.testing.assert_allclose(E[i], 0.5 * KP * np.sum((p1 - p0) ** 2), rtol=1e-13)
+        # thesis: force on x0i is w0i kp (p1 - p0); the gradient is minus the force
+        expect = np.concatenate([-KP * w0[i][:, None] * (p1 - p0), KP * w1[i][:, None] * (p1 - p0)])
+        np.testing.assert_allclose(g[i], expect, rtol=1e-12, atol=1e-13)
+        w = np.concatenate([w0[i], -w1[i]])
+        np.testing.assert_allclose(g[i].ravel(), o.spring_gradient(x[i], w, 0, KP), atol=1e-12)
+        np.testing.assert_allclose(
+            H[i].reshape(18, 18), o.spring_hessian(x[i], w, 0, KP), atol=1e-12
+        )
+
+
+def test_drag_spring_matches_oracle_and_residual():
+    r = np.random.default_rng(2)
+    b = 4
+    w = r.dirichlet(np.ones(3), size=b)
+    w[0] = (1.0, 0.0, 0.0)  # a node drag
+    p = {"w": jnp.asarray(w), "target": jnp.asarray(r.normal(size=(b, 3))), "k": jnp.full(b, 7.0)}
+    x = r.normal(size=(b, 3, 3))
+    E, g, H = (np.asarray(f(x, p)) for f in (_energy, _grad, _hess))
+    res = np.asarray(jax.vmap(spring.residual)(x, p))
+    for i in range(b):
+        t = np.asarray(p["target"][i])
+        np.testing.assert_allclose(E[i], o.spring_energy(x[i], w[i], t, 7.0), rtol=1e-13)
+        np.testing.assert_allclose(g[i].ravel(), o.spring_gradient(x[i], w[i], t, 7.0), atol=1e-12)
+        np.testing.assert_allclose(
+            H[i].reshape(9, 9), o.spring_hessian(x[i], w[i], t, 7.0), atol=1e-12
+        )
+    np.testing.assert_allclose((res * res).sum(1), E, rtol=1e-12)
+
+
+def test_central_differences():
+    p, _, _, x = _pins(3, b=1)
+    f = lambda y: float(_energy(y[None], p)[0])
+    grad = lambda y: np.asarray(_grad(y[None], p)[0]).ravel()
+    g, H = grad(x[0]), np.asarray(_hess(x[:1], p)[0]).reshape(18, 18)
+    assert (
+        o.best_relative_error(
+            g, [o.central_difference_gradient(f, x[0], h).ravel() for h in FD_STEPS]
+        )
+        < 1e-8
+    )
+    assert (
+        o.best_relative_error(H, [o.central_difference_hessian(grad, x[0], h) for h in FD_STEPS])
+        < 1e-8
+    )
+    np.testing.assert_allclose(H, H.T, atol=1e-12)
+
+
+def test_zero_energy_when_pinned_points_coincide():
+    p, w0, w1, x = _pins(4)
+    # move the second triangle so that p1 lands on p0
+    x[:, 3:] += (np.einsum("bi,bij->bj", w0, x[:, :3]) - np.einsum("bi,bij->bj", w1, x[:, 3:]))[
+        :, None
+    ]
+    assert np.abs(np.asarray(_energy(x, p))).max() < 1e-26
+    assert np.abs(np.asarray(_grad(x, p))).max() < 1e-11
+
+
+def test_rigid_motion_invariance(rng):
+    p, _, _, x = _pins(5)
+    R = o.random_rotation(rng)
+    xm = x @ R.T + rng.normal(size=3)
+    np.testing.assert_allclose(np.asarray(_energy(xm, p)), np.asarray(_energy(x, p)), rtol=1e-11)
+    # a drag is invariant when its target moves along
+    q = {"w": jnp.ones((1, 1)), "target": jnp.asarray([[0.3, -1.0, 2.0]]), "k": jnp.ones(1)}
+    y = np.array([[[1.0, 2.0, 3.0]]])
+    t = rng.normal(size=3)
+    qm = {**q, "target": jnp.asarray(np.asarray(q["target"]) @ R.T + t)}
+    np.testing.assert_allclose(
+        float(_energy(y @ R.T + t, qm)[0]), float(_energy(y, q)[0]), rtol=1e-12
+    )
+
+
+def test_finite_when_springs_overlap_nodes():
+    # both ends on the same nodes (the thesis' "summed" case) stays finite and exact
+    p, w0, w1, x = _pins(6, b=1)
+    x[0, 3:] = x[0, :3]
+    g = np.asarray(_grad(x, p)).ravel()
+    assert np.all(np.isfinite(g))
+    w = np.concatenate([w0[0], -w1[0]])
+    np.testing.assert_allclose(g, o.spring_gradient(x[0], w, 0, KP), atol=1e-12)
