@@ -1,0 +1,480 @@
+"""The editor's session: one scene being edited while its simulation runs.
+
+Plain Python, no browser needed. A :class:`Session` holds the current immutable
+:class:`~shelljax.Scene`, the simulated positions ``x`` (n, 3) and the undo/redo
+stacks. :meth:`Session.handle` applies one validated message (see
+:mod:`shelljax.editor.protocol`) by calling the library's scene operations; a refused
+operation returns ``{"ok": False, "error": ...}`` and leaves the session unchanged.
+:meth:`Session.step` runs a few Newton iterations warm-started from the previous ``x``
+(the continuous simulation); :meth:`Session.state` and :meth:`Session.frame` serialise
+the design and the positions for the page.
+
+Thread safety: every public method takes the session lock, except that the Newton
+iterations in :meth:`step` run outside it, on a snapshot, so edits never wait for the
+solver; a result computed for a scene whose topology changed meanwhile is dropped.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..history import History
+from ..io import SceneFileError, from_dict, load, save
+from ..mesh import MeshError
+from ..newton import newton
+from ..pins import Handle, handle_corners, locate_handle
+from ..scene import Scene, SceneError
+from .protocol import ProtocolError, validate
+
+__all__ = ["Session", "ProtocolError"]
+
+MATERIAL_KEYS = ("lam", "mu", "kb", "kp", "density")
+
+
+class Session:
+    """An editing session over one scene.
+
+    Args:
+        scene: the scene to edit (default: an A4 sheet, 20x30 cells).
+        path: scene file that ``save`` writes to when no path is given.
+        root: directory that ``save``/``load``/``export_template`` paths must lie in
+            (default: ``path``'s directory, else the current directory).
+        iterations: Newton iterations per simulation frame.
+        max_step: largest nodal displacement of one Newton step (keeps big drags stable).
+    """
+
+    def __init__(
+        self,
+        scene: Scene | None = None,
+        path: str | Path | None = None,
+        root: str | Path | None = None,
+        iterations: int = 1,
+        max_step: float = 0.1,
+    ):
+        self._lock = threading.RLock()
+        self.changed = threading.Condition(self._lock)
+        self.scene = scene if scene is not None else Scene.rectangle()
+        self.path = Path(path).resolve() if path is not None else None
+        base = root if root is not None else (self.path.parent if self.path else Path.cwd())
+        self.root = Path(base).resolve()
+        self.iterations = int(iterations)
+        self.max_step = float(max_step)
+        self.x = self.scene.initial_state()
+        # committed designs; ``self.scene`` may run ahead of ``history.current`` by a
+        # transient edit (a drag gesture in progress), which is never an undo step
+        self.history = History(self.scene)
+        self.cut_preview: list[int] = []
+        self.version = 0  # bumps on every design change (state must be re-sent)
+        self.topology = 0  # bumps when the sheet changes (cut, load)
+        self.frame_id = 0  # bumps when x changes
+        self.settled = False  # the last Newton iterations converged: nothing to do
+        self.last_error: str | None = None
+        self.stats = {"energy": float("nan"), "grad_norm": float("nan"), "status": "start"}
+
+    # ------------------------------------------------------------------ messages
+    def handle(self, message) -> dict:
+        """Apply one message (a dict, or its JSON text).
+
+        Returns:
+            ``{"ok": True, ...}`` (possibly with a ``result``) or ``{"ok": False,
+            "error": message}``; on error the session is unchanged.
+        """
+        try:
+            msg = validate(json.loads(message) if isinstance(message, (str, bytes)) else message)
+        except ProtocolError as e:
+            return {"ok": False, "error": f"rejected message: {e}"}
+        except json.JSONDecodeError as e:
+            return {"ok": False, "error": f"rejected message: not JSON ({e.msg})"}
+        with self._lock:
+            try:
+                result = getattr(self, "_op_" + msg["type"])(msg)
+            except (
+                SceneError,
+                SceneFileError,
+                MeshError,
+                OSError,
+                ValueError,
+                NotImplementedError,
+            ) as e:
+                self.last_error = str(e)
+                return {"ok": False, "error": str(e)}
+            self.last_error = None
+            out = {"ok": True}
+            if result is not None:
+                out["result"] = result
+            return out
+
+    def _commit(self, scene: Scene, undoable: bool = True) -> None:
+        """Make ``scene`` current; an undoable change is pushed onto :attr:`history`."""
+        if scene is self.scene and not undoable:
+            return
+        self._check_buildable(scene)
+        if undoable:
+            self.history.push(scene)
+        self._set_scene(scene)
+
+    def _check_buildable(self, scene: Scene) -> None:
+        """Refuse scenes whose element sets cannot be built (e.g. a pin lost by a cut)."""
+        if scene.sheet is not self.scene.sheet or scene.pins != self.scene.pins:
+            scene._located_pins  # noqa: B018  (raises SceneError naming the pin)
+
+    def _set_scene(self, scene: Scene) -> None:
+        old = self.scene
+        self.scene = scene
+        if scene.sheet is not old.sheet:
+            self.x = _transfer(old, self.x, scene)
+            self.topology += 1
+            self.cut_preview = []
+        for n, p in scene.fixed:
+            self.x[n] = p
+        self.version += 1
+        self.settled = False
+        self.changed.notify_all()
+
+    # drag: spring to the mouse; CTRL (keep) holds the node; a new drag frees it
+    def _op_drag(self, m):
+        node = m["node"]
+        s = self.scene.release(node, permanent=True).drag(node, m["target"])
+        self._commit(s, undoable=False)
+
+    def _op_release(self, m):
+        node = m["node"]
+        s = self.scene.release(node)
+        if m.get("keep"):
+            target = m.get("target")
+            if target is None:  # hold it where the mouse left it, else where it is
+                held = [d.target for d in self.scene.drags if d.point == node and not d.permanent]
+                target = held[-1] if held else self.x[node].tolist()
+            s = s.release(node, permanent=True).drag(node, target, permanent=True)
+        self._commit(s, undoable=s.drags != self.history.current.drags)
+
+    def _op_release_all(self, m):
+        self._commit(self.scene.release(permanent=True))
+
+    def _op_add_pin(self, m):
+        a, b = (_handle(m[k]) for k in ("a", "b"))
+        self._commit(self.scene.add_pin(a, b))
+        return {"pin": len(self.scene.pins) - 1}
+
+    def _op_move_pin(self, m):
+        self._commit(self._call("move_pin", m["pin"], m["handle"], tuple(m["center"])))
+
+    def _op_rotate_pin(self, m):
+        self._commit(self._call("rotate_pin", m["pin"], m["handle"], float(m["angle"])))
+
+    def _op_flip_pin(self, m):
+        self._commit(self._call("flip_pin", m["pin"], m["handle"]))
+
+    def _op_delete_pin(self, m):
+        self._commit(self._call("delete_pin", m["pin"]))
+
+    def _op_cut_preview(self, m):
+        self.cut_preview = self.node_path(m["nodes"])
+        self.version += 1
+        self.changed.notify_all()
+        return {"path": self.cut_preview}
+
+    def _op_cut_clear(self, m):
+        self.cut_preview = []
+        self.version += 1
+        self.changed.notify_all()
+
+    def _op_cut(self, m):
+        path = self.node_path(m["nodes"]) if "nodes" in m else list(self.cut_preview)
+        if len(path) < 2:
+            raise SceneError("a cut needs a path of at least two nodes")
+        self._commit(self._call("cut", path))
+        return {"n_nodes": self.scene.sheet.n_nodes}
+
+    def _op_material(self, m):
+        kw = {k: float(m[k]) for k in MATERIAL_KEYS if k in m}
+        self._commit(self.scene.with_material(**kw))
+
+    def _op_gravity(self, m):
+        self._commit(self.scene.with_gravity(m["on"]))
+
+    def _op_bending(self, m):
+        self._commit(self._call("with_bending", m["model"]))
+
+    def _op_undo(self, m):
+        if not self.history.can_undo:
+            raise SceneError("nothing to undo")
+        self._set_scene(self.history.undo())
+
+    def _op_redo(self, m):
+        if not self.history.can_redo:
+            raise SceneError("nothing to redo")
+        self._set_scene(self.history.redo())
+
+    def _op_reset(self, m):
+        """Restart the simulation from the flat sheet (the design is unchanged)."""
+        self.x = self.scene.initial_state()
+        self.settled = False
+        self.frame_id += 1
+        self.changed.notify_all()
+
+    def _op_save(self, m):
+        path = save(self.scene, self._file(m.get("path"), default=self.path))
+        self.path = path
+        self.version += 1
+        self.changed.notify_all()
+        return {"path": str(path)}
+
+    def _op_load(self, m):
+        if "scene" in m:  # the file's content, sent by the page
+            scene = from_dict(m["scene"])[0]
+        else:
+            path = self._file(m.get("path"), default=self.path)
+            scene = load(path)
+            self.path = path
+        self._check_buildable(scene)
+        self._commit(scene)
+        self.x = scene.initial_state()
+        self.frame_id += 1
+        return {"n_nodes": scene.sheet.n_nodes}
+
+    def _op_export_template(self, m):
+        try:
+            from ..template import export_template
+        except ImportError:
+            raise NotImplementedError("this shelljax has no template export yet") from None
+        fmt = m.get("format", "svg")
+        stem = self.path.stem if self.path else "scene"
+        path = self._file(m.get("path"), default=self.root / f"{stem}_template.{fmt}")
+        files = export_template(self.scene, path, x=self.x)
+        return {"path": ", ".join(str(f) for f in files)}
+
+    def _call(self, name: str, *args) -> Scene:
+        """``scene.name(*args)``, or a clear error if this shelljax lacks the operation."""
+        op = getattr(self.scene, name, None)
+        if op is None:
+            raise NotImplementedError(f"this shelljax has no Scene.{name} yet")
+        return op(*args)
+
+    def _file(self, path, default) -> Path:
+        """Resolve a user-given file path; it must lie under :attr:`root`."""
+        if path is None:
+            if default is None:
+                raise ValueError("no file name given")
+            path = default
+        p = Path(path)
+        p = (p if p.is_absolute() else self.root / p).resolve()
+        if not p.is_relative_to(self.root):
+            raise ValueError(f"file {p} is outside the editor's folder {self.root}")
+        return p
+
+    # ------------------------------------------------------------------ paths
+    def node_path(self, waypoints) -> list[int]:
+        """Shortest edge path (in the rest mesh) through the given node ids, joined.
+
+        Raises:
+            SceneError: unknown node ids, or waypoints in different pieces of the sheet.
+        """
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        sheet = self.scene.sheet
+        try:
+            nodes = [int(n) for n in sheet._check_nodes(np.asarray(waypoints, dtype=np.int64))]
+        except MeshError as e:
+            raise SceneError(str(e)) from None
+        if len(nodes) < 2:
+            return nodes
+        e = sheet.edges
+        w = np.linalg.norm(sheet.vertices[e[:, 0]] - sheet.vertices[e[:, 1]], axis=1)
+        n = sheet.n_nodes
+        G = coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+        path = [nodes[0]]
+        for a, b in zip(nodes[:-1], nodes[1:], strict=True):
+            if a == b:
+                continue
+            _, pred = dijkstra(G, directed=False, indices=a, return_predecessors=True)
+            if pred[b] < 0:
+                raise SceneError(f"nodes {a} and {b} are not connected by the sheet")
+            seg, v = [], b
+            while v != a:
+                seg.append(int(v))
+                v = int(pred[v])
+            path.extend(reversed(seg))
+        return path
+
+    # ------------------------------------------------------------------ simulation
+    def step(self) -> bool:
+        """Run :attr:`iterations` Newton iterations from the current x.
+
+        Returns:
+            whether x changed (False when settled or when the scene changed meanwhile).
+        """
+        with self._lock:
+            if self.settled:
+                return False
+            scene, x, topo = self.scene, self.x.copy(), self.topology
+        t0 = time.perf_counter()
+        try:
+            res = newton(
+                scene.assembler,
+                x,
+                max_iter=self.iterations,
+                max_step=self.max_step,
+                gtol=1e-7,
+                rtol=1e-6,
+            )
+        except (SceneError, MeshError, ValueError) as e:
+            with self._lock:
+                self.last_error = f"simulation: {e}"
+                self.settled = True
+            return False
+        with self._lock:
+            if self.topology != topo:
+                return False
+            self.stats = {
+                "energy": res.energy,
+                "grad_norm": res.grad_norm,
+                "status": res.status,
+                "ms": 1e3 * (time.perf_counter() - t0),
+            }
+            if not np.all(np.isfinite(res.x)):
+                self.settled = True
+                self.last_error = "simulation: non-finite positions; kept the last finite state"
+                return False
+            self.x = res.x
+            if scene is self.scene and res.converged:
+                self.settled = True
+            self.frame_id += 1
+            self.changed.notify_all()
+            return True
+
+    def run(self, stop: threading.Event, idle: float = 0.25) -> None:
+        """Simulate until ``stop`` is set (the server's background thread)."""
+        while not stop.is_set():
+            if not self.step():
+                with self._lock:
+                    if self.settled:
+                        self.changed.wait(idle)
+                if not self.settled:
+                    time.sleep(0.001)
+
+    # ------------------------------------------------------------------ serialisation
+    def frame(self) -> dict:
+        """Positions for the page: ``x`` is base64 of float32 (n, 3), row-major."""
+        with self._lock:
+            return {
+                "frame": self.frame_id,
+                "version": self.version,
+                "topology": self.topology,
+                "n": int(self.x.shape[0]),
+                "x": base64.b64encode(self.x.astype("<f4").tobytes()).decode("ascii"),
+                "settled": self.settled,
+                "energy": _num(self.stats.get("energy")),
+                "grad_norm": _num(self.stats.get("grad_norm")),
+                "ms": _num(self.stats.get("ms", float("nan"))),
+            }
+
+    def state(self) -> dict:
+        """The design as JSON-able data (sheet, pins, drags, material, tools' state)."""
+        with self._lock:
+            s, sheet = self.scene, self.scene.sheet
+            pins = []
+            for p in s.pins:
+                ends = []
+                for h in (p.a, p.b):
+                    try:
+                        _, sps = locate_handle(sheet, h)
+                        points = [[sp.triangle, *sp.weights] for sp in sps]
+                    except MeshError:
+                        points = None
+                    ends.append(
+                        {
+                            "center": list(h.center),
+                            "angle": h.angle,
+                            "size": h.size,
+                            "flip": h.flip,
+                            "corners": handle_corners(
+                                np.asarray(h.center), h.angle, h.size, h.flip
+                            ).tolist(),
+                            "points": points,
+                        }
+                    )
+                pins.append({"a": ends[0], "b": ends[1]})
+            drags = [
+                {
+                    "node": d.point if isinstance(d.point, int) else None,
+                    "point": None
+                    if isinstance(d.point, int)
+                    else [d.point.triangle, *d.point.weights],
+                    "target": list(d.target),
+                    "permanent": d.permanent,
+                }
+                for d in s.drags
+            ]
+            return {
+                "version": self.version,
+                "topology": self.topology,
+                "vertices": sheet.vertices.tolist(),
+                "triangles": sheet.triangles.tolist(),
+                "boundary": [loop.tolist() for loop in sheet.boundary_loops],
+                "pins": pins,
+                "drags": drags,
+                "fixed": [n for n, _ in s.fixed],
+                "material": {k: getattr(s.material, k) for k in MATERIAL_KEYS},
+                "gravity": s.gravity,
+                "bending": getattr(s, "bending", "hinge"),
+                "cut_preview": list(self.cut_preview),
+                "n_cuts": len(s.cuts),
+                "can_undo": self.history.can_undo,
+                "can_redo": self.history.can_redo,
+                "path": str(self.path) if self.path else None,
+                "error": self.last_error,
+                "features": {
+                    "cut": hasattr(Scene, "cut"),
+                    "bending": hasattr(Scene, "with_bending"),
+                    "export_template": _has_template(),
+                },
+            }
+
+
+def _has_template() -> bool:
+    from importlib.util import find_spec
+
+    return find_spec("shelljax.template") is not None
+
+
+def _num(v) -> float | None:
+    v = float(v) if v is not None else float("nan")
+    return v if np.isfinite(v) else None
+
+
+def _handle(d: dict) -> Handle:
+    try:
+        return Handle(
+            tuple(d["center"]),
+            float(d.get("angle", 0.0)),
+            float(d.get("size", 0.05)),
+            bool(d.get("flip", False)),
+        )
+    except MeshError as e:
+        raise SceneError(str(e)) from None
+
+
+def _transfer(old: Scene, x: np.ndarray, new: Scene) -> np.ndarray:
+    """Carry positions x (n_old, 3) over to a new sheet: each new node takes the position
+    of the old node at the same rest point (a cut duplicates nodes in place)."""
+    from scipy.spatial import cKDTree
+
+    if old.sheet.n_nodes == new.sheet.n_nodes and np.array_equal(
+        old.sheet.vertices, new.sheet.vertices
+    ):
+        return x.copy()
+    _, j = cKDTree(old.sheet.vertices).query(new.sheet.vertices)
+    y = np.asarray(x)[j].copy()
+    scale = float(np.ptp(new.sheet.vertices, axis=0).max())
+    far = np.linalg.norm(old.sheet.vertices[j] - new.sheet.vertices, axis=1) > 1e-6 * scale
+    if far.all():  # an unrelated sheet (a loaded file): start from its flat state
+        return new.initial_state()
+    return y
