@@ -9,6 +9,7 @@ Public API (explicit re-exports; submodules hold the rest):
 * :func:`energy`, :func:`gradient`, :func:`hessian` — the assembled scene energy
 * :func:`save`, :func:`load`, :class:`SceneFileError` — scene files (:mod:`shelljax.io`)
 * :class:`History` — undo/redo over scenes (:mod:`shelljax.history`)
+* :func:`cut_sheet`, :func:`snap_polyline`, :class:`CutInfo` — cutting (:mod:`shelljax.cut`)
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ _jax.config.update("jax_enable_x64", True)
 import numpy as _np  # noqa: E402
 
 from .assembly import Assembler, ElementSet, compile_count  # noqa: E402
+from .cut import CutInfo, cut_sheet, snap_polyline  # noqa: E402
 from .history import History  # noqa: E402
 from .io import SceneFileError, load, save  # noqa: E402
 from .mesh import MeshError, Sheet, SurfacePoint  # noqa: E402
@@ -48,6 +50,7 @@ def hessian(scene: Scene, x, mode: str = "exact"):
 __all__ = [
     "Assembler",
     "Crease",
+    "CutInfo",
     "Drag",
     "ElementSet",
     "Handle",
@@ -63,11 +66,13 @@ __all__ = [
     "Sheet",
     "SurfacePoint",
     "compile_count",
+    "cut_sheet",
     "energy",
     "gradient",
     "hessian",
     "load",
     "save",
+    "snap_polyline",
     "solve",
     "step",
 ]
