@@ -62,9 +62,14 @@ def _cholmod(A: sp.csr_matrix) -> Callable:
 
 
 def _pardiso(A: sp.csr_matrix) -> Callable:
+    import os
+
     import pypardiso
 
     solver = pypardiso.PyPardisoSolver(mtype=11)
+    # pypardiso searches sys.prefix for mkl_rt on every new solver (about a second);
+    # pointing its environment variable at the library it found makes later ones instant
+    os.environ.setdefault("PYPARDISO_MKL_RT", solver.libmkl._name)
     solver.factorize(A)
     return lambda b: solver.solve(A, b)
 
