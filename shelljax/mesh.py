@@ -198,6 +198,18 @@ class Sheet:
         bad = [i for i, fan in enumerate(self._fans) if fan is None]
         if bad:
             raise MeshError(f"non-manifold vertices (several fans meet): {_fmt(bad)}")
+        # coincident nodes not joined by an edge: legal for the boundary copies a cut
+        # makes, but an interior node's fan covers a disk, so a second node on top of it
+        # means overlapping triangles (e.g. an unmerged mesh), which is refused
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(v).query_pairs(1e-12 * np.sqrt(scale), output_type="ndarray")
+        if len(pairs):
+            pairs = pairs[~self.boundary_nodes[pairs].all(axis=1)]
+        if len(pairs):
+            raise MeshError(
+                f"duplicate nodes (same rest position, one of them interior): {_fmt(pairs.ravel())}"
+            )
 
     # ------------------------------------------------------------------ geometry
     @property
