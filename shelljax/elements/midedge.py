@@ -1,0 +1,196 @@
+"""Convergent bending: a discrete shape operator per triangle from its three edge angles.
+
+The hinge model (:mod:`.hinge`) sums ``θ²`` per edge with a weight that depends on the
+mesh; its energy converges to a plate energy whose rigidity and Poisson ratio depend on
+the mesh pattern and orientation (see ``docs/accuracy.md``). This element instead builds,
+per triangle, a second fundamental form ``II`` (2, 2) in the rest triangle's orthonormal
+frame from the signed dihedral angles ``θᵢ`` of its three edges (the discrete
+shape-operator / mid-edge family of Grinspun et al. 2006 and libshell), and applies the
+isotropic Kirchhoff plate energy
+
+    ``E = A · D/2 · ((1 - ν) |II - II̅|² + ν tr(II - II̅)²)``.
+
+Calibration (why it converges on any mesh): a plain shape operator ``Σ θᵢ|eᵢ| tᵢtᵢᵀ/A``
+is exact only where the two triangles at each edge form a parallelogram. Here the map
+from angles to ``II`` is fitted on the rest 6-node patch instead: to first order the
+opposite vertex ``qᵢ`` sits at height ``wᵢ = dᵢ θᵢ`` above the triangle's plane (``dᵢ``
+its rest distance to edge ``i``), and the quadratic ``w(ξ) = ½ ξᵀ II ξ + affine`` through
+the six rest points is unique (they lie on no conic), so ``II = G (d ⊙ θ)`` with a
+(3, 3) matrix ``G`` from rest geometry alone. Constant-curvature fields are reproduced
+exactly in the small-deflection limit for every pattern; ``θ`` from ``atan2`` keeps large
+rotations (θ → ±π) finite and rotation invariant. This is the rotation-free "basic shell
+triangle" construction (Phaal & Calladine 1992, Oñate & Zárate 2000) with dihedral angles.
+
+Free boundaries: an edge with no neighbour has no angle; its unknown is eliminated by
+minimising the triangle's energy over it (a moment-free edge), which gives a Schur
+complement of the (3, 3) quadratic form, precomputed in :func:`prepare`.
+
+Stencil: ``(v0, v1, v2, q0, q1, q2)``: the triangle ``(v0, v1, v2)`` counter-clockwise
+in the rest plane and, for each edge ``i = (v_{i+1}, v_{i+2})`` opposite ``vᵢ``, the
+vertex ``qᵢ`` of the neighbouring triangle across it (``qᵢ = vᵢ`` on a boundary edge; its
+``has`` flag is 0 and the entry is ignored).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from .hinge import dihedral_angle
+
+__all__ = ["energy", "residual", "prepare", "stencil", "edge_angles", "shape_operator", "rigidity"]
+
+# The hinge model bends a cylinder across a grid axis (regular and equilateral patterns)
+# with rigidity D = 6·kb (docs/accuracy.md); the same D makes both models agree there.
+HINGE_RIGIDITY_FACTOR = 6.0
+
+_NEXT = ((1, 2), (2, 0), (0, 1))  # edge i = (v_{i+1}, v_{i+2})
+
+
+def rigidity(kb, lam, mu):
+    """Plate constants ``(D, ν)`` of the mid-edge model from a scene's material.
+
+    ``D = 6 kb`` (the hinge model's rigidity for a cylinder across a grid axis) and the membrane's
+    own 2D Poisson ratio ``ν = λ / (λ + 2μ)``, as in a plate made of one material.
+    """
+    return HINGE_RIGIDITY_FACTOR * kb, lam / (lam + 2.0 * mu)
+
+
+def edge_angles(x):
+    """(3,) signed dihedral angles θᵢ of the three edges of a stencil x (6, 3).
+
+    ``θᵢ > 0`` when ``qᵢ`` lies on the ``+n`` side of the triangle (CCW normal).
+    Boundary entries (``qᵢ = vᵢ``) come out 0 with a zero gradient.
+    """
+    th = []
+    for i, (j, k) in enumerate(_NEXT):
+        # hinge stencil (x0, x1, x2, x3): edge x0-x1, triangle (x0, x1, x2) and (x1, x0, x3)
+        th.append(dihedral_angle(jnp.stack([x[j], x[k], x[i], x[3 + i]])))
+    return jnp.stack(th)
+
+
+def _rest_geometry(rest, has):
+    """Rest distances d (3,) of qᵢ to edge i and the fit matrix G (3, 3) with II = G(d·θ)."""
+    v = rest[:3]
+    q = []
+    for i, (j, k) in enumerate(_NEXT):
+        # ghost vertex for a boundary edge: vᵢ mirrored across the edge (keeps G well posed;
+        # its angle is eliminated afterwards, so the choice does not enter the energy)
+        a, b = v[j], v[k]
+        t = b - a
+        p = a + jnp.dot(v[i] - a, t) / jnp.dot(t, t) * t
+        q.append(jnp.where(has[i] > 0, rest[3 + i], 2.0 * p - v[i]))
+    q = jnp.stack(q)
+    d = []
+    for i, (j, k) in enumerate(_NEXT):
+        t = v[k] - v[j]
+        r = q[i] - v[j]
+        d.append(jnp.abs(t[0] * r[1] - t[1] * r[0]) / jnp.sqrt(jnp.dot(t, t)))
+    d = jnp.stack(d)
+    # w(ξ) = ½ξᵀKξ minus its affine interpolant on the triangle, evaluated at qᵢ:
+    # wᵢ = ½ (φ(qᵢ) - Σⱼ λⱼ(qᵢ) φ(vⱼ)) · (Kxx, 2Kxy, Kyy), φ(ξ) = (x², xy, y²)
+    T = jnp.stack([v[1] - v[0], v[2] - v[0]], axis=1)
+    lam12 = jnp.linalg.solve(T, (q - v[0]).T).T  # (3, 2)
+    lam = jnp.concatenate([1.0 - lam12.sum(1, keepdims=True), lam12], axis=1)  # (3 q, 3 v)
+
+    def phi(p):
+        return jnp.stack([p[..., 0] ** 2, 2.0 * p[..., 0] * p[..., 1], p[..., 1] ** 2], -1)
+
+    M = 0.5 * (phi(q) - lam @ phi(v))  # (3, 3): w = M @ (Kxx, Kxy, Kyy)
+    return d, jnp.linalg.inv(M)
+
+
+def prepare(rest, has, D, nu, rest_angles=None, stiffness=None):
+    """Per-triangle parameters from the rest stencil.
+
+    Args:
+        rest: (6, 2) rest positions in stencil order (boundary ``qᵢ`` entries ignored).
+        has: (3,) 1.0 where edge i has a neighbour, 0.0 on a free boundary.
+        D, nu: plate rigidity and Poisson ratio.
+        rest_angles: (3,) rest dihedral angles θ̄ᵢ (creases), default 0.
+        stiffness: (3,) per-edge factors sᵢ ≥ 0 (fold lines); the edge's angle deviation
+            is scaled by ``√sᵢ`` (an approximation: ``sᵢ = 1`` is the plate).
+    Returns:
+        dict: ``R`` (3, 3) with ``E = |R δ|²``, ``δᵢ = √sᵢ dᵢ (θᵢ - θ̄ᵢ)``;
+        ``rest_angle`` (3,); ``scale`` (3,) ``= √sᵢ dᵢ`` (0 on boundary edges).
+    """
+    has = jnp.asarray(has, dtype=rest.dtype)
+    if rest_angles is None:
+        rest_angles = jnp.zeros(3, dtype=rest.dtype)
+    if stiffness is None:
+        stiffness = jnp.ones(3, dtype=rest.dtype)
+    v = rest[:3]
+    area = 0.5 * (
+        (v[1, 0] - v[0, 0]) * (v[2, 1] - v[0, 1]) - (v[1, 1] - v[0, 1]) * (v[2, 0] - v[0, 0])
+    )
+    d, G = _rest_geometry(rest, has)
+    # energy density in II = (Kxx, Kxy, Kyy): (D/2)((1-ν)(Kxx² + 2Kxy² + Kyy²) + ν(Kxx+Kyy)²)
+    # = (D/2)|Lᵀk|² with C = L Lᵀ (SPD for -1 < ν < 1)
+    C = jnp.array([[1.0, 0.0, nu], [0.0, 2.0 * (1.0 - nu), 0.0], [nu, 0.0, 1.0]], dtype=rest.dtype)
+    L = jnp.linalg.cholesky(C)
+    S = area * D * G.T @ C @ G  # E = ½ wᵀ S w, w = d ⊙ θ
+    # a free boundary edge's unknown wf minimises the energy: wf = -S_ff⁻¹ S_fk wk. With
+    # fixed shapes: invert the free block alongside an identity on the known block.
+    Pf = jnp.diag(1.0 - has)
+    Sff = Pf @ S @ Pf + jnp.diag(has)
+    fill = jnp.eye(3, dtype=rest.dtype) - Pf @ jnp.linalg.solve(Sff, Pf @ S)
+    R = jnp.sqrt(0.5 * area * D) * L.T @ G @ fill
+    return {
+        "R": R,
+        "rest_angle": rest_angles * has,
+        "scale": jnp.sqrt(stiffness) * d * has,
+    }
+
+
+def shape_operator(x, rest, has):
+    """(2, 2) second fundamental form of one stencil x (6, 3) in the rest frame.
+
+    For diagnostics and tests (boundary triangles: the fit with missing angles set to 0).
+    """
+    d, G = _rest_geometry(rest, jnp.asarray(has, dtype=rest.dtype))
+    k = G @ (d * edge_angles(x) * has)
+    return jnp.array([[k[0], k[1]], [k[1], k[2]]])
+
+
+def residual(x, p):
+    """(3,) residual ``R δ`` with ``energy = |residual|²`` (Gauss–Newton Hessians)."""
+    return p["R"] @ (p["scale"] * (edge_angles(x) - p["rest_angle"]))
+
+
+def energy(x, p):
+    """Plate bending energy of one triangle; x: (6, 3) in stencil order."""
+    r = residual(x, p)
+    return r @ r
+
+
+def stencil(sheet) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stencils of a sheet's triangles.
+
+    Returns:
+        idx: (m, 6) node ids ``(v0, v1, v2, q0, q1, q2)``;
+        has: (m, 3) 1.0 where edge i has a neighbour;
+        hinge: (m, 3) hinge id of edge i (``sheet.hinges`` row), -1 on the boundary.
+    """
+    t = np.asarray(sheet.triangles)
+    m = len(t)
+    he = sheet._half_edges  # (3m, 2): half-edge 3f + k runs t[f, k] -> t[f, k+1]
+    heid = sheet._half_edge_to_edge
+    et = sheet.edge_triangles
+    hinge_of_edge = -np.ones(len(sheet.edges), dtype=np.int64)
+    hinge_of_edge[sheet.hinge_edges] = np.arange(len(sheet.hinge_edges))
+    idx = np.concatenate([t, t], axis=1)
+    has = np.zeros((m, 3))
+    hid = -np.ones((m, 3), dtype=np.int64)
+    f = np.arange(m)
+    for i in range(3):
+        # edge i = (v_{i+1}, v_{i+2}) is half-edge k = i+1 (mod 3) of the triangle
+        e = heid[3 * f + (i + 1) % 3]
+        other = np.where(et[e, 0] == f, et[e, 1], et[e, 0])
+        inner = other >= 0
+        a, b = he[3 * f + (i + 1) % 3].T
+        tri_o = t[np.maximum(other, 0)]
+        q = tri_o.sum(1) - a - b  # the neighbour's vertex off the edge
+        idx[inner, 3 + i] = q[inner]
+        has[inner, i] = 1.0
+        hid[inner, i] = hinge_of_edge[e[inner]]
+    return idx, has, hid
