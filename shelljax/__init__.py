@@ -10,6 +10,10 @@ Public API (explicit re-exports; submodules hold the rest):
 * :func:`save`, :func:`load`, :class:`SceneFileError` — scene files (:mod:`shelljax.io`)
 * :class:`History` — undo/redo over scenes (:mod:`shelljax.history`)
 * :func:`cut_sheet`, :func:`snap_polyline`, :class:`CutInfo` — cutting (:mod:`shelljax.cut`)
+* :func:`export_template` — printable true-scale templates (:mod:`shelljax.template`)
+* :func:`side_by_side`, :func:`multiview`, :func:`write_state`, :func:`write_series`,
+  :class:`StateRecorder` — pictures, meshes and time series (:mod:`shelljax.export`)
+* :func:`to_fold`, :func:`write_fold` — FOLD origami files (:mod:`shelljax.fold`)
 """
 
 from __future__ import annotations
@@ -22,12 +26,21 @@ import numpy as _np  # noqa: E402
 
 from .assembly import Assembler, ElementSet, compile_count  # noqa: E402
 from .cut import CutInfo, cut_sheet, snap_polyline  # noqa: E402
+from .export import (  # noqa: E402
+    StateRecorder,
+    multiview,
+    side_by_side,
+    write_series,
+    write_state,
+)
+from .fold import to_fold, write_fold  # noqa: E402
 from .history import History  # noqa: E402
 from .io import SceneFileError, load, save  # noqa: E402
 from .mesh import MeshError, Sheet, SurfacePoint  # noqa: E402
 from .newton import Result, solve, step  # noqa: E402
 from .pins import Handle, Pin  # noqa: E402
 from .scene import Crease, Drag, Load, Material, Scene, SceneError  # noqa: E402
+from .template import export_template  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -63,16 +76,24 @@ __all__ = [
     "Scene",
     "SceneError",
     "SceneFileError",
+    "StateRecorder",
     "Sheet",
     "SurfacePoint",
     "compile_count",
     "cut_sheet",
     "energy",
+    "export_template",
     "gradient",
     "hessian",
     "load",
+    "multiview",
     "save",
+    "side_by_side",
     "snap_polyline",
     "solve",
     "step",
+    "to_fold",
+    "write_fold",
+    "write_series",
+    "write_state",
 ]

@@ -47,6 +47,46 @@ def _simulate(scene, options: dict, out: Path, name: str) -> int:
     return 0 if res.converged else 1
 
 
+def _export_template(args) -> int:
+    from .io import SceneFileError, load_with_options
+    from .newton import solve
+    from .template import PAPER_SIZES, export_template
+
+    try:
+        scene, opts = load_with_options(args.scene)
+    except SceneFileError as e:
+        print(f"shelljax export-template: {e}", file=sys.stderr)
+        return 2
+    paper = args.paper
+    if paper not in PAPER_SIZES:  # "WxH" in millimetres
+        try:
+            paper = tuple(float(v) for v in paper.lower().split("x"))
+        except ValueError:
+            pass  # export_template names the valid papers
+    x = None
+    if args.fold_hints:  # the folds are where the equilibrium bends
+        res = solve(scene, **opts)
+        print(f"  {res.summary()}")
+        x = res.x
+    try:
+        files = export_template(
+            scene,
+            args.out,
+            unit_mm=args.unit_mm,
+            paper=paper,
+            fold_hints=args.fold_hints,
+            x=x,
+            glue_tabs=args.glue_tabs,
+            landscape=args.landscape,
+        )
+    except ValueError as e:
+        print(f"shelljax export-template: {e}", file=sys.stderr)
+        return 2
+    for f in files:
+        print(f"  wrote {f}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from .demos import DEMOS
 
@@ -55,7 +95,19 @@ def main(argv: list[str] | None = None) -> int:
     d = sub.add_parser("demo", help="simulate a built-in design and write its files")
     d.add_argument("name", choices=sorted(DEMOS))
     d.add_argument("--out", default="out", type=Path)
+    t = sub.add_parser(
+        "export-template", help="write a printable true-scale template (PDF or SVG) of a scene"
+    )
+    t.add_argument("scene", type=Path, help="scene file (JSON)")
+    t.add_argument("--out", required=True, type=Path, help="FILE.pdf or FILE.svg")
+    t.add_argument("--unit-mm", type=float, default=100.0, help="millimetres per sheet unit")
+    t.add_argument("--paper", default="A4", help="A3, A4, A5, letter, legal or WxH in mm")
+    t.add_argument("--landscape", action="store_true", help="turn the paper")
+    t.add_argument("--fold-hints", action="store_true", help="solve the scene and mark its folds")
+    t.add_argument("--glue-tabs", action="store_true", help="add glue tabs next to pins")
     args = ap.parse_args(argv)
+    if args.cmd == "export-template":
+        return _export_template(args)
     if args.cmd == "demo":
         scene, opts = DEMOS[args.name]()
         return _simulate(scene, opts, args.out, args.name)

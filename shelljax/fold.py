@@ -36,13 +36,10 @@ def edge_fold_angles(scene, x: np.ndarray) -> np.ndarray:
     import jax
 
     from .elements import hinge
+    from .export import check_state
 
     sheet = scene.sheet
-    x = np.asarray(x, dtype=float)
-    if x.shape != (sheet.n_nodes, 3):
-        raise ValueError(f"x must have shape ({sheet.n_nodes}, 3), got {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError("x has non-finite coordinates")
+    x = check_state(scene, x)
     out = np.zeros(len(sheet.edges))
     if len(sheet.hinges):
         th = np.asarray(jax.jit(jax.vmap(hinge.dihedral_angle))(x[sheet.hinges]))
@@ -145,7 +142,7 @@ def to_fold(
     if has_open:
         fold["frame_attributes"].append("boundary")
     if x is not None:
-        x = np.asarray(x, dtype=float)
+        x = np.asarray(x, dtype=float)  # checked by edge_assignments
         fold["file_frames"] = [
             {
                 "frame_classes": ["foldedForm"],

@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .export import check_state
 from .fold import FOLD_THRESHOLD, edge_assignments
 from .pins import handle_corners, locate_handle
 
@@ -541,7 +542,12 @@ def export_template(
             )
         W, H = PAPER_SIZES[paper]
     else:
-        W, H = (float(v) for v in paper)
+        try:
+            W, H = (float(v) for v in paper)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"paper must be a name or (width, height) in mm, got {paper!r}"
+            ) from None
     if landscape:
         W, H = max(W, H), min(W, H)
     for name, v in (
@@ -557,11 +563,7 @@ def export_template(
     if not (np.isfinite(margin_mm) and 0 <= margin_mm < min(W, H) / 4):
         raise ValueError(f"margin_mm must be in [0, {min(W, H) / 4}), got {margin_mm}")
     if x is not None:
-        x = np.asarray(x, dtype=float)
-        if x.shape != (scene.sheet.n_nodes, 3) or not np.all(np.isfinite(x)):
-            raise ValueError(
-                f"x must be a finite ({scene.sheet.n_nodes}, 3) array, got shape {x.shape}"
-            )
+        x = check_state(scene, x)
 
     pieces = _piece_geometry(scene, x, fold_hints, threshold, glue_tabs, tab_mm / unit_mm)
     sizes = [(pc.hi - pc.lo) * unit_mm for pc in pieces]
@@ -574,8 +576,9 @@ def export_template(
             glue_tabs and any(pc.tab_bases for pc in pieces),
         )
 
-    import matplotlib
+    from .export import require_matplotlib
 
+    matplotlib = require_matplotlib()
     rc = {
         "path.simplify": False,
         "svg.fonttype": "none",

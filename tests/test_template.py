@@ -173,3 +173,19 @@ def test_bad_input_is_refused_before_writing(tmp_path):
     with pytest.raises(ValueError, match="x must"):
         export_template(scene, tmp_path / "t.pdf", fold_hints=True, x=np.zeros((3, 3)))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_export_template(tmp_path, capsys):
+    from shelljax.cli import main
+
+    scene = sj.Scene.rectangle(1.0, 1.0, nx=2, ny=2)
+    scene = scene.add_pin(sj.Handle((0.1, 0.5)), sj.Handle((0.9, 0.5)))
+    f = sj.save(scene, tmp_path / "s.json")
+    out = tmp_path / "t.svg"
+    assert main(["export-template", str(f), "--out", str(out), "--paper", "120x150"]) == 0
+    np.testing.assert_allclose(svg_page_mm(out), (120.0, 150.0), atol=1e-3)
+    assert svg_texts(out).count("1") == 2
+    assert main(["export-template", str(tmp_path / "nope.json"), "--out", str(out)]) == 2
+    assert main(["export-template", str(f), "--out", str(tmp_path / "t.txt")]) == 2
+    err = capsys.readouterr().err
+    assert "nope.json" in err and ".pdf" in err
