@@ -189,3 +189,24 @@ def test_cli_export_template(tmp_path, capsys):
     assert main(["export-template", str(f), "--out", str(tmp_path / "t.txt")]) == 2
     err = capsys.readouterr().err
     assert "nope.json" in err and ".pdf" in err
+
+
+def test_cuts_are_drawn_as_outline(tmp_path):
+    scene = sj.Scene.rectangle(1.0, 1.0, nx=4, ny=4)  # node (i, j) has id 5 j + i
+    slit = scene.cut([5 * j + 2 for j in range(4)])  # from the bottom edge up to y = 0.75
+    (svg,) = export_template(slit, tmp_path / "slit.svg")
+    (outline,) = svg_paths(svg, stroke="#000000")
+    pts = outline[0]
+    # one loop: 4 corners, the slit's foot twice (two sides) and its tip
+    assert outline[1] == 7
+    x_slit = pts[:, 0].min() + 50.0
+    on_slit = np.isclose(pts[:, 0], x_slit, atol=1e-3)
+    assert np.ptp(pts[on_slit, 1]) == pytest.approx(75.0, abs=1e-3)
+    halves = scene.cut([5 * j + 2 for j in range(5)])  # all the way: two pieces
+    (svg,) = export_template(halves, tmp_path / "halves.svg")
+    boxes = [(p.min(0), p.max(0)) for p, _, _ in svg_paths(svg, stroke="#000000")]
+    assert len(boxes) == 2
+    for lo, hi in boxes:
+        np.testing.assert_allclose(hi - lo, (50.0, 100.0), atol=1e-3)
+    (a0, a1), (b0, b1) = boxes
+    assert a1[0] < b0[0] or b1[0] < a0[0]
