@@ -64,6 +64,24 @@ def _crease_rest_angles(scene) -> tuple[np.ndarray, np.ndarray]:
     return rest, declared
 
 
+def _edges_faces(sheet) -> list[list[int | None]]:
+    """Per edge [face on its left, face on its right] (FOLD's manifold convention), None if none.
+
+    Left of edge (a, b) is the counter-clockwise face that traverses it from a to b.
+    """
+    t = sheet.triangles
+    u = t.ravel()
+    v = np.roll(t, -1, axis=1).ravel()
+    tri = np.repeat(np.arange(len(t)), 3)
+    n = sheet.n_nodes
+    keys = sheet.edges[:, 0] * n + sheet.edges[:, 1]
+    e = np.searchsorted(keys, np.minimum(u, v) * n + np.maximum(u, v))
+    out: list[list[int | None]] = [[None, None] for _ in range(len(keys))]
+    for ei, ti, fwd in zip(e.tolist(), tri.tolist(), (u < v).tolist(), strict=True):
+        out[ei][0 if fwd else 1] = ti
+    return out
+
+
 def edge_assignments(
     scene, x: np.ndarray | None = None, threshold: float = FOLD_THRESHOLD
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -102,7 +120,7 @@ def to_fold(
     Keys: ``file_spec``, ``file_creator``, ``file_classes``, ``frame_title``,
     ``frame_classes`` (``creasePattern``), ``frame_attributes``, ``frame_unit``,
     ``vertices_coords`` (n, 2), ``faces_vertices`` (m, 3, counter-clockwise),
-    ``edges_vertices`` (E, 2), ``edges_faces`` (E, 1 or 2), ``edges_assignment`` (E,),
+    ``edges_vertices`` (E, 2), ``edges_faces`` (E, 2: left and right face or None), ``edges_assignment`` (E,),
     ``edges_foldAngle`` (E,, degrees), ``shelljax:pins``, and with x ``file_frames``:
     one ``foldedForm`` frame inheriting the topology with 3D ``vertices_coords``.
     """
@@ -110,7 +128,6 @@ def to_fold(
 
     sheet = scene.sheet
     asg, angle = edge_assignments(scene, x, threshold)
-    et = sheet.edge_triangles
     has_open = bool(len(sheet.boundary_half_edges))
     fold = {
         "file_spec": 1.1,
@@ -123,7 +140,7 @@ def to_fold(
         "vertices_coords": sheet.vertices.tolist(),
         "faces_vertices": sheet.triangles.tolist(),
         "edges_vertices": sheet.edges.tolist(),
-        "edges_faces": [[int(a)] if b < 0 else [int(a), int(b)] for a, b in et],
+        "edges_faces": _edges_faces(sheet),
         "edges_assignment": asg.tolist(),
         "edges_foldAngle": np.round(np.rad2deg(angle), 9).tolist(),
         "shelljax:pins": [

@@ -68,11 +68,15 @@ def test_to_fold_is_valid_and_round_trips(tmp_path):
     assert np.all(ang[asg == "V"] > 0) and np.all(ang[asg == "M"] < 0)
     assert np.all(ang[np.isin(asg, ["B", "F", "U"])] == 0)
     np.testing.assert_allclose(ang[on_line], np.rad2deg(1.2))
-    # every edge's faces contain both of its vertices
-    for (a, b), fs in zip(f["edges_vertices"], f["edges_faces"], strict=True):
-        assert len(fs) == (1 if asg[f["edges_vertices"].index([a, b])] == "B" else 2)
-        for t in fs:
-            assert {a, b} <= set(f["faces_vertices"][t])
+    # [left, right] faces per edge: left traverses the edge a -> b counter-clockwise
+    for (a, b), fs, kind in zip(f["edges_vertices"], f["edges_faces"], asg, strict=True):
+        assert len(fs) == 2 and (None in fs) == (kind == "B")
+        for side, t in zip((0, 1), fs, strict=True):
+            if t is None:
+                continue
+            tri = f["faces_vertices"][t]
+            k = tri.index(a)
+            assert (tri[(k + 1) % 3] == b) == (side == 0)
     (frame,) = f["file_frames"]
     assert frame["frame_classes"] == ["foldedForm"] and frame["frame_parent"] == 0
     assert frame["frame_inherit"] is True
