@@ -215,7 +215,9 @@ def _norm(field):
     lo, hi = float(v.min()), float(v.max())
     if field[2] == "magma_r":
         lo = min(lo, 0.0)
-    return Normalize(lo, hi if hi > lo else lo + 1e-9)
+    else:  # log10 energy density: six decades are enough to see where it concentrates
+        lo = max(lo, hi - 6.0)
+    return Normalize(lo, hi if hi > lo else lo + 1e-9, clip=True)
 
 
 def _draw_3d(ax3, scene, x, elev, azim, field, norm, limits, zoom=1.1):
@@ -343,8 +345,8 @@ def multiview(
 ) -> Path:
     """PNG of the 3D state x (n, 3) seen from ``views`` azimuths around it (a turntable).
 
-    Views share one scale (equal aspect); ``views`` > 4 wraps onto rows of four, and a
-    last row seen from above is not added — pass ``elev`` for another height.
+    Azimuths are evenly spaced from -60°, all at elevation ``elev``; views share one
+    scale (equal aspect) and wrap onto rows of four. ``color_by`` as in :func:`side_by_side`.
     """
     require_matplotlib()
     from matplotlib.cm import ScalarMappable
