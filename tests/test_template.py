@@ -210,3 +210,20 @@ def test_cuts_are_drawn_as_outline(tmp_path):
         np.testing.assert_allclose(hi - lo, (50.0, 100.0), atol=1e-3)
     (a0, a1), (b0, b1) = boxes
     assert a1[0] < b0[0] or b1[0] < a0[0]
+
+
+def test_crease_rest_angle_gives_a_hint_without_a_state_and_inner_pins_get_no_tab(tmp_path):
+    scene = sj.Scene.rectangle(1.0, 1.0, nx=2, ny=2)  # node (i, j) has id 3 j + i
+    scene = scene.crease((1, 4), rest_angle=0.8).crease((4, 7), rest_angle=0.8)  # x = 0.5
+    scene = scene.add_pin(sj.Handle((0.3, 0.5)), sj.Handle((0.7, 0.5)))  # far from edges
+    (svg,) = export_template(scene, tmp_path / "t.svg", fold_hints=True, glue_tabs=True)
+    # θ̄ > 0 turns the wings away from the printed side: a mountain fold, one line
+    (line,) = [
+        p for p, _, _ in svg_paths(svg, stroke="#c0392b", dashed=True) if np.ptp(p[:, 1]) > 50
+    ]
+    assert np.ptp(line[:, 1]) == pytest.approx(100.0, abs=1e-3) and np.ptp(line[:, 0]) < 1e-6
+    assert not [
+        p for p, _, _ in svg_paths(svg, stroke="#1f5fa8", dashed=True) if np.ptp(p[:, 1]) > 50
+    ]
+    (outline,) = svg_paths(svg, stroke="#000000", dashed=False)[:1]
+    assert outline[1] == 4  # no tab
