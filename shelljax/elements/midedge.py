@@ -21,9 +21,10 @@ exactly in the small-deflection limit for every pattern; ``θ`` from ``atan2`` k
 rotations (θ → ±π) finite and rotation invariant. This is the rotation-free "basic shell
 triangle" construction (Phaal & Calladine 1992, Oñate & Zárate 2000) with dihedral angles.
 
-Free boundaries: an edge with no neighbour has no angle; its unknown is eliminated by
-minimising the triangle's energy over it (a moment-free edge), which gives a Schur
-complement of the (3, 3) quadratic form, precomputed in :func:`prepare`.
+Free boundaries: an edge with no neighbour has no angle; its fit equation is replaced by
+the plate's free-edge condition ``M_nn ∝ κ_nn + ν κ_tt = 0`` (n, t: the edge's rest
+normal and tangent), so a strip rolled along its free edges is still exact. (Minimising
+the triangle's energy over the missing angle instead under-counts strips by ~15 %.)
 
 Stencil: ``(v0, v1, v2, q0, q1, q2)``: the triangle ``(v0, v1, v2)`` counter-clockwise
 in the rest plane and, for each edge ``i = (v_{i+1}, v_{i+2})`` opposite ``vᵢ``, the
@@ -38,7 +39,16 @@ import numpy as np
 
 from .hinge import dihedral_angle
 
-__all__ = ["energy", "residual", "prepare", "stencil", "edge_angles", "shape_operator", "rigidity"]
+__all__ = [
+    "energy",
+    "residual",
+    "prepare",
+    "stencil",
+    "edge_angles",
+    "shape_operator",
+    "curvature_map",
+    "rigidity",
+]
 
 # The hinge model bends a cylinder across a grid axis (regular and equilateral patterns)
 # with rigidity D = 6·kb (docs/accuracy.md); the same D makes both models agree there.
@@ -69,26 +79,45 @@ def edge_angles(x):
     return jnp.stack(th)
 
 
-def _rest_geometry(rest, has):
-    """Rest distances d (3,) of qᵢ to edge i and the fit matrix G (3, 3) with II = G(d·θ)."""
+def curvature_map(rest, has, nu):
+    """Rest geometry of one stencil: ``II = G (has ⊙ d ⊙ θ)``.
+
+    Args:
+        rest: (6, 2) rest stencil; has: (3,) neighbour flags; nu: Poisson ratio.
+    Returns:
+        d (3,): rest distance of qᵢ to edge i; G (3, 3) mapping to ``(IIxx, IIxy, IIyy)``.
+    """
     v = rest[:3]
     q = []
     for i, (j, k) in enumerate(_NEXT):
-        # ghost vertex for a boundary edge: vᵢ mirrored across the edge (keeps G well posed;
-        # its angle is eliminated afterwards, so the choice does not enter the energy)
+        # ghost vertex on a boundary edge: vᵢ mirrored across it (keeps the algebra
+        # finite; its row is replaced by the free-edge condition below)
         a, b = v[j], v[k]
         t = b - a
         p = a + jnp.dot(v[i] - a, t) / jnp.dot(t, t) * t
         q.append(jnp.where(has[i] > 0, rest[3 + i], 2.0 * p - v[i]))
     q = jnp.stack(q)
-    d = []
+    d, free = [], []
+    area = 0.5 * (
+        (v[1, 0] - v[0, 0]) * (v[2, 1] - v[0, 1]) - (v[1, 1] - v[0, 1]) * (v[2, 0] - v[0, 0])
+    )
     for i, (j, k) in enumerate(_NEXT):
         t = v[k] - v[j]
         r = q[i] - v[j]
-        d.append(jnp.abs(t[0] * r[1] - t[1] * r[0]) / jnp.sqrt(jnp.dot(t, t)))
-    d = jnp.stack(d)
-    # w(ξ) = ½ξᵀKξ minus its affine interpolant on the triangle, evaluated at qᵢ:
-    # wᵢ = ½ (φ(qᵢ) - Σⱼ λⱼ(qᵢ) φ(vⱼ)) · (Kxx, 2Kxy, Kyy), φ(ξ) = (x², xy, y²)
+        tl = jnp.sqrt(jnp.dot(t, t))
+        d.append(jnp.abs(t[0] * r[1] - t[1] * r[0]) / tl)
+        tx, ty = t[0] / tl, t[1] / tl
+        nx, ny = -ty, tx
+        # κ_nn + ν κ_tt on (IIxx, IIxy, IIyy), scaled by the area to match the fit rows
+        free.append(
+            area
+            * jnp.stack(
+                [nx * nx + nu * tx * tx, 2 * (nx * ny + nu * tx * ty), ny * ny + nu * ty * ty]
+            )
+        )
+    d, free = jnp.stack(d), jnp.stack(free)
+    # w(ξ) = ½ξᵀIIξ minus its affine interpolant on the triangle, evaluated at qᵢ:
+    # wᵢ = ½ (φ(qᵢ) - Σⱼ λⱼ(qᵢ) φ(vⱼ)) · (IIxx, IIxy, IIyy), φ(ξ) = (x², 2xy, y²)
     T = jnp.stack([v[1] - v[0], v[2] - v[0]], axis=1)
     lam12 = jnp.linalg.solve(T, (q - v[0]).T).T  # (3, 2)
     lam = jnp.concatenate([1.0 - lam12.sum(1, keepdims=True), lam12], axis=1)  # (3 q, 3 v)
@@ -96,8 +125,9 @@ def _rest_geometry(rest, has):
     def phi(p):
         return jnp.stack([p[..., 0] ** 2, 2.0 * p[..., 0] * p[..., 1], p[..., 1] ** 2], -1)
 
-    M = 0.5 * (phi(q) - lam @ phi(v))  # (3, 3): w = M @ (Kxx, Kxy, Kyy)
-    return d, jnp.linalg.inv(M)
+    fit = 0.5 * (phi(q) - lam @ phi(v))  # (3, 3): w = fit @ II
+    A = jnp.where(has[:, None] > 0, fit, free)
+    return d, jnp.linalg.inv(A) * has[None, :]
 
 
 def prepare(rest, has, D, nu, rest_angles=None, stiffness=None):
@@ -123,18 +153,11 @@ def prepare(rest, has, D, nu, rest_angles=None, stiffness=None):
     area = 0.5 * (
         (v[1, 0] - v[0, 0]) * (v[2, 1] - v[0, 1]) - (v[1, 1] - v[0, 1]) * (v[2, 0] - v[0, 0])
     )
-    d, G = _rest_geometry(rest, has)
+    d, G = curvature_map(rest, has, nu)
     # energy density in II = (Kxx, Kxy, Kyy): (D/2)((1-ν)(Kxx² + 2Kxy² + Kyy²) + ν(Kxx+Kyy)²)
     # = (D/2)|Lᵀk|² with C = L Lᵀ (SPD for -1 < ν < 1)
     C = jnp.array([[1.0, 0.0, nu], [0.0, 2.0 * (1.0 - nu), 0.0], [nu, 0.0, 1.0]], dtype=rest.dtype)
-    L = jnp.linalg.cholesky(C)
-    S = area * D * G.T @ C @ G  # E = ½ wᵀ S w, w = d ⊙ θ
-    # a free boundary edge's unknown wf minimises the energy: wf = -S_ff⁻¹ S_fk wk. With
-    # fixed shapes: invert the free block alongside an identity on the known block.
-    Pf = jnp.diag(1.0 - has)
-    Sff = Pf @ S @ Pf + jnp.diag(has)
-    fill = jnp.eye(3, dtype=rest.dtype) - Pf @ jnp.linalg.solve(Sff, Pf @ S)
-    R = jnp.sqrt(0.5 * area * D) * L.T @ G @ fill
+    R = jnp.sqrt(0.5 * area * D) * jnp.linalg.cholesky(C).T @ G
     return {
         "R": R,
         "rest_angle": rest_angles * has,
@@ -142,12 +165,9 @@ def prepare(rest, has, D, nu, rest_angles=None, stiffness=None):
     }
 
 
-def shape_operator(x, rest, has):
-    """(2, 2) second fundamental form of one stencil x (6, 3) in the rest frame.
-
-    For diagnostics and tests (boundary triangles: the fit with missing angles set to 0).
-    """
-    d, G = _rest_geometry(rest, jnp.asarray(has, dtype=rest.dtype))
+def shape_operator(x, rest, has, nu=0.0):
+    """(2, 2) second fundamental form of one stencil x (6, 3) in the rest frame (diagnostics)."""
+    d, G = curvature_map(rest, jnp.asarray(has, dtype=rest.dtype), nu)
     k = G @ (d * edge_angles(x) * has)
     return jnp.array([[k[0], k[1]], [k[1], k[2]]])
 

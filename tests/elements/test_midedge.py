@@ -159,35 +159,44 @@ def test_constant_curvature_energy_matches_the_continuum_plate(pattern, phi):
         np.testing.assert_allclose(dens, ratio, rtol=2e-3)
 
 
-def test_free_boundary_eliminates_the_missing_angle_by_minimisation(rng):
-    """A boundary triangle's energy is the minimum over the missing angle of the full one."""
-    from scipy.optimize import minimize_scalar
-
+def test_free_edge_condition_and_exact_strip():
+    """A boundary triangle recovers any curvature with κ_nn + ν κ_tt = 0 at its free edge,
+    enforces that condition otherwise, and a 2-cell strip rolls exactly."""
     rest = np.array([[0.0, 0.0], [1.0, 0.1], [0.3, 0.9], [0.9, 1.0], [-0.4, 0.5], [0.6, -0.7]])
-    D, nu = 2.0, 0.3
-    full = midedge.prepare(jnp.asarray(rest), jnp.ones(3), D, nu)
-    for missing in ([0], [1, 2]):
-        has = np.ones(3)
-        has[missing] = 0.0
-        part = midedge.prepare(jnp.asarray(rest), jnp.asarray(has), D, nu)
-        w = rng.normal(size=3)  # w = d θ on the known edges
-        d = np.asarray(full["scale"])
+    nu = 0.3
+    has = np.array([1.0, 1.0, 0.0])  # edge 2 = (v0, v1) is free
+    t = (rest[1] - rest[0]) / np.linalg.norm(rest[1] - rest[0])
+    n = np.array([-t[1], t[0]])
 
-        def e_full(free, w=w, has=has, d=d):
-            ww = np.where(has > 0, w, 0.0)
-            ww[has == 0] = free
-            r = np.asarray(full["R"]) @ ww
-            return float(r @ r)
+    def surface(K, amp=1e-4):
+        z = 0.5 * amp * np.einsum("pi,ij,pj->p", rest, K, rest)
+        return np.column_stack([rest, z])
 
-        if len(missing) == 1:
-            best = minimize_scalar(lambda t: e_full(np.array([t])), tol=1e-12).fun
-        else:
-            from scipy.optimize import minimize
+    def recovered(K):
+        S = np.asarray(midedge.shape_operator(jnp.asarray(surface(K)), jnp.asarray(rest), has, nu))
+        return S / 1e-4
 
-            best = minimize(e_full, np.zeros(2), tol=1e-14).fun
-        theta = np.where(has > 0, w / np.where(d > 0, d, 1.0), 0.0)
-        r = np.asarray(part["R"]) @ (np.asarray(part["scale"]) * theta)
-        np.testing.assert_allclose(float(r @ r), best, rtol=1e-6)
+    # a curvature satisfying the free-edge condition: K = a tt + b(nt + tn) + c nn, c = -ν a
+    a_, b_ = 1.3, -0.4
+    K = a_ * np.outer(t, t) + b_ * (np.outer(n, t) + np.outer(t, n)) - nu * a_ * np.outer(n, n)
+    S = recovered(K)
+    np.testing.assert_allclose(np.abs(S), np.abs(K), rtol=2e-3, atol=2e-3)
+    S = recovered(np.array([[1.0, 0.2], [0.2, -0.5]]))
+    assert abs(n @ S @ n + nu * (t @ S @ t)) < 1e-9 * np.abs(S).max()
+
+    scene = sj.Scene.rectangle(1.0, 0.2, 6, 2).with_bending("midedge")
+    (es,) = [e for e in scene.element_sets() if e.name == "midedge"]
+    v = scene.sheet.vertices
+    kappa = 1e-3
+    x = np.column_stack([v, 0.5 * kappa * v[:, 0] ** 2])
+    E = np.asarray(_energy(_local(x, es), es.params))
+    # the end columns' free edges are moment-free, so a prescribed roll is compared away
+    # from them; every remaining triangle touches a long free edge or sits between two
+    cx = v[scene.sheet.triangles].mean(1)[:, 0]
+    mid = (cx > 1 / 6) & (cx < 5 / 6)
+    D = 6.0 * scene.material.kb
+    dens = E[mid].sum() / scene.sheet.areas[mid].sum()
+    np.testing.assert_allclose(dens, 0.5 * D * kappa**2, rtol=1e-3)
 
 
 def test_finite_near_folded_and_collapsed_configurations():
