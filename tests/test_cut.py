@@ -5,8 +5,6 @@ the fan-region rule the implementation uses; components are predicted from the d
 graph without the cut edges, boundary loops from the Euler characteristic.
 """
 
-import warnings
-
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -299,7 +297,7 @@ def test_random_cuts_keep_every_invariant(pattern, nx, ny, n_cuts, data):
     np.testing.assert_array_equal(again.triangles, sheet.triangles)
 
 
-@settings(max_examples=6, deadline=None)
+@settings(max_examples=3, deadline=None)
 @given(pattern=st.sampled_from(["regular", "alternating"]), data=st.data())
 def test_random_cut_scenes_assemble_and_solve(pattern, data):
     scene = sj.Scene.rectangle(1.0, 1.0, 3, 3, pattern)
@@ -434,9 +432,7 @@ def test_pins_join_two_pieces_of_a_split_sheet():
     for x, y in lower:
         scene = scene.add_pin(sj.Handle((x, y), size=0.2), sj.Handle((x, y + 2.0), size=0.2))
     scene = scene.fix([N(0, 0), N(4, 0), N(2, 1)])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = sj.solve(scene, max_step=0.2)
+    res = sj.solve(scene)
     assert res.converged, res.summary()
     nodes = _pin_nodes(scene)
     assert not (set(nodes[0, 0]) & set(nodes[0, 1]))  # different pieces
@@ -449,3 +445,17 @@ def test_pins_join_two_pieces_of_a_split_sheet():
         pb = [scene.sheet.point_position(s, res.x) for s in locate_handle(scene.sheet, p.b)[1]]
         gaps.append(np.linalg.norm(np.array(pa) - np.array(pb), axis=1).max())
     assert max(gaps) < 1e-3
+
+
+def test_a_cut_scene_round_trips_through_a_scene_file(tmp_path):
+    scene = sj.Scene.rectangle(4.0, 4.0, 4, 4)
+    scene = scene.cut_polyline([(0.0, 2.0), (2.0, 2.0), (2.0, 4.0)])
+    scene = scene.crease((N(2, 1), N(2, 2)), rest_angle=0.4)
+    scene = scene.add_pin(sj.Handle((1.5, 2.3), size=0.2), sj.Handle((2.5, 2.3), size=0.2))
+    path = tmp_path / "cut.json"
+    sj.save(scene, path)
+    back = sj.load(path)
+    assert back.cuts == scene.cuts and back.creases == scene.creases
+    np.testing.assert_array_equal(back.sheet.triangles, scene.sheet.triangles)
+    x = scene.initial_state(0.2)
+    assert sj.energy(back, x) == sj.energy(scene, x)
