@@ -168,6 +168,7 @@ class EditorServer(ThreadingHTTPServer):
     """
 
     daemon_threads = True
+    block_on_close = False  # event streams end by themselves once `stopping` is set
 
     def __init__(
         self,
@@ -181,9 +182,9 @@ class EditorServer(ThreadingHTTPServer):
         self.session = session
         self.verbose = verbose
         self.stopping = threading.Event()
-        self._threads = [threading.Thread(target=self.serve_forever, daemon=True)]
+        self._workers = [threading.Thread(target=self.serve_forever, daemon=True)]
         if simulate:
-            self._threads.append(
+            self._workers.append(
                 threading.Thread(target=session.run, args=(self.stopping,), daemon=True)
             )
 
@@ -194,7 +195,7 @@ class EditorServer(ThreadingHTTPServer):
 
     def start(self) -> EditorServer:
         """Serve (and simulate) in background threads; returns self."""
-        for t in self._threads:
+        for t in self._workers:
             t.start()
         return self
 
@@ -204,7 +205,7 @@ class EditorServer(ThreadingHTTPServer):
             self.session.changed.notify_all()
         self.shutdown()
         self.server_close()
-        for t in self._threads[1:]:
+        for t in self._workers[1:]:
             t.join(timeout=10)
 
 

@@ -337,8 +337,8 @@ export function mount(root, transport) {
   function onState(s) {
     const topo = !ed.state || ed.state.topology !== s.topology || ed.state.triangles.length !== s.triangles.length;
     ed.state = s;
-    if (topo && gl3) gl3.setTopology(s.triangles, s.vertices.length);
-    if (topo) { ed.x = null; if (!ed.fitted) fit2d(); }
+    // the 3D view keeps the old mesh until positions for the new one arrive
+    if (topo) { ed.pendingTopo = true; ed.x = null; if (!ed.fitted) fit2d(); }
     for (const [k] of MATERIAL) {
       const se = sliderEls[k];
       if (se.base === null) se.base = s.material[k] || 1;
@@ -364,6 +364,8 @@ export function mount(root, transport) {
       ed.frames++;
     }
     ed.frameId = f.frame; ed.x = x; ed.info = f;
+    if (gl3 && ed.pendingTopo) gl3.setTopology(ed.state.triangles, f.n);
+    ed.pendingTopo = false;
     if (gl3) gl3.setPositions(x);
     if (!ed.camFitted) { ed.cam.fit(x); ed.camFitted = true; }
     ed.dirty = true;
@@ -589,6 +591,7 @@ export function mount(root, transport) {
   function loop() {
     if (ed.dirty) {
       ed.dirty = false;
+      ed.renders = (ed.renders || 0) + 1;
       draw2d();
       if (gl3) gl3.draw(ed.cam, overlays(), ed.showMesh);
       const n = ed.frameTimes.length;

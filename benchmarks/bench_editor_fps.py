@@ -1,0 +1,155 @@
+"""Editor update rate while dragging: 3D-view position updates per second in the page.
+
+Starts the editor server on an A4 sheet with 20x30 cells (1,200 triangles), opens the
+page in Debian's Chromium (Playwright), holds a node with the mouse and moves it in a
+circle for ``--seconds``; counts the position frames the page applied to its WebGL
+view (``shelljaxEditor.frames``) and the Newton time per frame on the server.
+Without Playwright/Chromium it drives the same HTTP API from Python and counts the
+frames on the Server-Sent Events stream instead (said in the table).
+
+    python benchmarks/bench_editor_fps.py [--seconds 10] [--iterations 1]
+
+Prints a table and saves it to ``benchmarks/results/editor_fps.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import os
+import platform
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+
+import shelljax as sj
+from shelljax.editor import EditorServer, Session
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run",
+        "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]  # fmt: skip
+
+
+def post(url, msg):
+    req = urllib.request.Request(
+        url + "api/op", json.dumps(msg).encode(), {"Content-Type": "application/json"}
+    )
+    return json.loads(urllib.request.urlopen(req).read())
+
+
+def warm_up(srv, node):
+    """Compile the drag kernels before timing (first JAX traces take seconds)."""
+    s = srv.session
+    p = s.x[node]
+    for k in range(3):
+        post(srv.url, {"type": "drag", "node": node, "target": (p + [0, 0, 0.1 * k]).tolist()})
+        f = s.frame_id
+        t0 = time.time()
+        while s.frame_id == f and time.time() - t0 < 120:
+            time.sleep(0.05)
+    post(srv.url, {"type": "release", "node": node})
+
+
+def in_browser(srv, node, seconds):
+    from playwright.sync_api import sync_playwright
+
+    ms = []
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        page = b.new_page(viewport={"width": 1300, "height": 820})
+        page.goto(srv.url)
+        page.wait_for_function("window.shelljaxEditor && window.shelljaxEditor.x !== null")
+        cx, cy = page.evaluate(f"window.shelljaxEditor.nodeScreen({node})")
+        page.mouse.move(cx, cy)
+        page.mouse.down()
+        f0 = page.evaluate("window.shelljaxEditor.frames")
+        t0 = time.perf_counter()
+        k = 0
+        while time.perf_counter() - t0 < seconds:
+            a = 2 * math.pi * k / 120
+            page.mouse.move(cx + 60 * math.sin(a), cy - 60 + 60 * math.cos(a))
+            page.wait_for_timeout(16)
+            ms.append(srv.session.stats.get("ms", float("nan")))
+            k += 1
+        frames = page.evaluate("window.shelljaxEditor.frames") - f0
+        dt = time.perf_counter() - t0
+        page.mouse.up()
+        page.screenshot(path=str(Path(__file__).parent / "results" / "editor_fps.png"))
+        b.close()
+    return frames / dt, k / dt, ms, "Chromium page (frames applied to the WebGL view)"
+
+
+def from_python(srv, node, seconds):
+    frames = [0]
+    stop = threading.Event()
+
+    def listen():
+        with urllib.request.urlopen(srv.url + "api/events") as r:
+            for line in r:
+                if line.startswith(b"event: frame"):
+                    frames[0] += 1
+                if stop.is_set():
+                    return
+
+    threading.Thread(target=listen, daemon=True).start()
+    time.sleep(1.0)
+    p = srv.session.x[node].copy()
+    f0, t0, k, ms = frames[0], time.perf_counter(), 0, []
+    while time.perf_counter() - t0 < seconds:
+        a = 2 * math.pi * k / 120
+        post(srv.url, {"type": "drag", "node": node,
+                       "target": (p + 0.4 * np.array([math.sin(a), 0, 1 - math.cos(a)])).tolist()})  # fmt: skip
+        time.sleep(0.016)
+        ms.append(srv.session.stats.get("ms", float("nan")))
+        k += 1
+    dt = time.perf_counter() - t0
+    stop.set()
+    post(srv.url, {"type": "release", "node": node})
+    return (frames[0] - f0) / dt, k / dt, ms, "Python SSE client (frames on the stream)"
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--iterations", type=int, default=1, help="Newton iterations per frame")
+    args = ap.parse_args()
+    scene = sj.Scene.rectangle(nx=20, ny=30)
+    srv = EditorServer(Session(scene, iterations=args.iterations), port=0).start()
+    node = scene.sheet.n_nodes - 1  # a corner
+    (Path(__file__).parent / "results").mkdir(exist_ok=True)
+    warm_up(srv, node)
+    load0 = os.getloadavg()[0]
+    try:
+        import playwright  # noqa: F401
+
+        have_browser = os.path.exists(CHROMIUM)
+    except ImportError:
+        have_browser = False
+    fps, moves, ms, how = (in_browser if have_browser else from_python)(srv, node, args.seconds)
+    load1 = os.getloadavg()[0]
+    srv.stop()
+    ms = np.array([m for m in ms if m == m])
+    rows = [
+        ("sheet", f"{scene.sheet.n_triangles} triangles, {scene.sheet.n_nodes} nodes"),
+        ("measured by", how),
+        ("Newton iterations per frame", str(args.iterations)),
+        ("3D view updates while dragging", f"{fps:.1f} frames/s"),
+        ("mouse moves sent", f"{moves:.0f} /s"),
+        ("server time per frame (scene rebuild + Newton), median", f"{np.median(ms):.0f} ms"),
+        ("load average (1 min) before / after", f"{load0:.1f} / {load1:.1f} on {os.cpu_count()} cores"),
+        ("machine", f"{platform.machine()}, {platform.python_version()}, jax {__import__('jax').__version__}"),
+        ("date", datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")),
+    ]  # fmt: skip
+    table = "| quantity | value |\n|---|---|\n" + "\n".join(f"| {a} | {b} |" for a, b in rows)
+    print(table)
+    (Path(__file__).parent / "results" / "editor_fps.md").write_text(table + "\n")
+
+
+if __name__ == "__main__":
+    main()

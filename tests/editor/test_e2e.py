@@ -1,0 +1,178 @@
+"""End-to-end: the editor page in Debian's Chromium (Playwright) against the local server.
+
+Skipped when Playwright or /usr/bin/chromium is missing (``.ci/run`` installs both).
+Set ``SHELLJAX_E2E_SHOTS=DIR`` to keep the screenshots.
+"""
+
+import io
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import shelljax as sj
+from shelljax.editor import EditorServer, Session
+
+CHROMIUM = os.environ.get("SHELLJAX_CHROMIUM", "/usr/bin/chromium")
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--use-gl=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
+
+
+@pytest.fixture(scope="module")
+def editor(tmp_path_factory):
+    sync_api = pytest.importorskip("playwright.sync_api")
+    if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
+        pytest.skip("no Chromium at /usr/bin/chromium")
+    root = tmp_path_factory.mktemp("editor")
+    session = Session(sj.Scene.rectangle(nx=8, ny=12), path=root / "scene.json")
+    srv = EditorServer(session, port=0).start()
+    pw = sync_api.sync_playwright().start()
+    try:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+    except Exception as e:  # a Chromium Playwright cannot drive: skip, not fail
+        pw.stop()
+        srv.stop()
+        pytest.skip(f"cannot launch Chromium: {e}")
+    page = browser.new_page(viewport={"width": 1300, "height": 820})
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(srv.url)
+    page.wait_for_function(
+        "window.shelljaxEditor && window.shelljaxEditor.x !== null", timeout=60_000
+    )
+    shots = Path(os.environ.get("SHELLJAX_E2E_SHOTS", root / "shots"))
+    shots.mkdir(parents=True, exist_ok=True)
+    yield page, session, root, shots, errors
+    browser.close()
+    pw.stop()
+    srv.stop()
+
+
+def not_blank(png: bytes) -> bool:
+    """More than 1 % of the pixels differ from the background, in more than 20 colours."""
+    import matplotlib.image as mpimg
+
+    img = (mpimg.imread(io.BytesIO(png), format="png")[..., :3] * 255).astype(np.uint8)
+    px = img.reshape(-1, 3)
+    colours, counts = np.unique(px, axis=0, return_counts=True)
+    background = colours[np.argmax(counts)]
+    drawn = np.abs(px.astype(int) - background).sum(1) > 12
+    return len(colours) > 20 and drawn.mean() > 0.01
+
+
+def shoot(page, shots, name):
+    # let the views redraw what they hold now
+    r = page.evaluate(
+        "(() => { const e = window.shelljaxEditor; e.dirty = true; return e.renders; })()"
+    )
+    page.wait_for_function(f"window.shelljaxEditor.renders > {r}", timeout=10_000)
+    page.screenshot(path=str(shots / f"{name}.png"))
+    for cid in ("view2d", "view3d"):
+        assert not_blank(page.locator(f"#{cid}").screenshot()), f"{cid} is blank ({name})"
+
+
+def state(page):
+    return page.evaluate("window.shelljaxEditor.state")
+
+
+def click_template(page, xy):
+    sx, sy = page.evaluate(f"window.shelljaxEditor.templateScreen({json.dumps(list(xy))})")
+    page.mouse.click(sx, sy)
+
+
+def test_load_and_drag_in_3d(editor):
+    page, session, _, shots, errors = editor
+    shoot(page, shots, "1-loaded")
+    node = session.scene.sheet.n_nodes // 2 + 2
+    x0 = np.array(page.evaluate("window.shelljaxEditor.positions()")).reshape(-1, 3)
+    sx, sy = page.evaluate(f"window.shelljaxEditor.nodeScreen({node})")
+    page.mouse.move(sx, sy)
+    page.mouse.down()
+    for k in range(1, 11):
+        page.mouse.move(sx, sy - 12 * k)
+        page.wait_for_timeout(30)
+    page.wait_for_function(
+        f"(() => {{ const e = window.shelljaxEditor, p = e.positions();"
+        f" return Math.abs(p[3 * {node} + 2] - {x0[node, 2]}) > 0.05; }})()",
+        timeout=60_000,
+    )
+    shoot(page, shots, "2-dragging")
+    page.mouse.up()
+    page.wait_for_function("window.shelljaxEditor.state.drags.length === 0", timeout=10_000)
+    assert not errors, errors
+
+
+def test_cut_from_the_page_changes_topology(editor):
+    page, session, _, shots, errors = editor
+    n0 = len(state(page)["vertices"])
+    page.click("#tool-cut")
+    V = session.scene.sheet.vertices
+    for node in (4, 4 + 9 * 5):  # bottom edge, middle column, up five rows
+        click_template(page, V[node])
+    page.wait_for_function("window.shelljaxEditor.state.cut_preview.length === 6", timeout=10_000)
+    shoot(page, shots, "3-cut-preview")
+    page.click("#cut-confirm")
+    page.wait_for_function(f"window.shelljaxEditor.state.vertices.length > {n0}", timeout=10_000)
+    assert session.scene.sheet.n_nodes == len(state(page)["vertices"]) > n0
+    page.click("#reset")  # back to the (cut) flat sheet, so the 3D view shows it face-on
+    page.wait_for_function("window.shelljaxEditor.x !== null", timeout=30_000)
+    shoot(page, shots, "4-cut")
+    assert not errors, errors
+
+
+def test_pin_create_flip_undo_save_reload_and_errors(editor):
+    page, session, root, shots, errors = editor
+    page.click("#tool-pin")
+    click_template(page, (0.3, 2.5))
+    click_template(page, (1.8, 2.5))
+    page.wait_for_function("window.shelljaxEditor.state.pins.length === 1", timeout=10_000)
+    page.click("#tool-drag")
+    click_template(page, (1.8, 2.5))  # select handle b
+    page.click("#pin-flip")
+    page.wait_for_function("window.shelljaxEditor.state.pins[0].b.flip === true", timeout=10_000)
+    assert session.scene.pins[0].b.flip
+    shoot(page, shots, "5-pin")
+    page.click("#undo")
+    page.wait_for_function("window.shelljaxEditor.state.pins[0].b.flip === false", timeout=10_000)
+    # a library error is shown and changes nothing
+    page.click("#tool-pin")
+    before = session.scene
+    click_template(page, (-0.4, 1.5))  # beside the sheet
+    click_template(page, (1.0, 1.0))
+    page.wait_for_function(
+        "document.getElementById('sj-error').textContent.includes('off the sheet')", timeout=10_000
+    )
+    assert session.scene is before
+    # save, change, load the file back; then reload the page
+    page.fill("#file-path", "saved.json")
+    page.click("#save")
+    page.wait_for_function(
+        "window.shelljaxEditor.state.path.endsWith('saved.json')", timeout=10_000
+    )
+    assert json.loads((root / "saved.json").read_text())["pins"]
+    page.click("#tool-drag")
+    click_template(page, (0.3, 2.5))
+    page.click("#pin-delete")
+    page.wait_for_function("window.shelljaxEditor.state.pins.length === 0", timeout=10_000)
+    page.click("#load")
+    page.wait_for_function("window.shelljaxEditor.state.pins.length === 1", timeout=10_000)
+    page.reload()
+    page.wait_for_function(
+        "window.shelljaxEditor && window.shelljaxEditor.state"
+        " && window.shelljaxEditor.state.pins.length === 1 && window.shelljaxEditor.x !== null",
+        timeout=30_000,
+    )
+    shoot(page, shots, "6-reloaded")
+    assert not errors, errors
