@@ -1,4 +1,4 @@
-"""Command line: ``shelljax demo NAME --out DIR``."""
+"""Command line: ``shelljax demo NAME --out DIR``, ``shelljax run SCENE.json --out DIR``."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 __all__ = ["main"]
 
 
-def _simulate(scene, options: dict, out: Path, name: str) -> int:
+def _simulate(scene, options: dict, out: Path, name: str, report=None) -> int:
     from . import export
     from .newton import solve
 
@@ -38,6 +38,8 @@ def _simulate(scene, options: dict, out: Path, name: str) -> int:
     ]
     for f in files:
         print(f"  wrote {f}")
+    if report is not None:  # a demo's own measurements of its result
+        print(report(scene, res.x), flush=True)
     dt = time.perf_counter() - t0
     print(
         f"[shelljax] {name}: {'converged' if res.converged else 'NOT CONVERGED'} ({res.status}), "
@@ -88,7 +90,7 @@ def _export_template(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .demos import DEMOS
+    from .demos import DEMOS, REPORTS
 
     ap = argparse.ArgumentParser(prog="shelljax", description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -105,12 +107,33 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--landscape", action="store_true", help="turn the paper")
     t.add_argument("--fold-hints", action="store_true", help="solve the scene and mark its folds")
     t.add_argument("--glue-tabs", action="store_true", help="add glue tabs next to pins")
+    r = sub.add_parser("run", help="simulate a scene file (see shelljax.save) and write its files")
+    r.add_argument("scene", type=Path, help="scene file (JSON)")
+    r.add_argument("--out", default="out", type=Path)
+    r.add_argument("--max-step", type=float, default=None, help="cap on a Newton step")
     args = ap.parse_args(argv)
     if args.cmd == "export-template":
         return _export_template(args)
     if args.cmd == "demo":
+        from .io import SOLVE_OPTIONS, save
+
         scene, opts = DEMOS[args.name]()
-        return _simulate(scene, opts, args.out, args.name)
+        # the scene simulated, as a file users can start from (`shelljax run NAME.json`);
+        # only plain solver options are stored (not e.g. a demo's x0)
+        stored = {k: v for k, v in opts.items() if k in SOLVE_OPTIONS}
+        print(f"  wrote {save(scene, args.out / f'{args.name}.json', solve=stored)}")
+        return _simulate(scene, opts, args.out, args.name, REPORTS.get(args.name))
+    if args.cmd == "run":
+        from .io import SceneFileError, load_with_options
+
+        try:
+            scene, opts = load_with_options(args.scene)
+        except SceneFileError as err:
+            print(f"shelljax run: {err}", file=sys.stderr)
+            return 2
+        if args.max_step is not None:
+            opts["max_step"] = args.max_step
+        return _simulate(scene, opts, args.out, args.scene.stem)
     return 2
 
 

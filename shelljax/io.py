@@ -423,6 +423,7 @@ def save(scene, path, *, solve: dict | None = None) -> Path:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, _file_mode(path))  # mkstemp makes 0600; give what open() would
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -441,6 +442,16 @@ def _dumps(v, indent: str = "") -> str:
         items = [f"{inner}{json.dumps(k)}: {_dumps(t, inner)}" for k, t in v.items()]
         return "{\n" + ",\n".join(items) + "\n" + indent + "}"
     return "[\n" + ",\n".join(inner + _dumps(t, inner) for t in v) + "\n" + indent + "]"
+
+
+def _file_mode(path: Path) -> int:
+    """Mode for a written file: the replaced file's, else 0666 less the umask."""
+    try:
+        return path.stat().st_mode & 0o777
+    except OSError:
+        mask = os.umask(0)
+        os.umask(mask)
+        return 0o666 & ~mask
 
 
 def _reject_constant(c):

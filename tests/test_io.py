@@ -76,6 +76,9 @@ def test_write_is_atomic_and_unwritable_values_leave_old_file(tmp_path):
         sj.save(bad, p)
     assert p.read_bytes() == before
     assert os.listdir(tmp_path) == ["s.json"]  # no temp files left behind
+    mask = os.umask(0)
+    os.umask(mask)
+    assert p.stat().st_mode & 0o777 == 0o666 & ~mask  # not mkstemp's private 0600
 
 
 def _bad(tmp_path, text):

@@ -1,0 +1,210 @@
+"""The thesis' three designs (section 5), built from one A4 sheet with cuts, pins and drags.
+
+Each builder returns ``(scene, solve_options)``; the packaged scene files
+``shelljax/designs/<name>.json`` are their output (``python -m shelljax.designs`` rewrites
+them, and a test checks they are in sync). :func:`design` loads a packaged file.
+
+All designs use the A4 sheet (2.1 x 3.0) on a 14 x 20 "alternating" grid: its cells
+alternate diagonals, so cuts can run along both diagonal directions (zigzags).
+Glued regions are given by the map between the template coordinates of the two
+paper patches that end up on top of each other (:func:`glue`); the pin's second handle
+is the image of the first, so its rotation and flip follow from the fold.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from importlib import resources
+
+import numpy as np
+
+from ..pins import Handle, handle_corners
+from ..scene import Scene
+
+__all__ = ["BUILDERS", "crown", "boat", "animal_head", "design", "glue", "mast_report", "build"]
+
+NX, NY = 14, 20
+W, H = 2.1, 3.0
+SOLVE = {"max_step": 0.1}
+
+
+def _sheet() -> Scene:
+    return Scene.rectangle(W, H, NX, NY, pattern="alternating")
+
+
+def glue(scene: Scene, center, f: Callable, size: float = 0.04) -> Scene:
+    """Pin a handle at ``center`` to its image under ``f`` (template (2,) -> template (2,)).
+
+    ``f`` maps the template point of one paper patch to the template point of the patch
+    it is glued onto; the image handle's angle and flip follow from ``f`` (a fold that
+    turns the paper over flips the handle).
+    """
+    a = Handle(tuple(center), size=size)
+    c = handle_corners(np.asarray(a.center), a.angle, a.size, a.flip)
+    img = np.array([f(p) for p in c])
+    cen = np.asarray(f(np.asarray(a.center)), float)
+    e1, e2 = img[1] - img[0], img[2] - img[0]
+    flip = bool(e1[0] * e2[1] - e1[1] * e2[0] < 0)
+    angle = float(np.arctan2(*(img[0] - cen)[::-1]))
+    return scene.add_pin(a, Handle(tuple(cen), angle=angle, size=size, flip=flip))
+
+
+def _node(scene: Scene, p, inside=None) -> int:
+    """Node at template point ``p``; on a cut, the copy on the side of point ``inside``."""
+    v = scene.sheet.vertices
+    if inside is None:
+        return int(np.argmin(((v - np.asarray(p)) ** 2).sum(1)))
+    tri = scene.sheet.triangles[scene.sheet.locate(np.array([inside]))[0].triangle]
+    return int(tri[np.argmin(((v[tri] - np.asarray(p)) ** 2).sum(1))])
+
+
+# ---------------------------------------------------------------------------- crown
+def crown() -> tuple[Scene, dict]:
+    """Crown: a strip with a zigzag top edge cut from the sheet, ends pinned into a ring.
+
+    The strip is the left 0.6-0.9 of the sheet (the zigzag gives five points); the rest
+    of the sheet stays on the table (three fixed nodes) and the crown stands on it: its
+    bottom edge and a line 0.45 up are dragged (CTRL, permanent) onto a ring, and two
+    pins glue the strip's ends with an overlap of 0.2.
+    """
+    s = _sheet()
+    dx, dy = W / NX, H / NY
+    zigzag = [((4 if (j // 2) % 2 == 0 else 6) * dx, j * dy) for j in range(0, NY + 1, 2)]
+    s = s.cut_polyline(zigzag)
+    L = 2.8  # circumference: 3.0 minus the glued overlap
+    for x in (0.15, 0.45):
+        s = s.add_pin(Handle((x, 0.1), size=0.04), Handle((x, 0.1 + L), size=0.04))
+    R, c = L / (2 * np.pi), np.array([1.5, 1.5, 0.0])
+    for k in range(7):
+        y = 0.1 + 0.4 * k
+        phi = 2 * np.pi * (y - 0.1) / L
+        for h in (0.0, 0.45):
+            s = s.drag((h, y), c + [R * np.cos(phi), R * np.sin(phi), h], permanent=True)
+    return s.fix([_node(s, p) for p in ((2.1, 0.0), (2.1, 3.0), (1.5, 1.5))]), dict(SOLVE)
+
+
+# ---------------------------------------------------------------------------- boat
+BOAT_MAST = ((1.05, 1.2), (1.05, 3.0))  # template foot and tip of the mast strip's centre line
+
+
+def boat(gravity: bool = False) -> tuple[Scene, dict]:
+    """Boat with a large sail.
+
+    Hull: a tray from the lower 2.1 x 1.2 of the sheet: bottom 1.5 x 0.6 on the table
+    (four fixed nodes), walls 0.3 high, corner flaps (four slits) pinned onto the long
+    walls. Mast and sail: the upper 2.1 x 1.8, cut off the hull; a 0.3-wide mast strip
+    in the middle carries a sail on each side from 0.3 above its foot; the mast foot
+    is pinned inside a long wall at midship. Two small offcuts stay on the table.
+
+    With ``gravity`` the paper has A4 copy paper's weight relative to its bending
+    stiffness (80 g/m², see :data:`PAPER_DENSITY`): the sail pulls the mast over.
+    """
+    s = _sheet()
+    s = s.cut_polyline([(0.0, 1.2), (2.1, 1.2)])
+    for x, y0, y1 in ((0.3, 0.0, 0.3), (1.8, 0.0, 0.3), (0.3, 1.2, 0.9), (1.8, 1.2, 0.9)):
+        s = s.cut_polyline([(x, y0), (x, y1)])
+    s = s.cut_polyline([(0.0, 1.5), (0.9, 1.5), (0.9, 1.2)])
+    s = s.cut_polyline([(2.1, 1.5), (1.2, 1.5), (1.2, 1.2)])
+
+    # corner flap (u, v) of the (0, 0) corner folds onto the long wall at (0.6 - v, u);
+    # the other corners are its mirror images
+    def corner(sx: bool, sy: bool):
+        def m(p):
+            x, y = p
+            x, y = (W - x if sx else x), (1.2 - y if sy else y)
+            u, v = 0.6 - y, x
+            return np.array([W - u if sx else u, 1.2 - v if sy else v])
+
+        return m
+
+    for sx in (False, True):
+        for sy in (False, True):
+            c = (W - 0.15 if sx else 0.15, 1.05 if sy else 0.15)
+            s = glue(s, c, corner(sx, sy))
+    # mast foot [0.9, 1.2] x [1.2, 1.5] on the inside of the long wall [0.3, 1.8] x [0.9, 1.2]
+    for c in ((0.98, 1.27), (1.12, 1.43), (0.98, 1.43)):
+        s = glue(s, c, lambda p: np.asarray(p) - (0.0, 0.3))
+    s = s.fix([_node(s, p) for p in ((0.3, 0.3), (1.8, 0.3), (0.3, 0.9), (1.8, 0.9))])
+    offcuts = (((0.0, 1.2), (0.1, 1.23)), ((0.9, 1.2), (0.8, 1.23)), ((0.45, 1.35), None))
+    for sign in (False, True):  # the two offcuts [0, 0.9] and [1.2, 2.1] x [1.2, 1.5]
+        for p, q in offcuts:
+            m = (lambda t: (W - t[0], t[1])) if sign else (lambda t: t)
+            s = s.fix([_node(s, m(p), None if q is None else m(q))])
+    if gravity:
+        s = s.with_gravity().with_material(density=PAPER_DENSITY)
+    return s, dict(SOLVE)
+
+
+# Copy paper: 80 g/m² and bending stiffness ~ 3e-4 N m give an elasto-gravity length
+# (D / (rho g))^(1/3) ~ 7.5 cm, i.e. 0.75 sheet units (1 unit = 10 cm). The hinge
+# model's plate rigidity is ~3 kb, so rho g = 3 kb / 0.75^3 in sheet units.
+PAPER_DENSITY = 3 * 0.0008 / 0.75**3 / 9.81
+
+
+def mast_report(scene: Scene, x: np.ndarray) -> str:
+    """Mast tip height above the table and tilt from vertical (degrees) of a boat state x."""
+    foot, tip = (scene.sheet.locate(np.array([p]))[0] for p in BOAT_MAST)
+    pf, pt = scene.sheet.point_position(foot, x), scene.sheet.point_position(tip, x)
+    d = pt - pf
+    tilt = np.degrees(np.arctan2(np.hypot(d[0], d[1]), d[2]))
+    return f"mast tip height {pt[2]:.3f}, tilt from vertical {tilt:.1f} deg"
+
+
+# ---------------------------------------------------------------------------- animal head
+def _rotation_between(a, b):
+    """2x2 rotation turning direction a (2,) into direction b (2,)."""
+    t = np.arctan2(b[1], b[0]) - np.arctan2(a[1], a[0])
+    return np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+
+
+def animal_head() -> tuple[Scene, dict]:
+    """A goat-like head: the lower 2.1 of the sheet rolled into a cone (the face, snout at
+    the narrow end), the top 0.9 cut by four slits into two ears, two horns and a tuft.
+
+    The cone: the seam lines (0.6, 0) -> (0.1, 2.1) and their mirror image are glued
+    by four pins, the margins outside them overlapping (as paper is glued). Each horn
+    strip (0.3 wide) is curled back: its tip is pinned to its root.
+    """
+    s = _sheet()
+    for x in (0.6, 0.9, 1.2, 1.5):
+        s = s.cut_polyline([(x, H), (x, 2.1)])
+    pl0, pl1 = np.array([0.6, 0.0]), np.array([0.1, 2.1])
+    pr0, pr1 = np.array([W - 0.6, 0.0]), np.array([W - 0.1, 2.1])
+    R = _rotation_between(pl1 - pl0, pr1 - pr0)
+    for t in (0.07, 0.38, 0.69, 0.98):
+        s = glue(s, pl0 + t * (pl1 - pl0), lambda p: R @ (np.asarray(p) - pl0) + pr0)
+    for x in (0.75, 1.35):
+        s = glue(s, (x, 2.93), lambda p: np.asarray(p) - (0.0, 0.7))
+    return s, dict(SOLVE)
+
+
+# ---------------------------------------------------------------------------- files
+BUILDERS: dict[str, Callable[[], tuple[Scene, dict]]] = {
+    "crown": crown,
+    "animal_head": animal_head,
+    "boat": boat,
+}
+
+
+def design(name: str) -> tuple[Scene, dict]:
+    """(scene, solve options) of a packaged design file (``crown``, ``animal_head``, ``boat``)."""
+    import json
+
+    from ..io import from_dict
+
+    if name not in BUILDERS:
+        raise KeyError(f"unknown design {name!r}; packaged: {sorted(BUILDERS)}")
+    text = resources.files(__name__).joinpath(f"{name}.json").read_text(encoding="utf-8")
+    return from_dict(json.loads(text))
+
+
+def build(out=None) -> list:
+    """Write every design's scene file into ``out`` (default: this package's folder)."""
+    from pathlib import Path
+
+    from ..io import save
+
+    out = Path(__file__).parent if out is None else Path(out)
+    return [
+        save(s, out / f"{n}.json", solve=o) for n, (s, o) in ((n, b()) for n, b in BUILDERS.items())
+    ]

@@ -1,0 +1,93 @@
+"""The thesis' designs: packaged files in sync with their builders, valid, and solvable."""
+
+import json
+from importlib import resources
+
+import numpy as np
+import pytest
+
+import shelljax as sj
+from shelljax import designs
+from shelljax.cli import main
+from shelljax.demos import DEMOS
+from shelljax.io import to_dict
+
+# pieces of paper each design is cut into (the design plus its offcuts)
+PIECES = {"crown": 2, "animal_head": 1, "boat": 4}
+
+
+@pytest.mark.parametrize("name", sorted(designs.BUILDERS))
+def test_packaged_file_matches_builder(name):
+    scene, opts = designs.BUILDERS[name]()
+    text = resources.files("shelljax.designs").joinpath(f"{name}.json").read_text()
+    assert json.loads(text) == to_dict(scene, solve=opts), (
+        f"{name}.json is stale: run `python -m shelljax.designs`"
+    )
+
+
+@pytest.mark.parametrize("name", sorted(designs.BUILDERS))
+def test_design_is_one_a4_sheet_with_cuts_pins_and_drags(name):
+    scene, opts = designs.design(name)
+    assert scene.template["kind"] == "rectangle"
+    assert (scene.template["width"], scene.template["height"]) == (2.1, 3.0)
+    assert scene.sheet.area == pytest.approx(2.1 * 3.0)  # cuts never remove paper
+    assert scene.sheet.n_components == PIECES[name]
+    assert len(scene.cuts) >= 1 and len(scene.pins) >= 2
+    assert not scene.loads and not scene.creases and not scene.gravity
+    assert opts["max_step"] > 0
+    x = scene.initial_state()
+    assert np.isfinite(sj.energy(scene, x))
+
+
+def test_demos_are_registered():
+    assert {"crown", "animal", "boat", "boat_gravity", "tube"} <= set(DEMOS)
+
+
+def test_a_few_newton_steps_of_each_design_decrease_the_energy():
+    for name in sorted(designs.BUILDERS):
+        scene, opts = designs.design(name)
+        x0 = scene.initial_state()
+        res = sj.solve(scene, max_iter=3, **opts)
+        assert np.all(np.isfinite(res.x)) and res.iterations == 3
+        assert res.energy < sj.energy(scene, x0), name
+
+
+def test_boat_mast_stands_without_gravity_and_falls_with_it():
+    """The thesis' real boat: its paper mast fell over under the sail's weight."""
+    scene, opts = designs.design("boat")
+    up = sj.solve(scene, **opts)
+    assert up.converged, up.summary()
+    heavy = scene.with_gravity().with_material(density=designs.PAPER_DENSITY)
+    down = sj.solve(heavy, up.x, **opts)
+    assert down.converged, down.summary()
+
+    def tip_tilt(s, x):
+        foot, tip = (s.sheet.locate(np.array([p]))[0] for p in designs.BOAT_MAST)
+        d = s.sheet.point_position(tip, x) - s.sheet.point_position(foot, x)
+        return d[2], np.degrees(np.arctan2(np.hypot(d[0], d[1]), d[2]))
+
+    h_up, tilt_up = tip_tilt(scene, up.x)
+    h_down, tilt_down = tip_tilt(heavy, down.x)
+    assert h_up > 1.3 and tilt_up < 35
+    assert h_down < 0.7 * h_up and tilt_down > tilt_up + 20
+    assert "mast tip height" in designs.mast_report(scene, up.x)
+
+
+def test_run_simulates_a_scene_file_and_demo_writes_its_scene(tmp_path, monkeypatch):
+    s = sj.Scene.rectangle(nx=3, ny=4).drag(0, (0.0, 0.0, 0.3)).drag(19, (2.0, 2.9, 0.3))
+    f = sj.save(s, tmp_path / "tiny.json", solve={"max_step": 0.5})
+    out = tmp_path / "run"
+    assert main(["run", str(f), "--out", str(out)]) == 0
+    for ext in ("obj", "vtu", "png"):
+        assert (out / f"tiny.{ext}").stat().st_size > 0
+    assert (out / "tiny_template.obj").exists()
+    # demo NAME also writes NAME.json, which `run` accepts
+    monkeypatch.setitem(DEMOS, "tiny", lambda: (s, {"max_step": 0.5, "x0": s.initial_state()}))
+    monkeypatch.setattr("sys.argv", ["shelljax"])
+    assert main(["demo", "tiny", "--out", str(tmp_path / "demo")]) == 0
+    back, opts = sj.io.load_with_options(tmp_path / "demo" / "tiny.json")
+    assert opts == {"max_step": 0.5}  # x0 is not a file option
+    assert sj.energy(back, s.initial_state()) == sj.energy(s, s.initial_state())
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "shelljax-scene", "version": 7}')
+    assert main(["run", str(bad), "--out", str(out)]) == 2
