@@ -256,8 +256,9 @@ def snap_polyline(
     cheapest mesh-edge path (Dijkstra) with edge cost ``|e| (1 + penalty · d / h)``,
     ``d`` the distance of the edge's midpoint from the straight polyline segment and
     ``h`` the median edge length: short paths that hug the segment. Steps between
-    coincident copies cost nothing, so a polyline may cross an earlier cut. If the
-    last vertex snaps to the first node, the path is a closed loop.
+    coincident copies cost nothing, so a polyline may cross an earlier cut. Nodes
+    already on the path are avoided, so the result never repeats a node. If the last
+    vertex snaps to the first node, the path is a closed loop.
 
     Args:
         sheet: the sheet.
@@ -268,8 +269,8 @@ def snap_polyline(
     Returns:
         the node path, ready for :func:`cut_sheet`.
     Raises:
-        MeshError: malformed points, a vertex off the sheet, two vertices on
-            pieces not connected by edges, or all vertices snapping to one node.
+        MeshError: malformed points, a vertex off the sheet, two vertices that no
+            edge path joins without repeating a node, or all vertices snapping to one node.
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
@@ -317,13 +318,22 @@ def snap_polyline(
             targets = np.array([path[0]])  # close the loop on the node it started from
         a, b = pts[k - 1], pts[k]
         w = elen * (1.0 + penalty * _segment_distance(mid, a, b) / h)
-        G = coo_matrix((np.concatenate([w, w, wj]), (rows, cols)), shape=(n, n)).tocsr()
+        # nodes already on the path are off limits (a cut path may not repeat a node),
+        # except the one it continues from and, when closing a loop, the first
+        ok = np.ones(n, dtype=bool)
+        ok[path] = False
+        ok[current] = True
+        ok[targets] |= bool(path) and targets[0] == path[0]
+        use = ok[rows] & ok[cols]
+        vals = np.concatenate([w, w, wj])[use]
+        G = coo_matrix((vals, (rows[use], cols[use])), shape=(n, n)).tocsr()
         dist, pred, _ = dijkstra(G, indices=current, return_predecessors=True, min_only=True)
         best = int(targets[np.argmin(dist[targets])])
         if not np.isfinite(dist[best]):
             raise MeshError(
-                f"polyline vertices {tuple(map(float, a))} and {tuple(map(float, b))} lie on "
-                "pieces of the sheet that no edge path joins"
+                f"no edge path joins polyline vertices {tuple(map(float, a))} and "
+                f"{tuple(map(float, b))} without repeating a node: they lie on separate "
+                "pieces, or the polyline turns back on itself"
             )
         seg = [best]
         while pred[seg[-1]] >= 0:

@@ -11,6 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 import shelljax as sj
 from shelljax.cut import cut_sheet, remap_edge, replay_cuts, snap_polyline
@@ -252,9 +253,13 @@ def test_scene_unchanged_after_a_refused_cut():
 # ---------------------------------------------------------------------------- random cuts
 @st.composite
 def walks(draw, sheet):
-    """A random edge path without repeats; sometimes closed into a loop."""
+    """A random edge path without repeats; sometimes closed into a loop.
+
+    Steps may also jump between coincident copies, i.e. cross an earlier cut.
+    """
     nb = {v: [] for v in range(sheet.n_nodes)}
-    for a, b in sheet.edges.tolist():
+    pairs = cKDTree(sheet.vertices).query_pairs(1e-9, output_type="ndarray")
+    for a, b in np.concatenate([sheet.edges, pairs.reshape(-1, 2)]).tolist():
         nb[a].append(b)
         nb[b].append(a)
     path = [draw(st.integers(0, sheet.n_nodes - 1))]
@@ -263,7 +268,7 @@ def walks(draw, sheet):
         if not free:
             break
         path.append(free[draw(st.integers(0, len(free) - 1))])
-    if len(path) >= 3 and path[0] in nb[path[-1]] and draw(st.booleans()):
+    if len(path) >= 3 and path[0] in nb[path[-1]] and draw(st.booleans()):  # close the loop
         path.append(path[0])
     return path
 
@@ -329,6 +334,15 @@ def test_polyline_snaps_to_the_straight_edge_path():
         snap_polyline(s, [(2.0, 2.0), (2.1, 2.05)])
     with pytest.raises(MeshError, match=r"\(p, 2\)"):
         snap_polyline(s, [(2.0, 2.0, 0.0)])
+
+
+def test_polyline_turning_back_avoids_the_nodes_it_already_cut():
+    s = grid()
+    path = snap_polyline(s, [(0.0, 2.0), (3.0, 2.0), (0.2, 2.9)])
+    assert path[:4] == (N(0, 2), N(1, 2), N(2, 2), N(3, 2)) and path[-1] == N(0, 3)
+    assert len(set(path)) == len(path)
+    new, _ = check_cut(s, path)  # border to border: the strip between comes off
+    assert new.n_components == 2
 
 
 def test_polyline_path_hugs_a_diagonal_segment():
