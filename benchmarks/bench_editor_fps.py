@@ -117,11 +117,11 @@ def from_python(srv, node, seconds):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--iterations", type=int, default=1, help="Newton iterations per frame")
+    ap.add_argument("--iterations", type=int, default=20, help="most Newton iterations per solve")
     args = ap.parse_args()
     scene = sj.Scene.rectangle(nx=20, ny=30)
     srv = EditorServer(Session(scene, iterations=args.iterations), port=0).start()
-    node = scene.sheet.n_nodes - 1  # a corner
+    node = 28 * 21 + 18  # near a corner (a ray exactly at a corner may miss the sheet)
     (Path(__file__).parent / "results").mkdir(exist_ok=True)
     warm_up(srv, node)
     load0 = os.getloadavg()[0]
@@ -138,10 +138,10 @@ def main():
     rows = [
         ("sheet", f"{scene.sheet.n_triangles} triangles, {scene.sheet.n_nodes} nodes"),
         ("measured by", how),
-        ("Newton iterations per frame", str(args.iterations)),
+        ("Newton iterations per frame", f"1 (up to {args.iterations} per warm-started solve)"),
         ("3D view updates while dragging", f"{fps:.1f} frames/s"),
         ("mouse moves sent", f"{moves:.0f} /s"),
-        ("server time per frame (scene rebuild + Newton), median", f"{np.median(ms):.0f} ms"),
+        ("server time per frame (one Newton iteration), median", f"{np.median(ms):.0f} ms"),
         ("load average (1 min) before / after", f"{load0:.1f} / {load1:.1f} on {os.cpu_count()} cores"),
         ("machine", f"{platform.machine()}, {platform.python_version()}, jax {__import__('jax').__version__}"),
         ("date", datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")),

@@ -35,6 +35,7 @@ from .protocol import ProtocolError, validate
 __all__ = ["Session", "ProtocolError"]
 
 MATERIAL_KEYS = ("lam", "mu", "kb", "kp", "density")
+STOP = ("converged", "converged_roundoff", "line_search_failed")  # nothing left to iterate
 
 
 class Session:
@@ -45,7 +46,7 @@ class Session:
         path: scene file that ``save`` writes to when no path is given.
         root: directory that ``save``/``load``/``export_template`` paths must lie in
             (default: ``path``'s directory, else the current directory).
-        iterations: Newton iterations per simulation frame.
+        iterations: most Newton iterations per :meth:`step` (each one is a frame).
         max_step: largest nodal displacement of one Newton step (keeps big drags stable).
     """
 
@@ -54,7 +55,7 @@ class Session:
         scene: Scene | None = None,
         path: str | Path | None = None,
         root: str | Path | None = None,
-        iterations: int = 1,
+        iterations: int = 20,
         max_step: float = 0.1,
     ):
         self._lock = threading.RLock()
@@ -75,6 +76,7 @@ class Session:
         self.frame_id = 0  # bumps when x changes
         self.settled = False  # the last Newton iterations converged: nothing to do
         self.last_error: str | None = None
+        self._ready: Scene | None = None
         self.stats = {"energy": float("nan"), "grad_norm": float("nan"), "status": "start"}
 
     # ------------------------------------------------------------------ messages
@@ -306,7 +308,10 @@ class Session:
 
     # ------------------------------------------------------------------ simulation
     def step(self) -> bool:
-        """Run :attr:`iterations` Newton iterations from the current x.
+        """Run up to :attr:`iterations` Newton iterations from the current x.
+
+        Every iterate is published as a frame (Newton's callback), and the solve stops
+        early when a newer scene is ready to iterate on (a drag moved the target).
 
         Returns:
             whether x changed (False when settled or when the scene changed meanwhile).
@@ -314,8 +319,31 @@ class Session:
         with self._lock:
             if self.settled:
                 return False
-            scene, x, topo = self.scene, self.x.copy(), self.topology
-        t0 = time.perf_counter()
+            scene = self.scene
+            ready = self._ready  # newest scene whose assembler is built (see run)
+            if ready is not None and ready.sheet is scene.sheet:
+                scene = ready
+            x, topo = self.x.copy(), self.topology
+        t = [time.perf_counter()]
+        moved = [False]
+
+        def publish(_it, xi, rec) -> bool:
+            with self._lock:
+                if self.topology != topo:
+                    return True
+                if not np.all(np.isfinite(xi)):  # keep the last finite state
+                    self.last_error = "simulation: non-finite positions"
+                    return True
+                now = time.perf_counter()
+                self.stats = {**rec, "status": "running", "ms": 1e3 * (now - t[0])}
+                t[0] = now
+                self.x = np.array(xi)
+                self.frame_id += 1
+                moved[0] = True
+                self.changed.notify_all()
+                newer = self._ready if self._ready is not None else self.scene
+                return newer is not scene and newer.sheet is scene.sheet
+
         try:
             res = newton(
                 scene.assembler,
@@ -323,7 +351,8 @@ class Session:
                 max_iter=self.iterations,
                 max_step=self.max_step,
                 gtol=1e-7,
-                rtol=1e-6,
+                rtol=0.0,
+                callback=publish,
             )
         except (SceneError, MeshError, ValueError) as e:
             with self._lock:
@@ -331,27 +360,23 @@ class Session:
                 self.settled = True
             return False
         with self._lock:
-            if self.topology != topo:
-                return False
-            self.stats = {
-                "energy": res.energy,
-                "grad_norm": res.grad_norm,
-                "status": res.status,
-                "ms": 1e3 * (time.perf_counter() - t0),
-            }
-            if not np.all(np.isfinite(res.x)):
-                self.settled = True
-                self.last_error = "simulation: non-finite positions; kept the last finite state"
-                return False
-            self.x = res.x
-            if scene is self.scene and res.converged:
-                self.settled = True
-            self.frame_id += 1
-            self.changed.notify_all()
-            return True
+            if self.topology == topo:
+                self.stats = {**self.stats, "status": res.status}
+                self.stats.update(energy=res.energy, grad_norm=res.grad_norm)
+                if scene is self.scene and res.status in STOP:
+                    self.settled = True
+                    self.changed.notify_all()
+            return moved[0]
 
     def run(self, stop: threading.Event, idle: float = 0.25) -> None:
-        """Simulate until ``stop`` is set (the server's background thread)."""
+        """Simulate until ``stop`` is set (the server's background thread).
+
+        A helper thread builds each new scene's assembler (element sets, sparsity
+        pattern) while Newton keeps iterating on the previous one, so a drag's frames
+        do not wait for the rebuild its every mouse move causes.
+        """
+        builder = threading.Thread(target=self._build, args=(stop,), daemon=True)
+        builder.start()
         while not stop.is_set():
             if not self.step():
                 with self._lock:
@@ -359,6 +384,21 @@ class Session:
                         self.changed.wait(idle)
                 if not self.settled:
                     time.sleep(0.001)
+
+    def _build(self, stop: threading.Event) -> None:
+        tried = None
+        while not stop.is_set():
+            with self._lock:
+                if self.scene is tried:
+                    self.changed.wait(0.25)
+                    continue
+                scene = tried = self.scene
+            try:
+                scene.assembler  # noqa: B018  (cached on the scene)
+            except (SceneError, MeshError, ValueError):
+                continue  # step() reports it when it reaches this scene
+            with self._lock:
+                self._ready = scene
 
     # ------------------------------------------------------------------ serialisation
     def frame(self) -> dict:

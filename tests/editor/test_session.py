@@ -30,9 +30,11 @@ def test_drag_moves_the_node_toward_the_mouse_and_release_is_no_undo_step():
     target = np.array([1.0, 0.2, 0.9])
     ok(s, {"type": "drag", "node": 3, "target": target.tolist()})
     d0 = np.linalg.norm(s.x[3] - target)
-    for _ in range(3):
-        assert s.step()
-    assert np.linalg.norm(s.x[3] - target) < d0 - 0.05
+    f0 = s.frame_id
+    assert s.step()  # warm-started Newton, one frame per iteration
+    assert s.frame_id > f0 + 1 and np.linalg.norm(s.x[3] - target) < d0 - 0.05
+    if s.settled:  # converged: nothing more to do until the next edit
+        assert not s.step()
     ok(s, {"type": "release", "node": 3})
     assert s.scene.drags == () and not s.history.can_undo
 
@@ -181,6 +183,8 @@ def test_save_and_load_round_trip(tmp_path):
     assert s2.scene.pins == s.scene.pins and s2.history.can_undo
     ok(s2, {"type": "load", "scene": json.loads(open(saved).read())})
     assert not s2.handle({"type": "save", "path": "../outside.json"})["ok"]
+    out = ok(s, {"type": "export_template", "format": "svg"})["result"]["path"]
+    assert out.endswith("design_template.svg") and "<svg" in open(out).read()
     assert not s2.handle({"type": "load", "scene": {"format": "nope"}})["ok"]
 
 
