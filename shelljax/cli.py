@@ -111,9 +111,22 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("scene", type=Path, help="scene file (JSON)")
     r.add_argument("--out", default="out", type=Path)
     r.add_argument("--max-step", type=float, default=None, help="cap on a Newton step")
+    e = sub.add_parser("edit", help="open the interactive editor (local web page)")
+    e.add_argument("scene", nargs="?", type=Path, help="scene file to edit (created on save)")
+    e.add_argument("--port", type=int, default=8765, help="port on 127.0.0.1 (0: any free)")
+    e.add_argument("--no-browser", action="store_true", help="do not open a browser")
     args = ap.parse_args(argv)
     if args.cmd == "export-template":
         return _export_template(args)
+    if args.cmd == "edit":
+        from .editor.server import serve
+        from .io import SceneFileError
+
+        try:
+            return serve(path=args.scene, port=args.port, open_browser=not args.no_browser)
+        except (SceneFileError, OSError) as err:
+            print(f"shelljax edit: {err}", file=sys.stderr)
+            return 2
     if args.cmd == "demo":
         from .io import SOLVE_OPTIONS, save
 
