@@ -49,6 +49,8 @@ __all__ = [
     "gravity_gradient",
     "central_difference_gradient",
     "central_difference_hessian",
+    "central_difference_points",
+    "central_differences_from_values",
     "best_relative_error",
     "random_rotation",
     "hinge_config",
@@ -292,6 +294,28 @@ def central_difference_hessian(grad, x: np.ndarray, h: float) -> np.ndarray:
             (np.ravel(grad(a.reshape(x.shape))) - np.ravel(grad(b.reshape(x.shape)))) / (2 * h)
         )
     return np.array(cols).T
+
+
+def central_difference_points(x: np.ndarray, steps) -> np.ndarray:
+    """(S, N, 2, *x.shape) the points ``x ± h eᵢ`` for each step h and each of N = x.size
+    coordinates, to evaluate in one batch (see :func:`central_differences_from_values`)."""
+    x = np.asarray(x, float)
+    eye = np.eye(x.size).reshape(x.size, *x.shape)
+    sign = np.array([1.0, -1.0]).reshape(1, 2, *([1] * x.ndim))
+    return np.stack([x + h * sign * eye[:, None] for h in steps])
+
+
+def central_differences_from_values(values: np.ndarray, steps) -> list[np.ndarray]:
+    """Central differences from values (S, N, 2, *v) at :func:`central_difference_points`.
+
+    Returns, per step, an array (*v, N): the gradient (N,) of a scalar, or the Jacobian
+    (K, N) of a vector function (K,) such as a gradient, i.e. its Hessian.
+    """
+    values = np.asarray(values, float)
+    return [
+        np.moveaxis((values[s, :, 0] - values[s, :, 1]) / (2 * h), 0, -1)
+        for s, h in enumerate(steps)
+    ]
 
 
 def best_relative_error(exact: np.ndarray, approx_by_step: list[np.ndarray]) -> float:

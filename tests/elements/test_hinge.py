@@ -12,12 +12,22 @@ from shelljax.elements import hinge
 REST = np.array([[0.0, 0.0], [1.0, 0.0], [0.4, 0.8], [0.7, -0.9]])
 WEIGHT = o.hinge_weight(REST, kb=1.0)
 
-_theta_grad = jax.jit(jax.vmap(jax.grad(hinge.dihedral_angle)))
-_theta_hess = jax.jit(jax.vmap(jax.hessian(hinge.dihedral_angle)))
-_theta = jax.jit(jax.vmap(hinge.dihedral_angle))
-_energy = jax.jit(jax.vmap(hinge.energy))
-_grad = jax.jit(jax.vmap(jax.grad(hinge.energy)))
-_hess = jax.jit(jax.vmap(jax.hessian(hinge.energy)))
+
+def _all(x, p):
+    """θ, ∇θ, Hθ, E, ∇E, HE of one hinge (one compiled kernel for every comparison)."""
+    th = hinge.dihedral_angle
+    return (
+        th(x),
+        jax.grad(th)(x),
+        jax.hessian(th)(x),
+        hinge.energy(x, p),
+        jax.grad(hinge.energy)(x, p),
+        jax.hessian(hinge.energy)(x, p),
+    )
+
+
+_eval = jax.jit(jax.vmap(_all))
+_value_and_grad = jax.jit(jax.vmap(jax.value_and_grad(hinge.energy)))
 
 
 def _cases():
@@ -50,6 +60,14 @@ PARAMS = {
 }
 
 
+def _params(weights, rest_angles):
+    return {"weight": jnp.asarray(weights, float), "rest_angle": jnp.asarray(rest_angles, float)}
+
+
+def _run(X, P):
+    return [np.asarray(a) for a in _eval(X, P)]
+
+
 def test_cases_cover_the_required_angles():
     th = np.array([o.theta(x) for x in X])
     near = [n for n in NAMES if n.startswith("near_flat")]
@@ -65,11 +83,12 @@ def test_prepare_weight_and_stiffness():
 
 
 def test_theta_matches_normalised_normals():
-    np.testing.assert_allclose(np.asarray(_theta(X)), [o.theta(x) for x in X], atol=1e-14)
+    np.testing.assert_allclose(_run(X, PARAMS)[0], [o.theta(x) for x in X], atol=1e-14)
 
 
 def test_theta_gradient_and_hessian_match_tamstorf():
-    g, H = np.asarray(_theta_grad(X)).reshape(-1, 12), np.asarray(_theta_hess(X))
+    _, g, H, *_ = _run(X, PARAMS)
+    g = g.reshape(-1, 12)
     for i, name in enumerate(NAMES):
         go, Ho = o.theta_gradient(X[i]), o.theta_hessian(X[i])
         np.testing.assert_allclose(g[i], go, rtol=1e-9, atol=1e-11, err_msg=name)
@@ -79,7 +98,7 @@ def test_theta_gradient_and_hessian_match_tamstorf():
 
 
 def test_energy_gradient_and_hessian_match_oracle():
-    E, g, H = (np.asarray(f(X, PARAMS)) for f in (_energy, _grad, _hess))
+    *_, E, g, H = _run(X, PARAMS)
     for i, name in enumerate(NAMES):
         w, ra = WEIGHT, CASES[name][1]
         np.testing.assert_allclose(E[i], o.hinge_energy(X[i], w, ra), rtol=1e-12, atol=1e-300)
@@ -92,44 +111,42 @@ def test_energy_gradient_and_hessian_match_oracle():
         np.testing.assert_allclose(Hi, Hi.T, atol=1e-12 * np.abs(Hi).max(), err_msg=name)
 
 
-@pytest.mark.parametrize(
-    "name", ["random0_rest", "random2", "near_flat5e-07", "fold170_rest", "fold-179", "flat_rest"]
-)
-def test_central_differences(name):
-    i = NAMES.index(name)
-    p = jax.tree_util.tree_map(lambda a: a[i : i + 1], PARAMS)
-    f = lambda x: float(_energy(x[None], p)[0])
-    grad = lambda x: np.asarray(_grad(x[None], p)[0]).ravel()
-    g, H = grad(X[i]), np.asarray(_hess(X[i][None], p)[0]).reshape(12, 12)
-    fd_g = [o.central_difference_gradient(f, X[i], h).ravel() for h in FD_STEPS]
-    fd_H = [o.central_difference_hessian(grad, X[i], h) for h in FD_STEPS]
-    assert o.best_relative_error(g, fd_g) < 1e-7
-    assert o.best_relative_error(H, fd_H) < 1e-7
+def test_central_differences():
+    # every FD point of every case in one batch: one compiled kernel
+    names = ["random0_rest", "random2", "near_flat5e-07", "fold170_rest", "fold-179", "flat_rest"]
+    idx = [NAMES.index(n) for n in names]
+    pts = np.stack([o.central_difference_points(X[i], FD_STEPS) for i in idx])  # (C,S,12,2,4,3)
+    shape = pts.shape[:4]
+    ra = np.broadcast_to(np.asarray(PARAMS["rest_angle"])[idx][:, None, None, None], shape)
+    E, g = _value_and_grad(pts.reshape(-1, 4, 3), _params(np.full(ra.size, WEIGHT), ra.ravel()))
+    E, g = np.asarray(E).reshape(shape), np.asarray(g).reshape(*shape, 12)
+    _, _, _, _, g0, H0 = _run(X, PARAMS)
+    for c, i in enumerate(idx):
+        fd_g = o.central_differences_from_values(E[c], FD_STEPS)
+        fd_H = o.central_differences_from_values(g[c], FD_STEPS)
+        assert o.best_relative_error(g0[i].ravel(), fd_g) < 1e-7, names[c]
+        assert o.best_relative_error(H0[i].reshape(12, 12), fd_H) < 1e-7, names[c]
 
 
-def test_zero_energy_and_gradient_at_rest():
-    x = o.hinge_config(0.0)
-    p = {"weight": jnp.asarray([WEIGHT]), "rest_angle": jnp.asarray([0.0])}
-    assert float(_energy(x[None], p)[0]) == 0.0
-    assert np.all(np.asarray(_grad(x[None], p)) == 0.0)
-    # a crease at rest in its folded rest angle is also stress-free
-    x = o.hinge_config(0.7)
-    p = {"weight": jnp.asarray([WEIGHT]), "rest_angle": jnp.asarray([o.theta(x)])}
-    assert abs(float(_energy(x[None], p)[0])) < 1e-28
-    assert np.abs(np.asarray(_grad(x[None], p))).max() < 1e-13
-
-
-def test_rigid_motion_invariance(rng):
+def test_zero_energy_and_gradient_at_rest_and_rigid_invariance(rng):
+    # rest (flat, θ̄ = 0) and a crease sitting at its folded rest angle are stress-free
+    crease = o.hinge_config(0.7)
+    Xr = np.stack([o.hinge_config(0.0), crease])
+    Pr = _params([WEIGHT, WEIGHT], [0.0, o.theta(crease)])
+    # the batch again after random rigid motions (same batch size: no recompilation)
     R = np.stack([o.random_rotation(rng) for _ in X])
     t = rng.normal(size=(len(X), 1, 3))
     Xm = np.einsum("bij,bkj->bki", R, X) + t
-    np.testing.assert_allclose(np.asarray(_theta(Xm)), np.asarray(_theta(X)), atol=1e-12)
-    np.testing.assert_allclose(
-        np.asarray(_energy(Xm, PARAMS)), np.asarray(_energy(X, PARAMS)), rtol=1e-10, atol=1e-14
-    )
-    # the gradient rotates with the hinge
-    g, gm = np.asarray(_grad(X, PARAMS)), np.asarray(_grad(Xm, PARAMS))
-    np.testing.assert_allclose(gm, np.einsum("bij,bkj->bki", R, g), atol=1e-9)
+    Xb = np.concatenate([Xr, Xm[: len(X) - 2]])
+    Pb = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b[: len(X) - 2]]), Pr, PARAMS)
+    th, _, _, E, g, _ = _run(Xb, Pb)
+    assert E[0] == 0.0 and np.all(g[0] == 0.0)
+    assert abs(E[1]) < 1e-28 and np.abs(g[1]).max() < 1e-13
+    th0, _, _, E0, g0, _ = _run(X, PARAMS)
+    k = len(X) - 2
+    np.testing.assert_allclose(th[2:], th0[:k], atol=1e-12)
+    np.testing.assert_allclose(E[2:], E0[:k], rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(g[2:], np.einsum("bij,bkj->bki", R[:k], g0[:k]), atol=1e-9)
 
 
 def test_finite_at_extremes():
@@ -141,8 +158,8 @@ def test_finite_at_extremes():
     folded = o.hinge_config(np.pi)  # completely folded, x3 on x2's side
     edge = base.copy()
     edge[1] = base[0]  # the hinge edge itself collapsed
-    Xe = np.stack([collapsed, point, folded, edge])
-    p = {"weight": jnp.full(4, WEIGHT), "rest_angle": jnp.zeros(4)}
-    for f in (_energy, _grad, _hess):
-        assert np.all(np.isfinite(np.asarray(f(Xe, p))))
+    extremes = np.stack([collapsed, point, folded, edge])
+    Xe = np.concatenate([extremes, X[4:]])  # padded to the batch size: no recompilation
+    for a in _run(Xe, PARAMS):
+        assert np.all(np.isfinite(a))
     assert abs(o.theta(folded)) == pytest.approx(np.pi)

@@ -1,0 +1,213 @@
+"""Assembled scene energy, gradient and sparse Hessian against NumPy oracles and autodiff."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import oracles as o
+import pytest
+import scipy.sparse as sp
+
+import shelljax as sj
+from shelljax.assembly import capacity
+
+
+def _scene():
+    """A 2x3-cell sheet with every term: pin, node and surface drags, loads, gravity, crease."""
+    s = sj.Scene.rectangle(1.0, 1.5, nx=2, ny=3, pattern="alternating")
+    s = s.add_pin(sj.Handle((0.2, 0.3), size=0.08), sj.Handle((0.75, 1.2), angle=0.4, size=0.08))
+    s = s.drag(0, (0.1, -0.2, 0.3)).drag((0.6, 0.8), (0.5, 0.9, 0.4), permanent=True)
+    s = s.force([3, 7], (0.0, 0.2, -1.0)).with_gravity(True)
+    e = s.sheet.edges[s.sheet.hinge_edges[2]]
+    return s.crease(e, rest_angle=0.5, stiffness=0.3)
+
+
+SCENE = _scene()
+N = SCENE.sheet.n_nodes
+
+
+def _state(seed: int = 0) -> np.ndarray:
+    return SCENE.sheet.flat_state(0.1) + 0.05 * np.random.default_rng(seed).normal(size=(N, 3))
+
+
+def _oracle(scene, x):
+    """(E, g (3n,), H (3n, 3n)) of the scene assembled from the NumPy element oracles."""
+    n = scene.sheet.n_nodes
+    m, P = scene.material, scene.default_params()
+    E, g, H = 0.0, np.zeros(3 * n), np.zeros((3 * n, 3 * n))
+
+    def add(idx, e, ge, He=None):
+        nonlocal E
+        E += e
+        dof = (3 * np.asarray(idx)[:, None] + np.arange(3)).ravel()
+        np.add.at(g, dof, ge)
+        if He is not None:
+            np.add.at(H, (dof[:, None], dof[None, :]), He)  # stencils may repeat a node
+
+    rest = scene.sheet.vertices
+    for t in scene.sheet.triangles:
+        r = rest[t]
+        add(
+            t,
+            o.membrane_energy(x[t], r, m.lam, m.mu),
+            o.membrane_gradient(x[t], r, m.lam, m.mu),
+            o.membrane_hessian(x[t], r, m.lam, m.mu),
+        )
+    for i, h in enumerate(scene.sheet.hinges):
+        w = o.hinge_weight(rest[h], m.kb, P["hinge_stiffness"][i])
+        ra = P["rest_angle"][i]
+        add(
+            h,
+            o.hinge_energy(x[h], w, ra),
+            o.hinge_gradient(x[h], w, ra),
+            o.hinge_hessian(x[h], w, ra),
+        )
+    sets = {s.name: s for s in scene.element_sets()}
+    for name in ("pin", "drag"):
+        s = sets[name]
+        for idx, w, t, k in zip(
+            s.idx,
+            np.asarray(s.params["w"]),
+            np.asarray(s.params["target"]),
+            np.asarray(s.params["k"]),
+            strict=True,
+        ):
+            add(
+                idx,
+                o.spring_energy(x[idx], w, t, k),
+                o.spring_gradient(x[idx], w, t, k),
+                o.spring_hessian(x[idx], w, t, k),
+            )
+    for ld in scene.loads:
+        for node in ld.nodes:
+            add([node], -np.dot(ld.vector, x[node]), o.load_gradient([1.0], ld.vector))
+    if scene.gravity:
+        for t in scene.sheet.triangles:
+            gg = o.gravity_gradient(rest[t], m.density, m.g)
+            add(t, float(gg @ x[t].ravel()), gg)
+    return E, g, H
+
+
+def _dense_autodiff_hessian(scene, x):
+    sets = scene.element_sets()
+
+    def total(xf):
+        X = xf.reshape(-1, 3)
+        return sum(jnp.sum(jax.vmap(s.energy)(X[s.idx], s.params)) for s in sets)
+
+    return np.asarray(jax.jit(jax.hessian(total))(jnp.asarray(x.ravel())))
+
+
+def test_scene_builds_every_term():
+    names = [s.name for s in SCENE.element_sets()]
+    assert names == ["membrane", "hinge", "pin", "drag", "load", "gravity"]
+    plain = sj.Scene.rectangle(1.0, 1.0, 2, 2)
+    assert [s.name for s in plain.element_sets()] == ["membrane", "hinge"]  # gravity off by default
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_assembled_values_match_oracles(seed):
+    x = _state(seed)
+    E, g, H = SCENE.assembler.evaluate(x, "exact", eliminate=False)
+    Eo, go, Ho = _oracle(SCENE, x)
+    np.testing.assert_allclose(E, Eo, rtol=1e-11)
+    np.testing.assert_allclose(sj.energy(SCENE, x), Eo, rtol=1e-11)
+    np.testing.assert_allclose(g.ravel(), go, rtol=1e-9, atol=1e-9 * np.abs(go).max())
+    np.testing.assert_allclose(
+        sj.gradient(SCENE, x).ravel(), go, rtol=1e-9, atol=1e-9 * np.abs(go).max()
+    )
+    Hd = H.toarray()
+    np.testing.assert_allclose(Hd, Ho, rtol=1e-8, atol=1e-9 * np.abs(Ho).max())
+    terms = SCENE.assembler.energy_terms(x)
+    assert set(terms) == {"membrane", "hinge", "pin", "drag", "load", "gravity"}
+    np.testing.assert_allclose(sum(terms.values()), Eo, rtol=1e-11)
+
+
+def test_sparse_hessian_equals_dense_autodiff_and_is_symmetric():
+    x = _state(2)
+    H = sj.hessian(SCENE, x)
+    assert isinstance(H, sp.csr_matrix) and H.shape == (3 * N, 3 * N)
+    Hd = _dense_autodiff_hessian(SCENE, x)
+    np.testing.assert_allclose(H.toarray(), Hd, rtol=1e-10, atol=1e-10 * np.abs(Hd).max())
+    assert abs(H - H.T).max() <= 1e-12 * abs(H).max()
+    # the pattern is a proper CSR: sorted, unique columns, every nonzero of the dense one present
+    Hc = H.copy()
+    Hc.sum_duplicates()
+    assert Hc.nnz == H.nnz
+    assert np.all(np.abs(Hd[H.toarray() == 0]) == 0)
+    assert SCENE.assembler.nnz_cap == capacity(SCENE.assembler.nnz) >= H.nnz
+
+
+def test_central_differences_of_the_scene_energy():
+    x = _state(3)
+    f = lambda y: sj.energy(SCENE, y)
+    g = sj.gradient(SCENE, x)
+    fd = [o.central_difference_gradient(f, x, h) for h in (1e-3, 1e-4, 1e-5, 1e-6)]
+    assert o.best_relative_error(g, fd) < 1e-7
+    H = sj.hessian(SCENE, x).toarray()
+    grad = lambda y: sj.gradient(SCENE, y).ravel()
+    fdH = [o.central_difference_hessian(grad, x, h) for h in (1e-4, 1e-5, 1e-6)]
+    assert o.best_relative_error(H, fdH) < 1e-6
+
+
+def test_hessian_modes():
+    # on membrane + hinges only: the kernels per mode are what Newton's tests reuse
+    plain = sj.Scene.rectangle(1.0, 1.5, 2, 3)
+    asm = plain.assembler
+    x = plain.sheet.flat_state(0.3) + 0.05 * np.random.default_rng(4).normal(size=(N, 3))
+    exact = asm.hessian(x, "exact").toarray()
+    assert np.linalg.eigvalsh(exact).min() < -1e-6  # indefinite here, so projection matters
+    for mode in ("project", "gauss-newton"):
+        Hm = asm.hessian(x, mode).toarray()
+        np.testing.assert_allclose(Hm, Hm.T, atol=1e-12 * np.abs(Hm).max())
+        lo = np.linalg.eigvalsh(Hm).min()
+        assert lo >= -1e-9 * np.abs(Hm).max(), mode
+    with pytest.raises(ValueError, match="unknown Hessian mode"):
+        asm.hessian(x, "newton")
+    # at a stress-free state the residuals vanish and Gauss-Newton is exact
+    x0 = plain.sheet.flat_state(0.0)
+    np.testing.assert_allclose(
+        asm.hessian(x0, "gauss-newton").toarray(), asm.hessian(x0, "exact").toarray(), atol=1e-10
+    )
+
+
+def test_zero_energy_and_gradient_at_rest():
+    plain = sj.Scene.rectangle(1.0, 1.5, 2, 3)
+    x0 = plain.sheet.flat_state(0.0)
+    assert abs(sj.energy(plain, x0)) < 1e-25
+    assert np.abs(sj.gradient(plain, x0)).max() < 1e-12
+    # any rigid motion of the rest state is at rest too
+    R = o.random_rotation(np.random.default_rng(9))
+    assert abs(sj.energy(plain, x0 @ R.T + 1.0)) < 1e-24
+
+
+def test_internal_energies_are_invariant_under_rigid_motions(rng):
+    # membrane, hinges and pins are; drags, loads and gravity are external fields
+    x = _state(6)
+    before = SCENE.assembler.energy_terms(x)
+    for _ in range(2):
+        R, t = o.random_rotation(rng), rng.normal(size=3)
+        after = SCENE.assembler.energy_terms(x @ R.T + t)
+        for name in ("membrane", "hinge", "pin"):
+            np.testing.assert_allclose(after[name], before[name], rtol=1e-10, err_msg=name)
+        assert abs(after["drag"] - before["drag"]) > 1e-6
+
+
+def test_fixed_nodes_are_eliminated():
+    s = SCENE.fix([0, 5])
+    x = _state(5)
+    e, g, H = s.assembler.evaluate(x, "exact", eliminate=True)
+    _, g_full, H_full = s.assembler.evaluate(x, "exact", eliminate=False)
+    dof = np.r_[0:3, 15:18]
+    free = np.setdiff1d(np.arange(3 * N), dof)
+    assert np.all(g.ravel()[dof] == 0)
+    np.testing.assert_array_equal(g.ravel()[free], g_full.ravel()[free])
+    Hd, Hf = H.toarray(), H_full.toarray()
+    np.testing.assert_array_equal(Hd[np.ix_(dof, dof)], np.eye(6))
+    assert np.all(Hd[np.ix_(dof, free)] == 0) and np.all(Hd[np.ix_(free, dof)] == 0)
+    np.testing.assert_array_equal(Hd[np.ix_(free, free)], Hf[np.ix_(free, free)])
+    assert e == pytest.approx(sj.energy(s, x), rel=1e-13)
+
+
+def test_bad_state_shape_is_refused():
+    with pytest.raises(ValueError, match=r"x must have shape \(12, 3\)"):
+        sj.energy(SCENE, np.zeros((11, 3)))
