@@ -3,8 +3,17 @@
 An :class:`ElementSet` is one element type applied to a batch of stencils. The
 :class:`Assembler` builds the CSR sparsity pattern of the global Hessian once per
 topology (in NumPy), and a map from every entry of every element Hessian to its CSR
-slot; each evaluation then only computes element values (``jax.vmap`` of
-``jax.grad`` / ``jax.hessian``) and scatters them into that fixed pattern.
+slot; each evaluation then only computes element values (``jax.vmap`` of JAX
+derivatives of the element energy) and scatters them into that fixed pattern.
+
+Speed (see ``benchmarks/RESULTS.md``): all element sets of a scene are evaluated by
+*one* jitted kernel per mode (one dispatch, one host transfer per evaluation). Element
+Hessians are symmetric, so only their upper triangles are scattered (into the upper
+triangle of the pattern; XLA's scatter-add measured faster here than ``np.bincount`` or
+a sorted segment sum) and mirrored by one gather. Energy and gradient come out of the
+same forward-over-reverse pass as the Hessian (``jacfwd`` of ``value_and_grad``), and in
+Gauss–Newton mode out of the residual's Jacobian (``E = |r|²``, ``g = 2Jᵀr``,
+``H = 2JᵀJ``), so no element is evaluated twice.
 
 Arrays are padded to capacity buckets (nodes, elements and non-zeros) so that edits
 which change counts slightly (a pin added, a cut made) reuse the compiled kernels.
@@ -30,7 +39,11 @@ _COMPILES: dict[str, int] = {}
 
 
 def compile_count(name: str | None = None) -> int:
-    """How many element kernels have been traced (i.e. compiled) so far, for ``name`` or all."""
+    """How many times element kernels of set ``name`` (or of all sets) have been traced.
+
+    A trace is a compilation: each fused kernel (energy; energy+gradient; energy,
+    gradient and Hessian per mode) counts once for every element set it contains.
+    """
     if name is None:
         return sum(_COMPILES.values())
     return _COMPILES.get(name, 0)
@@ -74,56 +87,84 @@ class ElementSet:
 
 
 # ---------------------------------------------------------------------------- kernels
+def _element_egh(energy, residual, mode, xl, p):
+    """(e, g (k, 3), H (3k, 3k)) of one element, all from one JAX derivative pass."""
+    k = xl.shape[0]
+    if mode == "gauss-newton" and residual is not None:
+        J, r = jax.jacfwd(lambda z: (residual(z, p), residual(z, p)), has_aux=True)(xl)
+        J = J.reshape(-1, 3 * k)
+        return r @ r, (2.0 * (r @ J)).reshape(k, 3), 2.0 * J.T @ J
+
+    def vg(z):
+        e, g = jax.value_and_grad(energy)(z, p)
+        return g, (e, g)
+
+    H, (e, g) = jax.jacfwd(vg, has_aux=True)(xl)
+    H = H.reshape(3 * k, 3 * k)
+    if mode == "project":
+        H = 0.5 * (H + H.T)
+        w, V = jnp.linalg.eigh(H)
+        H = (V * jnp.maximum(w, 0.0)) @ V.T
+    return e, g, H
+
+
 _KERNELS: dict = {}
 
 
-def _kernels(es: ElementSet):
-    """Jitted (energy, energy+grad, energy+grad+hessian-values) kernels for a set's type."""
-    key = (es.energy, es.residual, es.name)
+def _fused(sets: tuple[ElementSet, ...]):
+    """Jitted (energy, energy+gradient, energy+gradient+Hessian) kernels of a set list.
+
+    Keyed by the sets' functions and names only, so scenes with the same terms share
+    compiled code (shapes are bucketed by :func:`capacity`).
+    """
+    key = tuple((s.energy, s.residual, s.name, s.linear) for s in sets)
     if key in _KERNELS:
         return _KERNELS[key]
-    energy, residual, name = es.energy, es.residual, es.name
+    funcs = key
 
     def _count():
-        _COMPILES[name] = _COMPILES.get(name, 0) + 1
+        for _, _, name, _ in funcs:
+            _COMPILES[name] = _COMPILES.get(name, 0) + 1
 
-    def total(x, idx, params, mask):
-        e = jax.vmap(energy)(x[idx], params)
-        return jnp.sum(mask * e)
-
-    @jax.jit
-    def k_e(x, idx, params, mask):
-        _count()
-        return total(x, idx, params, mask)
+    def total(x, arrays):
+        e = 0.0
+        for (energy, _, _, _), (idx, params, mask) in zip(funcs, arrays, strict=True):
+            e = e + jnp.sum(mask * jax.vmap(energy)(x[idx], params))
+        return e
 
     @jax.jit
-    def k_eg(x, idx, params, mask):
+    def k_e(x, arrays):
         _count()
-        return jax.value_and_grad(total)(x, idx, params, mask)
+        return total(x, arrays)
 
-    def element_hessian(xl, p, mode):
-        k = xl.shape[0]
-        if mode == "gauss-newton" and residual is not None:
-            J = jax.jacfwd(residual)(xl, p).reshape(-1, 3 * k)
-            return 2.0 * J.T @ J
-        H = jax.hessian(energy)(xl, p).reshape(3 * k, 3 * k)
-        if mode == "exact":
-            return H
-        H = 0.5 * (H + H.T)
-        w, V = jnp.linalg.eigh(H)
-        return (V * jnp.maximum(w, 0.0)) @ V.T
-
-    @partial(jax.jit, static_argnames=("nnz_cap", "mode"))
-    def k_egh(x, idx, params, mask, slots, nnz_cap, mode):
+    @jax.jit
+    def k_eg(x, arrays):
         _count()
-        E, g = jax.value_and_grad(total)(x, idx, params, mask)
-        He = jax.vmap(lambda xl, p: element_hessian(xl, p, mode))(x[idx], params)
-        data = (
-            jnp.zeros(nnz_cap, dtype=x.dtype)
-            .at[slots]
-            .add((He * mask[:, None, None]).reshape(He.shape[0], -1))
-        )
-        return E, g, data
+        return jax.value_and_grad(total)(x, arrays)
+
+    @partial(jax.jit, static_argnames=("nnz_up_cap", "mode"))
+    def k_egh(x, arrays, slots, full_of_upper, nnz_up_cap, mode):
+        _count()
+        E = 0.0
+        g = jnp.zeros_like(x)
+        data = jnp.zeros(nnz_up_cap, dtype=x.dtype)
+        for (energy, residual, _, linear), (idx, params, mask), sl in zip(
+            funcs, arrays, slots, strict=True
+        ):
+            if linear:  # zero Hessian: energy and gradient only
+                e, ge = jax.vmap(jax.value_and_grad(energy))(x[idx], params)
+                E = E + jnp.sum(mask * e)
+                g = g.at[idx].add(mask[:, None, None] * ge)
+                continue
+            e, ge, He = jax.vmap(partial(_element_egh, energy, residual, mode))(x[idx], params)
+            E = E + jnp.sum(mask * e)
+            g = g.at[idx].add(mask[:, None, None] * ge)
+            local, up_slots, weight = sl
+            vals = He.reshape(He.shape[0], -1)[:, local] * mask[:, None]
+            if weight is not None:
+                vals = vals * weight
+            data = data.at[up_slots].add(vals)
+        return E, g, data[full_of_upper]
 
     _KERNELS[key] = (k_e, k_eg, k_egh)
     return _KERNELS[key]
@@ -143,7 +184,7 @@ class _Padded:
     idx: jax.Array
     params: dict
     mask: jax.Array
-    slots: jax.Array | None = None
+    slots: tuple | None = None  # (local upper entries, upper CSR slots, weights or None)
 
 
 @dataclass(eq=False)
@@ -155,7 +196,8 @@ class Assembler:
         sets: element sets; empty ones are dropped (never compiled or evaluated).
         fixed: (n,) bool, nodes held fixed; their rows and columns of the Hessian are
             replaced by the identity and their gradient entries by 0 (elimination).
-        dtype: float64 (default) or float32 for the element kernels.
+        dtype: float64 (default) or float32 for the element kernels (results are
+            returned in float64 either way).
     """
 
     n_nodes: int
@@ -192,7 +234,7 @@ class Assembler:
             mask[: len(s)] = 1.0
             slots = None
             if not s.linear:
-                slots = jnp.asarray(_pad(self._slots[id(s)], cap))
+                slots = self._upper_slots(s, cap)
             self._padded.append(
                 _Padded(
                     s,
@@ -202,6 +244,9 @@ class Assembler:
                     slots,
                 )
             )
+        self._kernels = _fused(tuple(self.sets))
+        self._arrays = tuple((p.idx, p.params, p.mask) for p in self._padded)
+        self._slot_arrays = tuple(p.slots for p in self._padded)
 
     # ------------------------------------------------------------------ pattern
     def _build_pattern(self) -> None:
@@ -239,27 +284,56 @@ class Assembler:
         self.indices = indices
         self._key = key
         self._slot_pab = slot_pab
-        self._slots = {}
-        for s in self.sets:
-            if s.linear:
-                continue
-            k = s.width
-            pk = np.searchsorted(key, s.idx[:, :, None] * n + s.idx[:, None, :])  # (m, k, k)
-            sl = slot_pab[pk]  # (m, k, k, 3, 3) indexed [e, la, lb, a, b]
-            sl = sl.transpose(0, 1, 3, 2, 4).reshape(len(s), 3 * k, 3 * k)
-            self._slots[id(s)] = sl.reshape(len(s), -1).astype(np.int32)
         dof = np.arange(3 * n)
         self.diag_slots = self._slot_of(dof, dof)
         fixed_dof = np.repeat(self.fixed, 3)
         self.fixed_dof = fixed_dof
-        row_of = np.repeat(np.arange(3 * n), np.diff(indptr))
+        row_of = np.repeat(np.arange(3 * n), np.diff(indptr)).astype(np.int32)
         self._fixed_entries = fixed_dof[row_of] | fixed_dof[indices]
         self._fixed_diag = self.diag_slots[fixed_dof]
+        # Upper triangle (row <= col) numbering: element Hessians are scattered there
+        # only, and every full slot reads its value from its upper twin.
+        upper = row_of <= indices
+        up_id = np.cumsum(upper) - 1
+        twin = self._slot_of(indices, row_of)  # slot of the transposed entry
+        self.full_of_upper = np.where(upper, up_id, up_id[twin]).astype(np.int32)
+        self.nnz_upper = int(upper.sum())
+        # (nnz + 3n)/2 entries: bucketed through the existing caps so that it adds no
+        # recompilation trigger of its own
+        self.nnz_upper_cap = (self.nnz_cap + 3 * self.n_cap) // 2
+        self._row_of = row_of
+        self._full_of_upper_j = jnp.asarray(_pad(self.full_of_upper, self.nnz_cap))
 
     def _slot_of(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
         n = self.n_nodes
         p = np.searchsorted(self._key, (r // 3) * n + (c // 3))
         return self._slot_pab[p, r % 3, c % 3]
+
+    def element_slots(self, s: ElementSet) -> np.ndarray:
+        """(m, 3k·3k) CSR slot of every entry of each element Hessian of set ``s``."""
+        n, k = self.n_nodes, s.width
+        pk = np.searchsorted(self._key, s.idx[:, :, None] * n + s.idx[:, None, :])  # (m, k, k)
+        sl = self._slot_pab[pk]  # (m, k, k, 3, 3) indexed [e, la, lb, a, b]
+        sl = sl.transpose(0, 1, 3, 2, 4).reshape(len(s), 3 * k, 3 * k)
+        return sl.reshape(len(s), -1)
+
+    def _upper_slots(self, s: ElementSet, cap: int):
+        kk = 3 * s.width
+        la, lb = np.triu_indices(kk)
+        local = la * kk + lb
+        full = self.element_slots(s)[:, local]
+        up = self.full_of_upper[full]
+        # Two local DOFs on one global DOF (a stencil repeating a node, e.g. touching
+        # pin handles): the off-diagonal pair lands on a diagonal entry and counts twice.
+        dup = (la != lb)[None, :] & (self._row_of[full] == self.indices[full])
+        weight = None
+        if dup.any():
+            weight = jnp.asarray(_pad(np.where(dup, 2.0, 1.0).astype(self.dtype), cap))
+        return (
+            jnp.asarray(local.astype(np.int32)),
+            jnp.asarray(_pad(up, cap).astype(np.int32)),
+            weight,
+        )
 
     # ------------------------------------------------------------------ evaluation
     def _pad_x(self, x) -> jax.Array:
@@ -272,31 +346,28 @@ class Assembler:
 
     def energy(self, x) -> float:
         """Total energy at x (n, 3)."""
-        xp = self._pad_x(x)
-        e = 0.0
-        for p in self._padded:
-            e += float(_kernels(p.es)[0](xp, p.idx, p.params, p.mask))
-        return e
+        if not self.sets:
+            return 0.0
+        return float(self._kernels[0](self._pad_x(x), self._arrays))
 
     def energy_terms(self, x) -> dict[str, float]:
         """Energy per element set at x."""
         xp = self._pad_x(x)
-        return {
-            p.es.name: float(_kernels(p.es)[0](xp, p.idx, p.params, p.mask)) for p in self._padded
-        }
+        out = {}
+        for p in self._padded:
+            e = _fused((p.es,))[0](xp, ((p.idx, p.params, p.mask),))
+            out[p.es.name] = out.get(p.es.name, 0.0) + float(e)
+        return out
 
     def energy_gradient(self, x, eliminate: bool = True) -> tuple[float, np.ndarray]:
         """(energy, gradient (n, 3)); fixed nodes' gradient zeroed if ``eliminate``."""
-        xp = self._pad_x(x)
-        e, g = 0.0, np.zeros((self.n_cap, 3))
-        for p in self._padded:
-            ei, gi = _kernels(p.es)[1](xp, p.idx, p.params, p.mask)
-            e += float(ei)
-            g += np.asarray(gi)
-        g = g[: self.n_nodes]
+        if not self.sets:
+            return 0.0, np.zeros((self.n_nodes, 3))
+        e, g = self._kernels[1](self._pad_x(x), self._arrays)
+        g = np.array(g[: self.n_nodes], dtype=np.float64)
         if eliminate:
             g[self.fixed] = 0.0
-        return e, g
+        return float(e), g
 
     def evaluate(self, x, mode: str = "exact", eliminate: bool = True):
         """(energy, gradient (n, 3), Hessian CSR (3n, 3n)) at x.
@@ -309,25 +380,27 @@ class Assembler:
         """
         if mode not in HESSIAN_MODES:
             raise ValueError(f"unknown Hessian mode {mode!r}; use one of {HESSIAN_MODES}")
-        xp = self._pad_x(x)
-        e, g = 0.0, np.zeros((self.n_cap, 3))
-        data = np.zeros(self.nnz_cap)
-        for p in self._padded:
-            k_e, k_eg, k_egh = _kernels(p.es)
-            if p.es.linear:
-                ei, gi = k_eg(xp, p.idx, p.params, p.mask)
-            else:
-                ei, gi, di = k_egh(xp, p.idx, p.params, p.mask, p.slots, self.nnz_cap, mode)
-                data += np.asarray(di)
-            e += float(ei)
-            g += np.asarray(gi)
-        g = g[: self.n_nodes]
-        data = data[: self.nnz]
+        n = self.n_nodes
+        if self.sets:
+            e, g, data = self._kernels[2](
+                self._pad_x(x),
+                self._arrays,
+                self._slot_arrays,
+                self._full_of_upper_j,
+                nnz_up_cap=self.nnz_upper_cap,
+                mode=mode,
+            )
+            e = float(e)
+            g = np.array(np.asarray(g)[:n], dtype=np.float64)
+            data = np.array(np.asarray(data)[: self.nnz], dtype=np.float64)
+        else:
+            e, g, data = 0.0, np.zeros((n, 3)), np.zeros(self.nnz)
         if eliminate and self.fixed.any():
             g[self.fixed] = 0.0
             data[self._fixed_entries] = 0.0
             data[self._fixed_diag] = 1.0
-        H = sp.csr_matrix((data, self.indices, self.indptr), shape=(3 * self.n_nodes,) * 2)
+        H = sp.csr_matrix((data, self.indices, self.indptr), shape=(3 * n, 3 * n))
+        H.has_sorted_indices = True  # the pattern lists each row's columns in order
         return e, g, H
 
     def hessian(self, x, mode: str = "exact", eliminate: bool = False) -> sp.csr_matrix:
