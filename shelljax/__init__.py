@@ -7,6 +7,8 @@ Public API (explicit re-exports; submodules hold the rest):
 * :class:`Handle`, :class:`Pin` — pin handles (:mod:`shelljax.pins`)
 * :func:`solve`, :func:`step`, :class:`Result` — Newton equilibrium and implicit Euler
 * :func:`energy`, :func:`gradient`, :func:`hessian` — the assembled scene energy
+* :func:`equilibrium`, :func:`default_params`, :class:`EquilibriumError` — differentiable
+  equilibrium for inverse design (:mod:`shelljax.adjoint`)
 * :func:`save`, :func:`load`, :class:`SceneFileError` — scene files (:mod:`shelljax.io`)
 * :class:`History` — undo/redo over scenes (:mod:`shelljax.history`)
 * :func:`cut_sheet`, :func:`snap_polyline`, :class:`CutInfo` — cutting (:mod:`shelljax.cut`)
@@ -24,6 +26,7 @@ _jax.config.update("jax_enable_x64", True)
 
 import numpy as _np  # noqa: E402
 
+from .adjoint import EquilibriumError, default_params, equilibrium  # noqa: E402
 from .assembly import Assembler, ElementSet, compile_count  # noqa: E402
 from .cut import CutInfo, cut_sheet, snap_polyline  # noqa: E402
 from .export import (  # noqa: E402
@@ -65,6 +68,7 @@ __all__ = [
     "Crease",
     "CutInfo",
     "Drag",
+    "EquilibriumError",
     "ElementSet",
     "Handle",
     "History",
@@ -81,7 +85,9 @@ __all__ = [
     "SurfacePoint",
     "compile_count",
     "cut_sheet",
+    "default_params",
     "energy",
+    "equilibrium",
     "export_template",
     "gradient",
     "hessian",

@@ -1,0 +1,432 @@
+"""Differentiable static equilibrium: ``x* = equilibrium(scene, params)``.
+
+The forward pass runs the host Newton solver (:func:`shelljax.newton.newton`, SciPy
+sparse) on the element sets that :meth:`Scene.element_sets` builds from ``params``;
+it is wired into JAX with :func:`jax.custom_vjp` and :func:`jax.pure_callback`, so
+``jax.grad``, ``jax.vjp``, ``jax.jacrev`` and ``jax.jit`` of a loss all work.
+
+Backward pass (implicit function theorem). At the equilibrium ``g(x*, θ) = ∇ₓE = 0``
+on the free degrees of freedom, so ``dx*/dθ = -H⁻¹ ∂g/∂θ`` with ``H`` the **true**
+(exact, not PSD-projected) Hessian at x*, fixed nodes eliminated. For a cotangent
+``x̄`` (n, 3) the pass solves one sparse system ``H λ = x̄`` and returns
+``θ̄ = -λᵀ ∂g/∂θ``, the mixed term obtained by ``jax.vjp`` of ``∇ₓE`` with respect
+to ``params`` (no dense Jacobian is formed). The factorisation of ``H`` is cached per
+equilibrium, so several backward passes at one x* (``jax.jacrev``, several losses)
+factorise once.
+
+Fixed nodes sit at their fixed positions and have zero sensitivity: their rows of
+``H`` are identity and their entries of ``x̄`` are dropped.
+
+Failures. A forward solve that does not converge raises :class:`EquilibriumError`
+(never a silently wrong number). Called eagerly (``jax.grad(loss)(params)``) it is
+raised as is; inside ``jax.jit`` JAX re-raises host exceptions as a
+``JaxRuntimeError`` whose message contains ``EquilibriumError: ...``.
+
+Singular and indefinite Hessians.
+
+* Free rigid motions: a scene that is not anchored (no fixed nodes or drags, or a
+  piece held only by pins) has an energy invariant under rigid motions, so ``H`` is
+  singular in those directions and x* is defined only up to a rigid motion. The
+  backward pass detects the rigid null space of ``H`` at x* (per connected piece,
+  fixed nodes accounted for), solves in its orthogonal complement and drops the
+  cotangent's rigid component. This is exact for losses invariant under those rigid
+  motions (distances, angles, shape measured relative to the piece itself); for
+  other losses anchor the scene (:meth:`Scene.fix` or a drag).
+* Other (non-rigid) singular directions, e.g. exactly at a buckling point, make the
+  implicit derivative undefined: the backward solve then fails to reach its
+  residual tolerance and raises :class:`EquilibriumError`. Close to a buckling point
+  the derivative is large (it grows like 1/σ for the smallest eigenvalue σ); that is
+  the true sensitivity, returned as is.
+* An indefinite ``H`` means x* is a saddle (unstable equilibrium); Newton with a
+  descent line search rarely stops there. The implicit derivative is still that of
+  the saddle branch and is returned.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import OrderedDict
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from .assembly import Assembler
+from .linsolve import FactorizationError, factorize
+from .newton import newton
+
+__all__ = ["equilibrium", "default_params", "EquilibriumError", "total_energy"]
+
+jax.config.update("jax_enable_x64", True)
+
+
+class EquilibriumError(RuntimeError):
+    """The equilibrium (or its derivative) could not be computed; the message says why."""
+
+
+def default_params(scene) -> dict[str, np.ndarray]:
+    """The scene's design parameters as a dict of float arrays (see :meth:`Scene.default_params`).
+
+    Keys: ``rest`` (n, 2), ``lam``, ``mu``, ``kb``, ``kp``, ``kd``, ``density`` (scalars),
+    ``g`` (3,), ``hinge_stiffness``, ``rest_angle`` (h,), ``drag_targets`` (d, 3),
+    ``pin_centers`` (P, 2, 2), ``pin_angles`` (P, 2), ``forces`` (l, 3). Pass any subset
+    to :func:`equilibrium`; missing keys take the scene's values.
+    """
+    return scene.default_params()
+
+
+def total_energy(scene, x, params: dict):
+    """Total energy of ``scene`` at x (n, 3) with design parameters ``params``; pure JAX.
+
+    Differentiable in both x and ``params`` (this is the function whose mixed
+    derivative the backward pass of :func:`equilibrium` contracts).
+    """
+    e = 0.0
+    for s in scene.element_sets(params):
+        e = e + jnp.sum(jax.vmap(s.energy)(x[s.idx], s.params))
+    return e
+
+
+# ---------------------------------------------------------------------------- host side
+_DEFAULTS = {"gtol": 1e-10, "rtol": 0.0, "hessian": "gauss-newton", "max_iter": 200}
+_CACHE_SIZE = 4
+
+
+def _digest(*arrays) -> bytes:
+    h = hashlib.blake2b(digest_size=16)
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.digest()
+
+
+class _Problem:
+    """Host state for one scene: forward solves, cached backward factorisations."""
+
+    def __init__(self, scene, keys: tuple[str, ...], options: dict):
+        self.scene = scene
+        self.keys = keys
+        opts = {**_DEFAULTS, **options}
+        self.polish = bool(opts.pop("polish", True))
+        self.options = opts
+        self.cache: OrderedDict[bytes, dict] = OrderedDict()
+        self.n = scene.sheet.n_nodes
+        self.last_result = None
+
+        keys_ = keys
+
+        def mixed(x, theta, lam):
+            def grad_x(t):
+                return jax.grad(total_energy, argnums=1)(scene, x, dict(zip(keys_, t, strict=True)))
+
+            _, vjp = jax.vjp(grad_x, theta)
+            return vjp(lam)[0]
+
+        # scene is closed over (static); x, theta, lam are traced
+        self.mixed = jax.jit(mixed)
+
+    def _params(self, leaves) -> dict:
+        return {k: np.asarray(v, dtype=np.float64) for k, v in zip(self.keys, leaves, strict=True)}
+
+    def _assembler(self, params: dict) -> Assembler:
+        sc = self.scene
+        return Assembler(sc.sheet.n_nodes, sc.element_sets(params), fixed=sc.fixed_mask)
+
+    def _remember(self, key: bytes, entry: dict) -> dict:
+        self.cache[key] = entry
+        self.cache.move_to_end(key)
+        while len(self.cache) > _CACHE_SIZE:
+            self.cache.popitem(last=False)
+        return entry
+
+    # ------------------------------------------------------------------ forward
+    def forward(self, x0, *leaves) -> np.ndarray:
+        params = self._params(leaves)
+        for k, v in params.items():
+            if not np.all(np.isfinite(v)):
+                raise EquilibriumError(f"parameter {k!r} contains NaN or Inf")
+        x = np.array(x0, dtype=np.float64)
+        for node, p in self.scene.fixed:
+            x[node] = p
+        asm = self._assembler(params)
+        opts = dict(self.options)
+        gtol, rtol = opts.pop("gtol"), opts.pop("rtol")
+        hess = opts.pop("hessian")
+        if self.polish:
+            # the line-searched solve gets near the solution (Gauss-Newton converges only
+            # linearly: hand over early, at 1e-6 relative); plain exact Newton steps then
+            # reach the tight tolerance the implicit derivative needs
+            # (also at 1e4·gtol: near round-off the line search accepts noise-sized steps)
+            user_cb = opts.pop("callback", None)
+
+            def handover(it, xk, rec):
+                if user_cb is not None and user_cb(it, xk, rec):
+                    return True
+                return rec["grad_norm"] <= 1e4 * gtol
+
+            res = newton(
+                asm, x, hessian=hess, gtol=gtol, rtol=max(rtol, 1e-6), callback=handover, **opts
+            )
+            if res.status != "non_finite":
+                res = _polish(asm, res, gtol, opts.get("linear_solver", "auto"))
+        else:
+            res = newton(asm, x, hessian=hess, gtol=gtol, rtol=rtol, **opts)
+        self.last_result = res
+        if not res.converged:
+            raise EquilibriumError(
+                f"equilibrium solve did not converge ({res.status}: {res.message}) after "
+                f"{res.iterations} iterations, |g| = {res.grad_norm:.3g} > gtol = {gtol:.3g}; "
+                "its derivative would be meaningless (loosen gtol, raise max_iter, set "
+                "max_step, or start from a better x0)"
+            )
+        xs = np.asarray(res.x, dtype=np.float64)
+        self._remember(_digest(xs, *leaves), {"asm": asm})
+        return xs
+
+    # ------------------------------------------------------------------ backward
+    def _factor(self, xs, leaves) -> dict:
+        key = _digest(xs, *leaves)
+        entry = self.cache.get(key)
+        if entry is None:
+            entry = self._remember(key, {"asm": self._assembler(self._params(leaves))})
+        if "solve" not in entry:
+            asm = entry["asm"]
+            _, _, H = asm.evaluate(xs, "exact", eliminate=True)
+            entry["H"] = H
+            entry["null"] = _rigid_null_space(asm, H, xs)
+            diag = np.abs(H.diagonal()[~asm.fixed_dof])
+            scale = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
+            # A tiny shift keeps the factorisation defined along rigid modes; iterative
+            # refinement against the unshifted H removes its effect elsewhere.
+            A = H.copy().tolil()
+            A.setdiag(H.diagonal() + 1e-10 * scale)
+            try:
+                entry["solve"] = factorize(A.tocsr(), self.options.get("linear_solver", "auto"))
+            except FactorizationError as e:
+                raise EquilibriumError(
+                    f"the Hessian at the equilibrium could not be factorised ({e}): "
+                    "singular, e.g. at a buckling point"
+                ) from None
+        self.cache.move_to_end(key)
+        return entry
+
+    def backward(self, xs, ct, *leaves) -> np.ndarray:
+        entry = self._factor(np.asarray(xs, np.float64), leaves)
+        asm, H, N, solve = entry["asm"], entry["H"], entry["null"], entry["solve"]
+        b = np.array(ct, dtype=np.float64).reshape(-1)
+        b[asm.fixed_dof] = 0.0
+        if not np.all(np.isfinite(b)):
+            raise EquilibriumError("cotangent of the equilibrium contains NaN or Inf")
+        if N.shape[1]:
+            b -= N @ (N.T @ b)
+        bn = float(np.linalg.norm(b))
+        if bn == 0.0:
+            return np.zeros((self.n, 3))
+        lam = np.zeros_like(b)
+        r = b.copy()
+        rel = np.inf
+        for _ in range(30):
+            lam += solve(r)
+            if N.shape[1]:
+                lam -= N @ (N.T @ lam)
+            r = b - H @ lam
+            rel_new = float(np.linalg.norm(r)) / bn
+            if rel_new <= 1e-12 or (rel_new > 0.5 * rel and rel_new <= 1e-9):
+                rel = rel_new
+                break
+            rel = rel_new
+        if not rel <= 1e-9:
+            raise EquilibriumError(
+                f"backward solve H λ = x̄ at the equilibrium did not converge (relative "
+                f"residual {rel:.2g}): the Hessian is singular in a non-rigid direction "
+                "(e.g. exactly at a buckling point), so the derivative is undefined"
+            )
+        return lam.reshape(self.n, 3)
+
+
+def _polish(asm: Assembler, res, gtol: float, linear_solver: str, max_iter: int = 20):
+    """Plain Newton steps with the exact Hessian from a converged ``res`` to ``gtol``.
+
+    No line search: this close to the solution energy differences are round-off, so
+    an Armijo test would reject good steps; a step is kept while it shrinks |g|.
+    """
+    x = res.x
+    _, g, H = asm.evaluate(x, "exact")
+    gn = float(np.abs(g).max())
+    it = 0
+    diag = np.abs(H.diagonal()[~asm.fixed_dof])
+    shift = 1e-10 * (float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0)
+    while gn > gtol and it < max_iter:
+        A = H.copy()
+        A.data[asm.diag_slots] += shift  # keeps free rigid modes well posed
+        try:
+            d = -factorize(A, linear_solver)(g.ravel()).reshape(-1, 3)
+        except FactorizationError:
+            break
+        xn = x + d
+        _, gn_, Hn = asm.evaluate(xn, "exact")
+        gnn = float(np.abs(gn_).max())
+        if not gnn < gn:
+            break
+        x, g, H, gn, it = xn, gn_, Hn, gnn, it + 1
+    res.x, res.grad_norm = x, gn
+    res.iterations += it
+    res.energy = asm.energy(x)
+    res.converged = gn <= gtol
+    res.status = "converged" if res.converged else "max_iterations"
+    return res
+
+
+def _rigid_null_space(asm: Assembler, H: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
+    """Orthonormal (3n, k) basis of the rigid motions in the null space of H at x.
+
+    Candidates are the 6 rigid motions of every connected piece (pieces coupled by any
+    element, pins included), zero on fixed nodes; the combinations H maps to ~0 are kept.
+    """
+    n = asm.n_nodes
+    key = asm._key
+    G = sp.csr_matrix((np.ones(len(key)), (key // n, key % n)), shape=(n, n))
+    ncomp, label = connected_components(G, directed=False)
+    free_node = ~asm.fixed
+    diag = np.abs(H.diagonal()[~asm.fixed_dof])
+    scale = float(diag.max()) if diag.size else 1.0
+    modes = []
+    for c in range(ncomp):
+        nodes = np.flatnonzero((label == c) & free_node)
+        if len(nodes) == 0:
+            continue
+        xc = x[nodes] - x[nodes].mean(0)
+        R = np.zeros((3 * n, 6))
+        for a in range(3):
+            e = np.zeros(3)
+            e[a] = 1.0
+            R[3 * nodes + a, a] = 1.0
+            R[(3 * nodes[:, None] + np.arange(3)).ravel(), 3 + a] = np.cross(e, xc).ravel()
+        Q, Rr = np.linalg.qr(R)
+        keep = np.abs(np.diag(Rr)) > 1e-10 * max(np.abs(np.diag(Rr)).max(), 1e-300)
+        Q = Q[:, keep]
+        HQ = H @ Q
+        w, V = np.linalg.eigh(0.5 * (Q.T @ HQ + (Q.T @ HQ).T))
+        for i in np.flatnonzero(np.abs(w) <= 1e-8 * scale):
+            v = Q @ V[:, i]
+            if np.linalg.norm(H @ v) <= 1e-6 * scale:
+                modes.append(v)
+    if not modes:
+        return np.zeros((3 * n, 0))
+    Qm, _ = np.linalg.qr(np.stack(modes, axis=1))
+    return Qm
+
+
+# ---------------------------------------------------------------------------- JAX side
+def _is_concrete(leaves) -> bool:
+    return not any(isinstance(v, jax.core.Tracer) for v in leaves)
+
+
+def _call(fn, shape, *args):
+    """``fn(*args)`` on the host: directly when all inputs are concrete (so its
+    exceptions reach the caller unchanged), else through ``jax.pure_callback``."""
+    if _is_concrete(args):
+        return jnp.asarray(fn(*(np.asarray(a) for a in args)))
+    return jax.pure_callback(
+        fn, jax.ShapeDtypeStruct(shape, jnp.float64), *args, vmap_method="sequential"
+    )
+
+
+def _make(prob: _Problem):
+    shape = (prob.n, 3)
+
+    @jax.custom_vjp
+    def eq(x0, leaves):
+        return _call(prob.forward, shape, x0, *leaves)
+
+    def fwd(x0, leaves):
+        xs = _call(prob.forward, shape, x0, *leaves)
+        return xs, (xs, leaves, x0)
+
+    def bwd(res, ct):
+        xs, leaves, x0 = res
+        lam = _call(prob.backward, shape, xs, ct, *leaves)
+        theta_bar = prob.mixed(xs, tuple(leaves), lam)
+        return jnp.zeros_like(x0), tuple(-t for t in theta_bar)
+
+    eq.defvjp(fwd, bwd)
+    return eq
+
+
+_PROBLEMS: OrderedDict = OrderedDict()
+
+
+def _problem(scene, keys, options):
+    """(host problem, custom-vjp function), one per (scene, keys, options), so loops
+    reuse the jitted mixed-derivative kernel and the cached factorisations."""
+    k = (id(scene), keys, tuple(sorted((a, repr(b)) for a, b in options.items())))
+    hit = _PROBLEMS.get(k)
+    if hit is not None and hit[0].scene is scene:
+        _PROBLEMS.move_to_end(k)
+        return hit
+    prob = _Problem(scene, keys, options)
+    _PROBLEMS[k] = (prob, _make(prob))
+    while len(_PROBLEMS) > 16:
+        _PROBLEMS.popitem(last=False)
+    return _PROBLEMS[k]
+
+
+def equilibrium(scene, params: dict | None = None, x0=None, **solve_options) -> jax.Array:
+    """Static equilibrium x* (n, 3) of ``scene`` with design parameters ``params``.
+
+    Differentiable with respect to ``params`` by implicit differentiation (see the
+    module docstring); works under ``jax.grad``, ``jax.vjp``, ``jax.jacrev`` and
+    ``jax.jit``.
+
+    Args:
+        scene: a :class:`~shelljax.scene.Scene` (static: its topology, pins, fixed
+            nodes are not differentiated).
+        params: dict with any subset of :func:`default_params`' keys (missing keys
+            take the scene's values); arrays or tracers of the same shapes.
+        x0: (n, 3) start of the Newton solve (default :meth:`Scene.initial_state`);
+            not differentiated. Warm-starting from the previous x* speeds up loops.
+        **solve_options: options of :func:`shelljax.newton.newton`. Defaults here:
+            ``gtol=1e-10``, ``rtol=0``, ``hessian="gauss-newton"``, and
+            ``polish=True`` (once the Gauss–Newton solve has reduced the gradient by
+            1e-6, exact-Hessian Newton steps reach ``gtol`` quadratically; the
+            derivative is only as accurate as x*).
+
+    Returns:
+        x* (n, 3); fixed nodes at their fixed positions.
+
+    Raises:
+        EquilibriumError: the solve did not converge, a parameter is not finite, or the
+            Hessian at x* is singular in a non-rigid direction (backward pass). Under
+            ``jax.jit`` JAX wraps it in a ``JaxRuntimeError`` naming it.
+    """
+    params = {} if params is None else dict(params)
+    defaults = scene.default_params()
+    unknown = sorted(set(params) - set(defaults))
+    if unknown:
+        raise KeyError(f"unknown design parameters {unknown}; known: {sorted(defaults)}")
+    keys = tuple(sorted(params))
+    leaves = []
+    for k in keys:
+        v = jnp.asarray(params[k], dtype=jnp.float64)
+        if v.shape != np.shape(defaults[k]):
+            raise ValueError(
+                f"parameter {k!r} must have shape {np.shape(defaults[k])}, got {v.shape}"
+            )
+        leaves.append(v)
+    x0 = scene.initial_state() if x0 is None else x0
+    x0 = jnp.asarray(x0, dtype=jnp.float64)
+    if x0.shape != (scene.sheet.n_nodes, 3):
+        raise ValueError(f"x0 must have shape ({scene.sheet.n_nodes}, 3), got {x0.shape}")
+    _, eq = _problem(scene, keys, solve_options)
+    return eq(x0, tuple(leaves))
+
+
+def last_result(scene):
+    """The :class:`~shelljax.newton.Result` of the latest forward solve of ``scene``, or None."""
+    for prob, _ in reversed(_PROBLEMS.values()):
+        if prob.scene is scene:
+            return prob.last_result
+    return None

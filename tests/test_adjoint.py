@@ -1,0 +1,159 @@
+"""Implicit differentiation through the equilibrium (shelljax.adjoint) against
+central finite differences of the full Newton solve."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import shelljax as sj
+from shelljax.adjoint import EquilibriumError, equilibrium
+
+GTOL = 1e-10
+OPTS = {"gtol": GTOL, "hessian": "exact"}  # exact Newton: fewest kernels to compile
+
+
+def _scene():
+    """1x1 sheet, two bottom rows clamped, a pin, a drag, a load, gravity and a crease:
+    every kind of design parameter acts on it."""
+    sc = sj.Scene.rectangle(width=1.0, height=1.0, nx=4, ny=4)
+    sc = sc.fix(np.arange(10))
+    sc = sc.add_pin(sj.Handle((0.3, 0.8), 0.2, 0.06), sj.Handle((0.7, 0.8), 0.5, 0.06))
+    sc = sc.drag(22, (0.5, 0.9, 0.25)).force([24], (0.0, 0.1, 0.08)).with_gravity()
+    sc = sc.crease((11, 17), rest_angle=0.3, stiffness=2.0)
+    return sc.with_material(kb=0.01, density=0.05)
+
+
+SCENE = _scene()
+FREE = ~SCENE.fixed_mask
+W = np.random.default_rng(42).normal(size=(SCENE.sheet.n_nodes, 3))
+
+
+def loss(p, x0=None):
+    x = equilibrium(SCENE, p, x0, **OPTS)
+    return jnp.sum(W * x**2) + jnp.sum(x[20:, 2]) ** 3
+
+
+def _fd(f, p, key, d, h, x0=None):
+    """Richardson-extrapolated central difference of f along d in p[key] (O(h⁴)).
+
+    The perturbed solves start from x0 (the unperturbed x*): same equilibrium branch,
+    a few Newton steps each."""
+
+    def c(s):
+        hi = dict(p, **{key: p[key] + s * d})
+        lo = dict(p, **{key: p[key] - s * d})
+        return (float(f(hi, x0)) - float(f(lo, x0))) / (2 * s)
+
+    return (4 * c(h / 2) - c(h)) / 3
+
+
+KEYS = [
+    "rest",
+    "lam",
+    "mu",
+    "kb",
+    "kp",
+    "kd",
+    "density",
+    "g",
+    "hinge_stiffness",
+    "rest_angle",
+    "drag_targets",
+    "pin_centers",
+    "pin_angles",
+    "forces",
+]
+
+
+@pytest.fixture(scope="module")
+def grads():
+    P = {k: np.asarray(v, float) for k, v in SCENE.default_params().items()}
+    return P, jax.grad(loss)(P), np.asarray(equilibrium(SCENE, P, **OPTS))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_gradient_matches_finite_differences_for_every_parameter(grads, seed):
+    P, G, xs = grads
+    rng = np.random.default_rng(seed)
+    bad = {}
+    for k in KEYS:
+        d = rng.normal(size=np.shape(P[k]))
+        if k == "rest":  # moving clamped nodes' rest positions is allowed but keep it mild
+            d *= 0.1
+        scale = max(float(np.abs(P[k]).max()), 1e-2)
+        h = 1e-3 * scale / max(float(np.abs(d).max()), 1e-12)
+        fd = _fd(loss, P, k, d, h, xs)
+        an = float(np.sum(np.asarray(G[k]) * d))
+        err = abs(an - fd) / max(abs(fd), 1e-8)
+        if err > 1e-5:
+            bad[k] = (an, fd, err)
+    assert not bad, bad
+
+
+def test_loss_on_few_nodes_and_jit_and_vjp(grads):
+    xs = grads[2]
+    P = {
+        "kb": jnp.asarray(0.01),
+        "drag_targets": jnp.asarray(SCENE.default_params()["drag_targets"]),
+    }
+    tip = [22, 24]
+
+    def few(p, x0=None):
+        return jnp.sum(equilibrium(SCENE, p, x0, **OPTS)[tip, 2])
+
+    g_eager = jax.grad(few)(P)
+    g_jit = jax.jit(jax.grad(few))(P)
+    for k in P:
+        np.testing.assert_allclose(g_jit[k], g_eager[k], rtol=1e-9, atol=1e-14)
+    d = np.array([[0.3, -0.2, 0.5]])
+    fd = _fd(few, {k: np.asarray(v) for k, v in P.items()}, "drag_targets", d, 1e-3, xs)
+    an = float(np.sum(np.asarray(g_eager["drag_targets"]) * d))
+    assert abs(an - fd) <= 1e-5 * abs(fd)
+    # vjp of the full x* and jacrev on a scalar parameter agree
+    x, vjp = jax.vjp(lambda p: equilibrium(SCENE, p, **OPTS), P)
+    ct = np.zeros(x.shape)
+    ct[tip, 2] = 1.0
+    np.testing.assert_allclose(vjp(jnp.asarray(ct))[0]["kb"], g_eager["kb"], rtol=1e-10)
+    J = jax.jacrev(lambda kb: equilibrium(SCENE, {"kb": kb}, **OPTS)[tip, 2])(P["kb"])
+    np.testing.assert_allclose(J.sum(), g_eager["kb"], rtol=1e-8)
+    # fixed nodes do not move and have no sensitivity
+    np.testing.assert_allclose(np.asarray(x)[~FREE][:, 2], 0.0, atol=0)
+
+
+def test_non_converged_solve_raises():
+    with pytest.raises(EquilibriumError, match="did not converge"):
+        jax.grad(lambda kb: equilibrium(SCENE, {"kb": kb}, hessian="exact", max_iter=2)[22, 2])(
+            0.01
+        )
+    with pytest.raises(Exception, match="EquilibriumError"):
+        jax.jit(lambda kb: equilibrium(SCENE, {"kb": kb}, hessian="exact", max_iter=2)[22, 2])(0.01)
+
+
+def test_bad_parameters_are_refused():
+    with pytest.raises(KeyError, match="unknown design parameters"):
+        equilibrium(SCENE, {"stiffness": 1.0})
+    with pytest.raises(ValueError, match="shape"):
+        equilibrium(SCENE, {"rest": np.zeros((3, 2))})
+    with pytest.raises(EquilibriumError, match="NaN"):
+        equilibrium(SCENE, {"kb": np.nan})
+
+
+def test_free_sheet_rigid_invariant_loss():
+    """An unanchored pinned sheet: x* is defined up to rigid motion; a rigid-invariant
+    loss (a distance) still gets the right gradient."""
+    # SCENE's sheet and pin without anchors: same Hessian pattern, so no new kernels
+    sc = sj.Scene(SCENE.sheet, SCENE.material, pins=SCENE.pins)
+
+    def dist(p, x0=None):
+        x = equilibrium(sc, p, x0, **OPTS)
+        return jnp.sum((x[23] - x[1]) ** 2) + jnp.sum((x[20] - x[4]) ** 2)
+
+    P = {"kb": np.float64(0.01), "pin_centers": sc.default_params()["pin_centers"]}
+    G = jax.grad(dist)(P)
+    xs = np.asarray(equilibrium(sc, P, **OPTS))
+    d = np.random.default_rng(3).normal(size=P["pin_centers"].shape)
+    fd = _fd(dist, P, "pin_centers", d, 1e-3, xs)
+    assert abs(float(np.sum(G["pin_centers"] * d)) - fd) <= 1e-5 * abs(fd)
+    fd = _fd(dist, P, "kb", 1.0, 1e-5, xs)
+    assert abs(float(G["kb"]) - fd) <= 1e-5 * abs(fd)
