@@ -28,14 +28,15 @@ def dihedral_angle(x):
     triangles, flat and nearly folded ones included; a collapsed triangle (zero
     normal) gives θ = 0 with zero gradient instead of NaN.
     """
-    e = x[1] - x[0]
-    n1 = _cross(e, x[2] - x[0])
-    n2 = _cross(x[3] - x[0], e)
-    # atan2(sin, cos) with both scaled by |n1||n2||e|: no normalisation needed
-    s = jnp.dot(_cross(n1, n2), e)
-    # sqrt has an infinite derivative at 0: guard it so a collapsed edge gives 0, not NaN
+    e, a, b = x[1] - x[0], x[2] - x[0], x[3] - x[0]
+    # atan2(sin, cos) with both scaled by |n1||n2| (n1 = e×a, n2 = b×e): no normalisation.
+    # Expanded by n1×n2 = -e (e×a)·b and Lagrange's n1·n2 = (e·a)(e·b) - |e|²(a·b), which
+    # is the same angle as the cross/dot form but compiles to a ~2.5x cheaper Hessian.
     ee = jnp.dot(e, e)
-    c = jnp.dot(n1, n2) * jnp.where(ee > 0, jnp.sqrt(jnp.where(ee > 0, ee, 1.0)), 0.0)
+    # sqrt has an infinite derivative at 0: guard it so a collapsed edge gives 0, not NaN
+    le = jnp.where(ee > 0, jnp.sqrt(jnp.where(ee > 0, ee, 1.0)), 0.0)
+    s = -le * jnp.dot(_cross(e, a), b)
+    c = jnp.dot(e, a) * jnp.dot(e, b) - ee * jnp.dot(a, b)
     ok = s * s + c * c > 1e-300
     return jnp.where(ok, jnp.arctan2(jnp.where(ok, s, 0.0), jnp.where(ok, c, 1.0)), 0.0)
 
