@@ -11,7 +11,8 @@ Public API (explicit re-exports; submodules hold the rest):
   equilibrium for inverse design (:mod:`shelljax.adjoint`)
 * :func:`save`, :func:`load`, :class:`SceneFileError` — scene files (:mod:`shelljax.io`)
 * :class:`History` — undo/redo over scenes (:mod:`shelljax.history`)
-* :func:`cut_sheet`, :func:`snap_polyline`, :class:`CutInfo` — cutting (:mod:`shelljax.cut`)
+* :func:`cut_sheet`, :func:`snap_polyline`, :func:`transfer_state`, :class:`CutInfo` — cutting
+  (:mod:`shelljax.cut`)
 * :func:`export_template` — printable true-scale templates (:mod:`shelljax.template`)
 * :func:`side_by_side`, :func:`multiview`, :func:`write_state`, :func:`write_series`,
   :class:`StateRecorder` — pictures, meshes and time series (:mod:`shelljax.export`)
@@ -28,7 +29,7 @@ import numpy as _np  # noqa: E402
 
 from .adjoint import EquilibriumError, default_params, equilibrium  # noqa: E402
 from .assembly import Assembler, ElementSet, compile_count  # noqa: E402
-from .cut import CutInfo, cut_sheet, snap_polyline  # noqa: E402
+from .cut import CutInfo, cut_sheet, snap_polyline, transfer_state  # noqa: E402
 from .export import (  # noqa: E402
     StateRecorder,
     multiview,
@@ -99,6 +100,7 @@ __all__ = [
     "solve",
     "step",
     "to_fold",
+    "transfer_state",
     "write_fold",
     "write_series",
     "write_state",

@@ -31,13 +31,21 @@ cut can run through an old one.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from .mesh import MeshError, Sheet, _fmt
 
-__all__ = ["CutInfo", "cut_scene", "cut_sheet", "remap_edge", "replay_cuts", "snap_polyline"]
+__all__ = [
+    "CutInfo",
+    "cut_scene",
+    "cut_sheet",
+    "remap_edge",
+    "replay_cuts",
+    "snap_polyline",
+    "transfer_state",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,13 +57,14 @@ class CutInfo:
         closed: the path is a closed loop.
         cut_edges: (c, 2) node pairs (ids before the cut, sorted) that were opened.
         copies: (k,) original id of each new node ``n + i``.
+        n_before: ``n``, the node count before the cut.
     """
 
     path: tuple[int, ...]
     closed: bool
     cut_edges: np.ndarray
     copies: np.ndarray
-    n_before: int = field(default=0)
+    n_before: int
 
     @property
     def n_copies(self) -> int:
@@ -169,7 +178,7 @@ def cut_sheet(sheet: Sheet, path: Sequence[int]) -> tuple[Sheet, CutInfo]:
     """
     nodes, closed, steps = _validate(sheet, path)
     et = sheet.edge_triangles
-    cut_ids = np.unique(steps[(steps >= 0)])
+    cut_ids = np.unique(steps[steps >= 0])
     cut_ids = cut_ids[et[cut_ids, 1] >= 0]  # boundary edges are not cut again
     edges = sheet.edges[cut_ids]
     info_path = tuple(int(v) for v in nodes)
@@ -218,6 +227,27 @@ def replay_cuts(sheet: Sheet, cuts: Sequence[Sequence[int]]) -> Sheet:
     for c in cuts:
         sheet = cut_sheet(sheet, c)[0]
     return sheet
+
+
+def transfer_state(before: Sheet, after: Sheet, x) -> np.ndarray:
+    """Carry a state over a cut: (n, 3) positions on ``before`` -> (n + k, 3) on ``after``.
+
+    ``after`` must come from ``before`` by cuts (same triangle order, copies appended);
+    every copy starts where its original is, so a solve after an edit can warm-start
+    from the equilibrium before it.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape != (before.n_nodes, 3):
+        raise MeshError(f"x must have shape ({before.n_nodes}, 3), got {x.shape}")
+    if after.n_triangles != before.n_triangles or after.n_nodes < before.n_nodes:
+        raise MeshError("the second sheet does not come from the first by cuts")
+    origin = np.full(after.n_nodes, -1, dtype=np.int64)
+    origin[after.triangles.ravel()] = before.triangles.ravel()
+    if np.any(origin[: before.n_nodes] != np.arange(before.n_nodes)) or np.any(
+        origin[after.triangles] != before.triangles
+    ):
+        raise MeshError("the second sheet does not come from the first by cuts")
+    return x[origin]
 
 
 def remap_edge(before: Sheet, after: Sheet, edge) -> tuple[int, int] | None:

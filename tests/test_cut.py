@@ -14,7 +14,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 import shelljax as sj
-from shelljax.cut import cut_sheet, remap_edge, replay_cuts, snap_polyline
+from shelljax.cut import cut_sheet, remap_edge, replay_cuts, snap_polyline, transfer_state
 from shelljax.mesh import MeshError, Sheet
 
 
@@ -320,6 +320,20 @@ def test_random_cut_scenes_assemble_and_solve(pattern, data):
     res = sj.solve(scene, x, max_iter=4)
     assert np.all(np.isfinite(res.x))
     assert sj.energy(scene, res.x) <= e + 1e-12
+
+
+def test_transfer_state_starts_copies_at_their_originals(rng):
+    s = grid()
+    new, info = cut_sheet(s, [N(i, 2) for i in range(5)])
+    x = rng.normal(size=(s.n_nodes, 3))
+    y = transfer_state(s, new, x)
+    np.testing.assert_array_equal(y, x[info.origin])
+    twice = cut_sheet(new, [N(2, 0), N(2, 1), N(2, 2)])[0]
+    np.testing.assert_array_equal(transfer_state(s, twice, x)[: new.n_nodes], y)
+    with pytest.raises(MeshError, match="shape"):
+        transfer_state(s, new, x[:-1])
+    with pytest.raises(MeshError, match="does not come from"):
+        transfer_state(s, grid(pattern="alternating"), x)
 
 
 # ---------------------------------------------------------------------------- polylines
