@@ -358,6 +358,8 @@ class Session:
             with self._lock:
                 self.last_error = f"simulation: {e}"
                 self.settled = True
+                self.version += 1  # re-send the state: the page shows the error
+                self.changed.notify_all()
             return False
         with self._lock:
             if self.topology == topo:

@@ -368,7 +368,7 @@ export function mount(root, transport) {
     ed.pendingTopo = false;
     if (gl3) gl3.setPositions(x);
     if (!ed.camFitted) { ed.cam.fit(x); ed.camFitted = true; }
-    ed.dirty = true;
+    ed.dirty3 = true;  // positions change only the 3D view
   }
   transport.subscribe(onState, onFrame);
 
@@ -589,13 +589,14 @@ export function mount(root, transport) {
     return out;
   }
   function loop() {
-    if (ed.dirty) {
-      ed.dirty = false;
+    if (ed.dirty || ed.dirty3) {
+      if (ed.dirty) draw2d();
+      ed.dirty = ed.dirty3 = false;
       ed.renders = (ed.renders || 0) + 1;
-      draw2d();
       if (gl3) gl3.draw(ed.cam, overlays(), ed.showMesh);
-      const n = ed.frameTimes.length;
-      ed.fps = n > 1 ? (1000 * (n - 1)) / (ed.frameTimes[n - 1] - ed.frameTimes[0]) : 0;
+      const now = performance.now();
+      while (ed.frameTimes.length && now - ed.frameTimes[0] > 2000) ed.frameTimes.shift();
+      ed.fps = ed.frameTimes.length / 2;  // frames applied in the last 2 s
       const i = ed.info || {}, s = ed.state;
       status.textContent = s ? `${s.vertices.length} nodes · ${s.triangles.length} triangles · ${s.pins.length} pins · ` +
         `${ed.fps.toFixed(1)} frames/s · E ${i.energy == null ? "–" : i.energy.toPrecision(5)} · |g| ${i.grad_norm == null ? "–" : i.grad_norm.toExponential(1)}` +
