@@ -3,7 +3,8 @@
 Public API (explicit re-exports; submodules hold the rest):
 
 * :class:`Sheet` — flat triangle meshes and their topology (:mod:`shelljax.mesh`)
-* :class:`Scene`, :class:`Material` — immutable designs (:mod:`shelljax.scene`)
+* :class:`Scene`, :class:`Material` — immutable designs (:mod:`shelljax.scene`);
+  ``BENDING_MODELS``: ``Scene.with_bending`` choices
 * :class:`Handle`, :class:`Pin` — pin handles (:mod:`shelljax.pins`)
 * :func:`solve`, :func:`step`, :class:`Result` — Newton equilibrium and implicit Euler
 * :func:`energy`, :func:`gradient`, :func:`hessian` — the assembled scene energy
@@ -43,7 +44,7 @@ from .io import SceneFileError, load, save  # noqa: E402
 from .mesh import MeshError, Sheet, SurfacePoint  # noqa: E402
 from .newton import Result, solve, step  # noqa: E402
 from .pins import Handle, Pin  # noqa: E402
-from .scene import Crease, Drag, Load, Material, Scene, SceneError  # noqa: E402
+from .scene import BENDING_MODELS, Crease, Drag, Load, Material, Scene, SceneError  # noqa: E402
 from .template import export_template  # noqa: E402
 
 __version__ = "0.1.0"
@@ -65,6 +66,7 @@ def hessian(scene: Scene, x, mode: str = "exact"):
 
 
 __all__ = [
+    "BENDING_MODELS",
     "Assembler",
     "Crease",
     "CutInfo",

@@ -112,6 +112,7 @@ class Scene:
         gravity: whether gravity acts.
         template: how the original sheet was made (for scene files).
         cuts: the cut history (for scene files).
+        bending: bending model, ``"hinge"`` (thesis) or ``"midedge"`` (convergent).
     """
 
     sheet: Sheet
