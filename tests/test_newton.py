@@ -1,0 +1,109 @@
+"""Newton equilibrium: quadratic convergence, hard constraints, free sheets, failures."""
+
+import numpy as np
+import pytest
+
+import shelljax as sj
+from shelljax.newton import STATUS
+
+PLAIN = sj.Scene.rectangle(1.0, 1.5, 2, 3)
+N = PLAIN.sheet.n_nodes
+
+
+def _corners_together(kb: float = 0.02) -> sj.Scene:
+    """Two opposite corners dragged towards each other and up: a bent, twisted sheet."""
+    s = PLAIN.with_material(kb=kb)
+    return s.drag(0, (0.3, 0.4, 0.3)).drag(N - 1, (0.7, 1.1, 0.3))
+
+
+@pytest.fixture(scope="module")
+def corners():
+    scene = _corners_together()
+    res = sj.solve(scene, gtol=1e-10, rtol=0.0)
+    assert res.converged, res.summary()
+    return scene, res
+
+
+def test_result_and_history(corners):
+    scene, res = corners
+    assert res.status in ("converged", "converged_roundoff") and res.message == STATUS[res.status]
+    assert res.iterations == len(res.history) > 0
+    h = res.history
+    assert {"energy", "grad_norm", "step", "time"} <= set(h[0])
+    e = [r["energy"] for r in h]
+    assert all(b <= a + 1e-12 * abs(a) for a, b in zip(e, e[1:], strict=False))  # line search
+    assert all(0 < r["step"] <= 1 for r in h)
+    assert res.energy == pytest.approx(sj.energy(scene, res.x), rel=1e-12)
+    gmax = np.abs(sj.gradient(scene, res.x)).max()
+    np.testing.assert_allclose(res.grad_norm, gmax, rtol=1e-6, atol=1e-14)
+    assert res.grad_norm <= 1e-9 and "converged" in res.summary()
+    # the solution is a bent, stretched-free shape, not the flat sheet
+    assert np.ptp(res.x[:, 2]) > 0.1
+
+
+def test_quadratic_convergence_near_the_solution(corners):
+    scene, res = corners
+    x0 = res.x + 1e-2 * np.random.default_rng(0).normal(size=res.x.shape)
+    r = sj.solve(scene, x0, hessian="exact", gtol=1e-12, rtol=0.0)
+    assert r.converged and r.iterations <= 12, r.summary()
+    g = [np.abs(sj.gradient(scene, x0)).max()] + [h["grad_norm"] for h in r.history]
+    # asymptotic steps: from |g| < 1e-2 down to just above round-off (~1e-11 here)
+    pairs = [(a, b) for a, b in zip(g, g[1:], strict=False) if a < 1e-2 and b > 1e-11]
+    assert len(pairs) >= 2, g
+    for a, b in pairs:
+        assert b <= 100.0 * a * a, g  # |g_{k+1}| <= C |g_k|^2
+    # same equilibrium up to the free rotation about the line through the two drag targets
+    assert r.energy == pytest.approx(res.energy, rel=1e-10)
+    d = lambda x: np.linalg.norm(x[:, None] - x[None], axis=2)
+    np.testing.assert_allclose(d(r.x), d(res.x), atol=1e-7)
+
+
+def test_fixed_nodes_stay_put_and_are_eliminated():
+    pos = np.array([[0.0, 0.0, 0.2], [0.5, 0.0, 0.1], [1.0, 0.0, 0.0]])
+    s = PLAIN.fix([0, 1, 2], pos).drag(N - 1, (1.0, 1.2, 0.5))
+    assert s.assembler.fixed_dof.sum() == 9
+    x0 = s.sheet.flat_state()  # fixed nodes not yet in place: solve places them
+    r = sj.solve(s, x0)
+    assert r.converged, r.summary()
+    np.testing.assert_array_equal(r.x[:3], pos)
+    g = sj.gradient(s, r.x)
+    assert np.abs(g[3:]).max() <= 1e-8  # equilibrium of the free nodes only
+    assert np.abs(g[:3]).max() > 1e-3  # the constraints carry a reaction force
+    _, ge, He = s.assembler.evaluate(r.x, "gauss-newton")
+    assert np.all(ge[:3] == 0)
+    Hd = He.toarray()
+    np.testing.assert_array_equal(Hd[:9, :9], np.eye(9))
+    assert np.all(Hd[:9, 9:] == 0) and np.all(Hd[9:, :9] == 0)
+
+
+@pytest.mark.parametrize("hessian", ["gauss-newton", "exact"])
+def test_free_sheet_solves_without_singular_matrix(hessian):
+    # no constraint at all: six rigid modes (and, when flat, soft bending modes)
+    r = sj.solve(PLAIN, hessian=hessian)
+    assert r.converged, r.summary()
+    assert np.all(np.isfinite(r.x)) and r.energy < 1e-12
+
+
+def test_non_finite_input_is_refused():
+    x0 = PLAIN.initial_state()
+    x0[3, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN or Inf"):
+        sj.solve(PLAIN, x0)
+    with pytest.raises(ValueError, match=r"x0 must have shape \(12, 3\)"):
+        sj.solve(PLAIN, np.zeros((5, 3)))
+    with pytest.raises(sj.SceneError, match="finite"):
+        PLAIN.drag(0, (np.inf, 0.0, 0.0))
+
+
+def test_overflowing_energy_stops_with_non_finite_status():
+    x0 = 1e100 * np.random.default_rng(1).normal(size=(N, 3))  # membrane energy ~ x^4: inf
+    r = sj.solve(PLAIN, x0)
+    assert not r.converged and r.status == "non_finite", r.summary()
+    assert "NOT converged" in r.summary()
+
+
+def test_iteration_limit_is_reported():
+    r = sj.solve(_corners_together(), max_iter=2)
+    assert not r.converged and r.status == "max_iterations" and r.iterations == 2
+    assert "NOT converged (max_iterations)" in r.summary()
+    assert np.all(np.isfinite(r.x))
