@@ -136,7 +136,7 @@ class _Handler(BaseHTTPRequestHandler):
         self.send_header("Connection", "close")
         self.end_headers()
         self.close_connection = True
-        version = frame = -1
+        version = frame = topology = -1
         try:
             while not self.server.stopping.is_set():
                 with s.changed:
@@ -145,7 +145,10 @@ class _Handler(BaseHTTPRequestHandler):
                     v, f = s.version, s.frame_id
                 chunks = []
                 if v != version:
-                    chunks.append(b"event: state\ndata: " + json.dumps(s.state()).encode())
+                    with s.changed:  # one lock: the sheet goes with its own topology
+                        st = s.state(sheet=s.topology != topology)
+                    topology = st["topology"]
+                    chunks.append(b"event: state\ndata: " + json.dumps(st).encode())
                     version = v
                 if f != frame or chunks:
                     chunks.append(b"event: frame\ndata: " + json.dumps(s.frame()).encode())

@@ -418,16 +418,21 @@ class Session:
                 "ms": _num(self.stats.get("ms", float("nan"))),
             }
 
-    def state(self) -> dict:
-        """The design as JSON-able data (sheet, pins, drags, material, tools' state)."""
+    def state(self, sheet: bool = True) -> dict:
+        """The design as JSON-able data (sheet, pins, drags, material, tools' state).
+
+        Args:
+            sheet: include the sheet (``vertices`` (n, 2), ``triangles`` (m, 3),
+                ``boundary`` loops); a client that has this ``topology`` may skip it.
+        """
         with self._lock:
-            s, sheet = self.scene, self.scene.sheet
+            s, mesh = self.scene, self.scene.sheet
             pins = []
             for p in s.pins:
                 ends = []
                 for h in (p.a, p.b):
                     try:
-                        _, sps = locate_handle(sheet, h)
+                        _, sps = locate_handle(mesh, h)
                         points = [[sp.triangle, *sp.weights] for sp in sps]
                     except MeshError:
                         points = None
@@ -455,12 +460,10 @@ class Session:
                 }
                 for d in s.drags
             ]
-            return {
+            out = {
                 "version": self.version,
                 "topology": self.topology,
-                "vertices": sheet.vertices.tolist(),
-                "triangles": sheet.triangles.tolist(),
-                "boundary": [loop.tolist() for loop in sheet.boundary_loops],
+                "n_nodes": mesh.n_nodes,
                 "pins": pins,
                 "drags": drags,
                 "fixed": [n for n, _ in s.fixed],
@@ -479,6 +482,11 @@ class Session:
                     "export_template": _has_template(),
                 },
             }
+            if sheet:
+                out["vertices"] = mesh.vertices.tolist()
+                out["triangles"] = mesh.triangles.tolist()
+                out["boundary"] = [loop.tolist() for loop in mesh.boundary_loops]
+            return out
 
 
 def _has_template() -> bool:

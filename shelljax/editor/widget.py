@@ -52,6 +52,8 @@ class EditorWidget(anywidget.AnyWidget):
         self._stop = threading.Event()
         self._period = 1.0 / max_rate
         self._sent = (-1, -1)  # (version, frame) last sent
+        self._topology = -1  # the sheet the page has
+        self._send_lock = threading.Lock()
         self.on_msg(self._on_msg)
         self._workers = [threading.Thread(target=self._push, daemon=True)]
         if simulate:
@@ -65,7 +67,8 @@ class EditorWidget(anywidget.AnyWidget):
         if not isinstance(content, dict):
             return
         if content.get("kind") == "hello":
-            self._sent = (-1, -1)
+            with self._send_lock:
+                self._sent, self._topology = (-1, -1), -1
             self._send_updates()
         elif content.get("kind") == "op":
             reply = self.session.handle(content.get("msg"))
@@ -73,11 +76,18 @@ class EditorWidget(anywidget.AnyWidget):
             self._send_updates()
 
     def _send_updates(self) -> None:
+        with self._send_lock:  # the pusher thread and message replies both send
+            self._send_updates_locked()
+
+    def _send_updates_locked(self) -> None:
         s = self.session
         with s.changed:
             v, f = s.version, s.frame_id
         if v != self._sent[0]:
-            self.send({"kind": "state", "state": s.state()})
+            with s.changed:  # one lock: the sheet goes with its own topology
+                st = s.state(sheet=s.topology != self._topology)
+            self._topology = st["topology"]
+            self.send({"kind": "state", "state": st})
         if (v, f) != self._sent:
             self.send({"kind": "frame", "frame": s.frame()})
         self._sent = (v, f)

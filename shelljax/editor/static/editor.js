@@ -335,7 +335,12 @@ export function mount(root, transport) {
 
   // ---- state and frames from Python
   function onState(s) {
-    const topo = !ed.state || ed.state.topology !== s.topology || ed.state.triangles.length !== s.triangles.length;
+    // the sheet (vertices, triangles, boundary) comes only when the topology changed
+    if (!s.vertices) {
+      if (!ed.state || ed.state.topology !== s.topology) return;  // wait for the full state
+      s.vertices = ed.state.vertices; s.triangles = ed.state.triangles; s.boundary = ed.state.boundary;
+    }
+    const topo = !ed.state || ed.state.topology !== s.topology || ed.state.triangles !== s.triangles;
     ed.state = s;
     // the 3D view keeps the old mesh until positions for the new one arrive
     if (topo) { ed.pendingTopo = true; ed.x = null; if (!ed.fitted) fit2d(); }
