@@ -62,7 +62,8 @@ def boat_gravity() -> tuple[Scene, dict]:
         f"{mast_report(s, res.x)} ({'converged' if res.converged else 'NOT converged'})"
     )
     g = s.with_gravity().with_material(density=PAPER_DENSITY)
-    return g, {**opts, "x0": res.x}
+    # falling over is a long way: ~400 capped Newton steps
+    return g, {**opts, "x0": res.x, "max_iter": 800}
 
 
 def _boat_report(scene: Scene, x) -> str:

@@ -84,7 +84,7 @@ def crown() -> tuple[Scene, dict]:
 
 
 # ---------------------------------------------------------------------------- boat
-BOAT_MAST = ((1.05, 1.2), (1.05, 3.0))  # template foot and tip of the mast strip's centre line
+BOAT_MAST = ((1.05, 1.22), (1.05, 2.98))  # template foot and tip of the mast strip (inside it)
 
 
 def boat(gravity: bool = False) -> tuple[Scene, dict]:
@@ -157,24 +157,70 @@ def _rotation_between(a, b):
     return np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
 
 
-def animal_head() -> tuple[Scene, dict]:
-    """A goat-like head: the lower 2.1 of the sheet rolled into a cone (the face, snout at
-    the narrow end), the top 0.9 cut by four slits into two ears, two horns and a tuft.
+def _roll(scene: Scene, left, right, ts) -> Scene:
+    """Glue seam line ``left`` ((2,), (2,)) onto seam line ``right`` at fractions ``ts``.
 
-    The cone: the seam lines (0.6, 0) -> (0.1, 2.1) and their mirror image are glued
-    by four pins, the margins outside them overlapping (as paper is glued). Each horn
-    strip (0.3 wide) is curled back: its tip is pinned to its root.
+    The map between the two seams is the rotation + translation taking one onto the
+    other (paper rolled into a cone, the margins outside the seams overlapping).
+    """
+    l0, l1 = (np.asarray(p, float) for p in left)
+    r0, r1 = (np.asarray(p, float) for p in right)
+    R = _rotation_between(l1 - l0, r1 - r0)
+    for t in ts:
+        scene = glue(scene, l0 + t * (l1 - l0), lambda p: R @ (np.asarray(p) - l0) + r0)
+    return scene
+
+
+def _mirror(p):
+    """Mirror image of a template point across the sheet's horizontal centre line."""
+    return (p[0], H - p[1])
+
+
+def _cone(apex, half_angle: float):
+    """Isometric map template (2,) -> 3D (3,) rolling the sector about ``apex`` (2,) that
+    spans ``±half_angle`` around the +x direction into a cone along +x; the sector's
+    centre line lies on top of the cone, its two edges meet underneath.
+    """
+    A = np.asarray(apex, float)
+    sin_b = 2 * half_angle / (2 * np.pi)
+    cos_b = np.sqrt(1 - sin_b**2)
+
+    def f(p):
+        d = np.asarray(p, float) - A
+        rho, psi = np.hypot(*d), np.arctan2(d[1], d[0])
+        th = psi * np.pi / half_angle
+        return np.array([A[0] + rho * cos_b, rho * sin_b * np.sin(th), rho * sin_b * np.cos(th)])
+
+    return f
+
+
+def animal_head() -> tuple[Scene, dict]:
+    """A goat-like head.
+
+    The face: the left 1.5 of the sheet rolled across into a cone (snout at x = 0), its
+    seam lines (0, 0.5) -> (1.5, 0.1) and their mirror image glued under the chin, where
+    the overlapping margins hang down as a beard; three rims are held on the cone by
+    permanent drags. The right 0.6 is cut by six slits into two horns on top (each
+    rolled into a small cone, sweeping back), two ears at the sides, a tuft between the
+    horns and the back of the jaw.
     """
     s = _sheet()
-    for x in (0.6, 0.9, 1.2, 1.5):
-        s = s.cut_polyline([(x, H), (x, 2.1)])
-    pl0, pl1 = np.array([0.6, 0.0]), np.array([0.1, 2.1])
-    pr0, pr1 = np.array([W - 0.6, 0.0]), np.array([W - 0.1, 2.1])
-    R = _rotation_between(pl1 - pl0, pr1 - pr0)
-    for t in (0.07, 0.38, 0.69, 0.98):
-        s = glue(s, pl0 + t * (pl1 - pl0), lambda p: R @ (np.asarray(p) - pl0) + pr0)
-    for x in (0.75, 1.35):
-        s = glue(s, (x, 2.93), lambda p: np.asarray(p) - (0.0, 0.7))
+    for y in (0.45, 0.9, 1.35, 1.65, 2.1, 2.55):
+        s = s.cut_polyline([(W, y), (1.5, y)])
+    seam = ((0.0, 0.5), (1.5, 0.1))
+    s = _roll(s, seam, tuple(map(_mirror, seam)), (0.05, 0.37, 0.68, 0.97))
+    (x0, y0), (x1, y1) = seam
+    apex = (x0 + (H / 2 - y0) * (x1 - x0) / (y1 - y0), H / 2)
+    half = float(np.arctan2(H / 2 - y1, x1 - apex[0]))
+    f = _cone(apex, half)
+    for x in (0.15, 0.75, 1.35):  # rims held on the cone (between the seams), as on a mould
+        lo = y0 + (y1 - y0) * x / (x1 - x0) + 0.1
+        for y in np.linspace(lo, H - lo, 8):
+            s = s.drag((x, float(y)), f((x, y)), permanent=True)
+    for a0, a1 in ((0.93, 1.32), (1.68, 2.07)):  # horns: flap edges rolled together
+        s = _roll(
+            s, ((1.55, a0), (2.02, a0 + 0.15)), ((1.55, a1), (2.02, a1 - 0.15)), (0.12, 0.5, 0.88)
+        )
     return s, dict(SOLVE)
 
 
