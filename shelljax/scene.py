@@ -63,6 +63,27 @@ class Material:
             raise SceneError(f"material.g must be 3 finite numbers, got {self.g}")
         object.__setattr__(self, "g", g)
 
+    @classmethod
+    def from_physical(cls, young, poisson, thickness, density, g=9.81, **kw) -> Material:
+        """Material from SI constants; see :func:`shelljax.materials.from_physical`."""
+        from .materials import from_physical
+
+        return from_physical(young, poisson, thickness, density, g, **kw)
+
+    @classmethod
+    def paper_80gsm(cls, **kw) -> Material:
+        """80 g/m² office paper; see :func:`shelljax.materials.paper_80gsm`."""
+        from .materials import paper_80gsm
+
+        return paper_80gsm(**kw)
+
+    @classmethod
+    def cardstock_250gsm(cls, **kw) -> Material:
+        """250 g/m² card; see :func:`shelljax.materials.cardstock_250gsm`."""
+        from .materials import cardstock_250gsm
+
+        return cardstock_250gsm(**kw)
+
 
 @dataclass(frozen=True)
 class Drag:
