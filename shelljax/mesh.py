@@ -487,10 +487,13 @@ class Sheet:
         pts = np.asarray(mesh.points, dtype=np.float64)
         if pts.shape[1] == 3:
             size = max(np.ptp(pts[:, :2], axis=0).max(), 1e-300)
-            off = np.where(np.abs(pts[:, 2]) > tol * size)[0]
+            off = np.where(~(np.abs(pts[:, 2]) <= tol * size))[0]  # NaN z is not flat either
             if len(off):
                 raise MeshError(f"template mesh is not flat: nodes {_fmt(off)} have z != 0")
         t = np.concatenate(tri).astype(np.int64)
+        bad = np.where(((t < 0) | (t >= len(pts))).any(axis=1))[0]
+        if len(bad):  # checked here, before the re-orientation below indexes with them
+            raise MeshError(f"triangles {_fmt(bad)} reference unknown node ids (n={len(pts)})")
         p = pts[:, :2]
         e1, e2 = p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]]
         cw = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
