@@ -208,8 +208,8 @@ class EditorServer(ThreadingHTTPServer):
             self.session.changed.notify_all()
         self.shutdown()
         self.server_close()
-        for t in self._workers[1:]:
-            t.join(timeout=10)
+        for t in self._workers[1:]:  # the simulation ends after its current iteration
+            t.join(timeout=120)
 
 
 def serve(

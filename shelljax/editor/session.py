@@ -77,6 +77,7 @@ class Session:
         self.settled = False  # the last Newton iterations converged: nothing to do
         self.last_error: str | None = None
         self._ready: Scene | None = None
+        self._stop: threading.Event | None = None  # set by run()
         self.stats = {"energy": float("nan"), "grad_norm": float("nan"), "status": "start"}
 
     # ------------------------------------------------------------------ messages
@@ -342,7 +343,8 @@ class Session:
                 moved[0] = True
                 self.changed.notify_all()
                 newer = self._ready if self._ready is not None else self.scene
-                return newer is not scene and newer.sheet is scene.sheet
+                stopping = self._stop is not None and self._stop.is_set()
+                return stopping or (newer is not scene and newer.sheet is scene.sheet)
 
         try:
             res = newton(
@@ -379,13 +381,19 @@ class Session:
         """
         builder = threading.Thread(target=self._build, args=(stop,), daemon=True)
         builder.start()
-        while not stop.is_set():
-            if not self.step():
-                with self._lock:
-                    if self.settled:
-                        self.changed.wait(idle)
-                if not self.settled:
-                    time.sleep(0.001)
+        self._stop = stop
+        try:
+            while not stop.is_set():
+                if not self.step():
+                    with self._lock:
+                        if self.settled:
+                            self.changed.wait(idle)
+                    if not self.settled:
+                        time.sleep(0.001)
+        finally:
+            # return only when no thread is inside XLA: exiting the interpreter while one
+            # is aborts the process
+            builder.join()
 
     def _build(self, stop: threading.Event) -> None:
         tried = None

@@ -107,4 +107,6 @@ class EditorWidget(anywidget.AnyWidget):
         self._stop.set()
         with self.session.changed:
             self.session.changed.notify_all()
+        for t in self._workers[1:]:  # the simulation ends after its current iteration
+            t.join(timeout=120)
         super().close()

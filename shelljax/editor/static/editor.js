@@ -582,7 +582,15 @@ export function mount(root, transport) {
     if (!s || !ed.x) return out;
     s.pins.forEach((p, i) => {
       const c = PIN_COLORS[i % 10], rgb = [1, 3, 5].map((k) => parseInt(c.slice(k, k + 2), 16) / 255);
-      for (const hd of [p.a, p.b]) if (hd.points) out.push({ mode: "TRIANGLES", color: [...rgb, 0.9], points: hd.points.flatMap(pointPos) });
+      const mids = [];
+      for (const hd of [p.a, p.b]) if (hd.points) {
+        const c = hd.points.map(pointPos);
+        out.push({ mode: "TRIANGLES", color: [...rgb, 0.9], points: c.flat() });
+        mids.push(...scl(add(add(c[0], c[1]), c[2]), 1 / 3));
+      }
+      // handles are small: a dot per handle and a line joining the two glued ends
+      if (mids.length === 6) out.push({ mode: "LINES", color: [...rgb, 1], points: mids });
+      if (mids.length) out.push({ mode: "POINTS", size: 9, color: [...rgb, 1], points: mids });
     });
     if (s.cut_preview.length > 1) out.push({ mode: "LINE_STRIP", color: [0.85, 0, 0, 1], points: s.cut_preview.flatMap(pos) });
     if (ed.waypoints.length) out.push({ mode: "POINTS", size: 8, color: [0.85, 0, 0, 1], points: ed.waypoints.filter((n) => 3 * n < ed.x.length).flatMap(pos) });
