@@ -9,7 +9,7 @@ frames on the Server-Sent Events stream instead (said in the table).
 
     python benchmarks/bench_editor_fps.py [--seconds 10] [--iterations 1]
 
-Prints a table and saves it to ``benchmarks/results/editor_fps.md``.
+Prints a table and saves it to ``benchmarks/results/editor_fps_{browser,python}.md``.
 """
 
 from __future__ import annotations
@@ -89,11 +89,16 @@ def from_python(srv, node, seconds):
     frames = [0]
     stop = threading.Event()
 
-    def listen():
+    def listen():  # count frames with new positions (a state event re-sends the last one)
+        last, is_frame = None, False
         with urllib.request.urlopen(srv.url + "api/events") as r:
             for line in r:
-                if line.startswith(b"event: frame"):
-                    frames[0] += 1
+                if line.startswith(b"event:"):
+                    is_frame = line.startswith(b"event: frame")
+                elif is_frame and line.startswith(b"data:"):
+                    fid = json.loads(line[5:])["frame"]
+                    frames[0] += fid != last
+                    last = fid
                 if stop.is_set():
                     return
 
@@ -118,6 +123,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--iterations", type=int, default=20, help="most Newton iterations per solve")
+    ap.add_argument("--client", choices=("auto", "browser", "python"), default="auto")
     args = ap.parse_args()
     scene = sj.Scene.rectangle(nx=20, ny=30)
     srv = EditorServer(Session(scene, iterations=args.iterations), port=0).start()
@@ -131,6 +137,8 @@ def main():
         have_browser = os.path.exists(CHROMIUM)
     except ImportError:
         have_browser = False
+    if args.client != "auto":
+        have_browser = args.client == "browser"
     fps, moves, ms, how = (in_browser if have_browser else from_python)(srv, node, args.seconds)
     load1 = os.getloadavg()[0]
     srv.stop()
@@ -148,7 +156,12 @@ def main():
     ]  # fmt: skip
     table = "| quantity | value |\n|---|---|\n" + "\n".join(f"| {a} | {b} |" for a, b in rows)
     print(table)
-    (Path(__file__).parent / "results" / "editor_fps.md").write_text(table + "\n")
+    out = (
+        Path(__file__).parent
+        / "results"
+        / f"editor_fps_{'browser' if have_browser else 'python'}.md"
+    )
+    out.write_text(table + "\n")
 
 
 if __name__ == "__main__":

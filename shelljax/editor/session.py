@@ -133,6 +133,7 @@ class Session:
         if scene.sheet is not old.sheet:
             self.x = _transfer(old, self.x, scene)
             self.topology += 1
+            self.frame_id += 1
             self.cut_preview = []
         for n, p in scene.fixed:
             self.x[n] = p

@@ -368,6 +368,7 @@ export function mount(root, transport) {
       while (ed.frameTimes.length && now - ed.frameTimes[0] > 2000) ed.frameTimes.shift();
       ed.frames++;
     }
+    if (f.frame !== ed.frameId) ed.lastNewFrame = performance.now();
     ed.frameId = f.frame; ed.x = x; ed.info = f;
     if (gl3 && ed.pendingTopo) gl3.setTopology(ed.state.triangles, f.n);
     ed.pendingTopo = false;
@@ -613,11 +614,13 @@ export function mount(root, transport) {
       const i = ed.info || {}, s = ed.state;
       status.textContent = s ? `${s.vertices.length} nodes · ${s.triangles.length} triangles · ${s.pins.length} pins · ` +
         `${ed.fps.toFixed(1)} frames/s · E ${i.energy == null ? "–" : i.energy.toPrecision(5)} · |g| ${i.grad_norm == null ? "–" : i.grad_norm.toExponential(1)}` +
-        `${i.settled ? " · settled" : ""}${status.dataset.note ? " · " + status.dataset.note : ""}` : "connecting…";
+        `${i.settled ? " · settled" : ""}${!i.settled && performance.now() - (ed.lastNewFrame || 0) > 1500 ? " · solving… (a new kind of scene compiles first)" : ""}` +
+        `${status.dataset.note ? " · " + status.dataset.note : ""}` : "connecting…";
     }
     requestAnimationFrame(loop);
   }
   requestAnimationFrame(loop);
+  setInterval(() => { ed.dirty3 = true; }, 1000);  // keeps the status line current
   // for tests and scripts: screen positions of nodes and template points, current data
   ed.nodeScreen = (i) => { const r = c3.getBoundingClientRect(), p = ed.cam.project(pos(i), c3.clientWidth, c3.clientHeight); return [r.left + p[0], r.top + p[1]]; };
   ed.templateScreen = (p) => { const r = c2.getBoundingClientRect(), q = to2(p); return [r.left + q[0], r.top + q[1]]; };
