@@ -47,7 +47,7 @@ def test_a_few_newton_steps_of_the_crown_and_head_decrease_the_energy():
     for name in ("crown", "animal_head"):  # the boat has its full solve below
         scene, opts = designs.design(name)
         x0 = scene.initial_state()
-        res = sj.solve(scene, max_iter=3, **opts)
+        res = sj.solve(scene, **{**opts, "max_iter": 3})
         assert np.all(np.isfinite(res.x)) and res.iterations == 3
         assert res.energy < sj.energy(scene, x0), name
 
@@ -65,7 +65,7 @@ def test_boat_mast_stands_without_gravity_and_falls_with_it():
     g = sj.gradient(heavy, up.x)
     g[heavy.fixed_mask] = 0.0
     assert np.abs(g).max() > 1e3 * up.grad_norm  # upright is no equilibrium with weight
-    down = sj.solve(heavy, up.x, max_iter=40, **opts)
+    down = sj.solve(heavy, up.x, **{**opts, "max_iter": 40})
     assert np.all(np.isfinite(down.x)) and down.energy < sj.energy(heavy, up.x)
 
     def tip_tilt(s, x):

@@ -197,31 +197,39 @@ def _cone(apex, half_angle: float):
 def animal_head() -> tuple[Scene, dict]:
     """A goat-like head.
 
-    The face: the left 1.5 of the sheet rolled across into a cone (snout at x = 0), its
-    seam lines (0, 0.5) -> (1.5, 0.1) and their mirror image glued under the chin, where
+    The face: the left 1.35 of the sheet rolled across into a cone (snout at x = 0), its
+    seam lines (0, 0.6) -> (1.35, 0.05) and their mirror image glued under the chin, where
     the overlapping margins hang down as a beard; three rims are held on the cone by
-    permanent drags. The right 0.6 is cut by six slits into two horns on top (each
-    rolled into a small cone, sweeping back), two ears at the sides, a tuft between the
-    horns and the back of the jaw.
+    permanent drags. The right 0.75 is cut by six slits into two horns on top, two
+    ears at the sides, a tuft between the horns and the back of the jaw; the horns' and
+    ears' tips are dragged (permanently) up and back, and out and down.
     """
     s = _sheet()
     for y in (0.45, 0.9, 1.35, 1.65, 2.1, 2.55):
-        s = s.cut_polyline([(W, y), (1.5, y)])
-    seam = ((0.0, 0.5), (1.5, 0.1))
+        s = s.cut_polyline([(W, y), (1.35, y)])
+    seam = ((0.0, 0.6), (1.35, 0.05))
     s = _roll(s, seam, tuple(map(_mirror, seam)), (0.05, 0.37, 0.68, 0.97))
     (x0, y0), (x1, y1) = seam
     apex = (x0 + (H / 2 - y0) * (x1 - x0) / (y1 - y0), H / 2)
     half = float(np.arctan2(H / 2 - y1, x1 - apex[0]))
     f = _cone(apex, half)
-    for x in (0.15, 0.75, 1.35):  # rims held on the cone (between the seams), as on a mould
+    for x in (0.15, 0.7, 1.25):  # rims held on the cone (between the seams), as on a mould
         lo = y0 + (y1 - y0) * x / (x1 - x0) + 0.1
         for y in np.linspace(lo, H - lo, 8):
             s = s.drag((x, float(y)), f((x, y)), permanent=True)
-    for a0, a1 in ((0.93, 1.32), (1.68, 2.07)):  # horns: flap edges rolled together
-        s = _roll(
-            s, ((1.55, a0), (2.02, a0 + 0.15)), ((1.55, a1), (2.02, a1 - 0.15)), (0.12, 0.5, 0.88)
-        )
-    return s, dict(SOLVE)
+    # horns and ears: the flaps' tips held (permanent drags) where a hand would bend
+    # them: horns up, back and apart, ears out and down; each flap bends at its root
+    for y_tip, direction in (
+        (1.12, (0.55, -0.35, 0.75)),  # horns
+        (0.67, (0.25, -0.75, -0.6)),  # ears
+    ):
+        for sign in (1.0, -1.0):
+            yt = y_tip if sign > 0 else H - y_tip
+            d = np.array(direction) * (1.0, sign, 1.0)
+            root = f((x1, yt))
+            tip = root + (W - 0.05 - x1) * d / np.linalg.norm(d)
+            s = s.drag((W - 0.05, yt), tip, permanent=True)
+    return s, {**SOLVE, "max_iter": 800}
 
 
 # ---------------------------------------------------------------------------- files
