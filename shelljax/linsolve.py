@@ -1,19 +1,28 @@
 """Sparse symmetric linear solves for Newton steps.
 
 Backends: ``"splu"`` (SciPy SuperLU with a symmetric minimum-degree ordering; always
-available), ``"cholmod"`` (scikit-sparse, if installed) and ``"pardiso"`` (pypardiso,
-if installed). ``"auto"`` takes the fastest one that imports.
+available), ``"pardiso"`` (Intel MKL PARDISO through pypardiso: ``pip install
+shelljax[fast]``, x86-64 only) and ``"cholmod"`` (scikit-sparse, if installed).
+``"auto"`` takes the fastest one that imports (measured order in
+``benchmarks/RESULTS.md``: PARDISO, CHOLMOD, SuperLU).
+
+A :class:`Factorizer` factorises a sequence of matrices that share one sparsity
+pattern (the Newton iterations of one scene) and keeps what depends on the pattern
+only: PARDISO's symbolic analysis (fill-reducing ordering, elimination tree), the
+upper-triangle selection, CHOLMOD's analysis. A diagonal ``shift`` is added to a copy
+of the values, so the caller's matrix is never modified or copied.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["factorize", "available_backends", "FactorizationError"]
+__all__ = ["factorize", "available_backends", "FactorizationError", "Factorizer"]
 
 
 class FactorizationError(RuntimeError):
@@ -28,20 +37,103 @@ def _has(mod: str) -> bool:
         return False
 
 
+_AVAILABLE: list[str] | None = None
+
+
 def available_backends() -> list[str]:
-    out = []
-    if _has("sksparse.cholmod"):
-        out.append("cholmod")
-    if _has("pypardiso"):
-        out.append("pardiso")
-    out.append("splu")
-    return out
+    """Installed backends, fastest first (the first is what ``"auto"`` takes)."""
+    global _AVAILABLE
+    if _AVAILABLE is None:  # imports are slow (MKL): probe once per process
+        out = []
+        if _has("pypardiso"):
+            out.append("pardiso")
+        if _has("sksparse.cholmod"):
+            out.append("cholmod")
+        out.append("splu")
+        _AVAILABLE = out
+    return list(_AVAILABLE)
 
 
-def _splu(A: sp.csr_matrix) -> Callable:
+class _Pattern:
+    """What the factorisations of one CSR pattern share: upper triangle and diagonal."""
+
+    def __init__(self, A: sp.csr_matrix):
+        n = A.shape[0]
+        self.indptr, self.indices, self.n = A.indptr, A.indices, n
+        rows = np.repeat(np.arange(n), np.diff(A.indptr))
+        upper = rows <= A.indices  # keeps each row's column order
+        self.upper = np.flatnonzero(upper)
+        self.up_indptr = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum(np.bincount(rows[upper], minlength=n), out=self.up_indptr[1:])
+        self.up_indices = A.indices[upper].astype(np.int32)
+        diag = np.flatnonzero(rows == A.indices)
+        if len(diag) != n:
+            raise FactorizationError("the matrix pattern lacks diagonal entries")
+        self.diag = diag  # slots of the diagonal in the full data
+        self.up_diag = np.searchsorted(self.upper, diag)  # and in the upper data
+
+    def same(self, A: sp.csr_matrix) -> bool:
+        return A.shape[0] == self.n and (
+            (A.indptr is self.indptr and A.indices is self.indices)
+            or (np.array_equal(A.indptr, self.indptr) and np.array_equal(A.indices, self.indices))
+        )
+
+
+class _Pardiso:
+    """MKL PARDISO: symbolic analysis (phase 11) once per pattern, numeric (22) per matrix."""
+
+    def __init__(self, pat: _Pattern, spd: bool):
+        import pypardiso
+
+        # pypardiso searches sys.prefix for mkl_rt on every new solver (about a second);
+        # pointing its environment variable at the library it found makes later ones instant
+        self.solver = pypardiso.PyPardisoSolver(mtype=2 if spd else -2)
+        # two steps of iterative refinement in the solve phase: without them the Newton
+        # tail stalls at |g| ~ 1e-10 on nearly singular (free rigid mode) systems, where
+        # SuperLU reaches 1e-13
+        self.solver.set_iparm(8, 2)
+        os.environ.setdefault("PYPARDISO_MKL_RT", self.solver.libmkl._name)
+        self.pat = pat
+        self.analysed = False
+        self.version = 0
+
+    def _matrix(self, data):
+        p = self.pat
+        return sp.csr_matrix((data, p.up_indices, p.up_indptr), shape=(p.n, p.n))
+
+    def _call(self, phase, A, b):
+        import pypardiso
+
+        self.solver.set_phase(phase)
+        try:
+            # _call_pardiso is the only way pypardiso offers to run one phase alone
+            return self.solver._call_pardiso(A, b)
+        except pypardiso.pardiso_wrapper.PyPardisoError as e:
+            raise FactorizationError(f"PARDISO: {e}") from None
+
+    def factor(self, data_up: np.ndarray) -> Callable:
+        A = self._matrix(data_up)
+        A.has_sorted_indices = True
+        dummy = np.zeros((self.pat.n, 1))
+        if not self.analysed:
+            self._call(11, A, dummy)
+            self.analysed = True
+        self._call(22, A, dummy)
+        self.version += 1
+        version = self.version
+
+        def solve(b):
+            if version != self.version:
+                raise FactorizationError("this factorisation was replaced by a newer one")
+            return self._call(33, A, np.asarray(b, dtype=np.float64))
+
+        return solve
+
+
+def _splu(A: sp.spmatrix) -> Callable:
     try:
         lu = spla.splu(
-            A.tocsc(),
+            A,
             permc_spec="MMD_AT_PLUS_A",
             diag_pivot_thresh=0.0,
             options={"SymmetricMode": True},
@@ -61,38 +153,76 @@ def _cholmod(A: sp.csr_matrix) -> Callable:
     return f
 
 
-def _pardiso(A: sp.csr_matrix) -> Callable:
-    import os
+class Factorizer:
+    """Factorise ``A + shift·I`` for a sequence of symmetric CSR matrices A (N, N).
 
-    import pypardiso
+    Args:
+        backend: ``"auto"``, ``"pardiso"``, ``"cholmod"`` or ``"splu"``.
+        spd: the matrices are expected symmetric positive definite; Cholesky backends
+            then raise :class:`FactorizationError` on an indefinite matrix (Newton's
+            shift loop relies on that). SuperLU factorises indefinite ones either way.
 
-    solver = pypardiso.PyPardisoSolver(mtype=11)
-    # pypardiso searches sys.prefix for mkl_rt on every new solver (about a second);
-    # pointing its environment variable at the library it found makes later ones instant
-    os.environ.setdefault("PYPARDISO_MKL_RT", solver.libmkl._name)
-    solver.factorize(A)
-    return lambda b: solver.solve(A, b)
+    Calling it returns ``solve(b) -> x``. With PARDISO one Factorizer holds one
+    numeric factorisation: a solve function from an earlier call raises once a later
+    call has replaced it. The symbolic analysis is redone only when the pattern changes.
+    """
+
+    def __init__(self, backend: str = "auto", spd: bool = False):
+        if backend == "auto":
+            backend = available_backends()[0]
+        if backend not in ("splu", "pardiso", "cholmod"):
+            raise ValueError(
+                f"unknown linear solver {backend!r}; available: {available_backends()}"
+            )
+        self.backend, self.spd = backend, spd
+        self._pat: _Pattern | None = None
+        self._impl = None
+
+    def __call__(self, A: sp.spmatrix, shift: float = 0.0) -> Callable[[np.ndarray], np.ndarray]:
+        if not sp.issparse(A) or A.format != "csr":
+            A = sp.csr_matrix(A)
+        if A.shape[0] != A.shape[1]:
+            raise ValueError(f"matrix must be square, got {A.shape}")
+        if self._pat is None or not self._pat.same(A):
+            if not A.has_sorted_indices:
+                A = A.sorted_indices()
+            self._pat, self._impl = _Pattern(A), None
+        pat = self._pat
+        if self.backend == "pardiso":
+            if self._impl is None:
+                self._impl = _Pardiso(pat, self.spd)
+            data = A.data[pat.upper]  # a copy: the shift never touches A
+            if shift:
+                data[pat.up_diag] += shift
+            solve = self._impl.factor(data)
+        else:
+            data = A.data.copy() if shift else A.data
+            if shift:
+                data[pat.diag] += shift
+            if self.backend == "splu":
+                # A symmetric CSR matrix is its own CSC transpose: no conversion needed
+                solve = _splu(sp.csc_matrix((data, pat.indices, pat.indptr), shape=A.shape))
+            else:
+                solve = _cholmod(sp.csr_matrix((data, pat.indices, pat.indptr), shape=A.shape))
+
+        def checked(b):
+            x = solve(b)
+            if not np.all(np.isfinite(x)):
+                raise FactorizationError("linear solve produced non-finite values")
+            return x
+
+        return checked
 
 
-_BACKENDS = {"splu": _splu, "cholmod": _cholmod, "pardiso": _pardiso}
+def factorize(
+    A: sp.spmatrix, backend: str = "auto", shift: float = 0.0
+) -> Callable[[np.ndarray], np.ndarray]:
+    """Factorise symmetric sparse ``A + shift·I`` (N, N); returns ``solve(b) -> x``.
 
-
-def factorize(A: sp.csr_matrix, backend: str = "auto") -> Callable[[np.ndarray], np.ndarray]:
-    """Factorise sparse A (N, N); returns ``solve(b) -> x``.
+    A may be indefinite (PARDISO then uses its symmetric-indefinite factorisation).
+    For repeated factorisations of one pattern use :class:`Factorizer`.
 
     Raises:
         FactorizationError: A is singular (or, for CHOLMOD, not positive definite).
     """
-    if backend == "auto":
-        backend = available_backends()[0]
-    if backend not in _BACKENDS:
-        raise ValueError(f"unknown linear solver {backend!r}; available: {available_backends()}")
-    solve = _BACKENDS[backend](A)
-
-    def checked(b):
-        x = solve(b)
-        if not np.all(np.isfinite(x)):
-            raise FactorizationError("linear solve produced non-finite values")
-        return x
-
-    return checked
+    return Factorizer(backend)(A, shift)

@@ -2,11 +2,25 @@
 
 Each iteration assembles ``(E, g, H)``, factorises ``H + τI`` and takes a backtracked
 step along ``d = -(H + τI)⁻¹ g``. The Hessian treatment ``hessian=`` is one of
-``"gauss-newton"`` (default: ``2JᵀJ`` per element, PSD by construction, cheapest),
-``"project"`` (per-element PSD projection of the exact Hessian) or ``"exact"``.
+
+* ``"hybrid"`` (default): Gauss–Newton (``2JᵀJ`` per element, PSD) while steps are cut
+  by the line search or by ``max_step``, then the exact Hessian once ``switch_after``
+  consecutive full uncapped steps show the local regime (back to Gauss–Newton if an
+  exact step fails). GN alone finds the smooth shapes from the flat start but has a
+  linear tail; exact alone falls into crumpled minima from the flat start. Measured
+  from the flat start with ``max_step=0.1`` (``benchmarks/RESULTS.md``): tube 45 vs 118
+  (GN) iterations, animal 38 vs 99, boat 53 vs 149, crown 112 vs 86 but less CPU time;
+  same minima as GN, and a quadratic tail.
+* ``"gauss-newton"``: cheapest per iteration (no second derivatives of the energy).
+* ``"project"``: per-element PSD projection of the exact Hessian (an eigendecomposition
+  per element: ~4x the cost of ``"exact"``, and slow to converge here).
+* ``"exact"``: quadratic convergence near a minimum.
+
 The shift τ is adaptive: a floor ``τ₀ = 1e-9·mean(diag H)`` keeps free rigid-body
-modes well posed; when a factorisation fails or ``d`` is not a descent direction τ
-grows tenfold, and it shrinks tenfold after each accepted step.
+modes well posed; when a factorisation fails (a Cholesky backend meeting an
+indefinite matrix) or ``d`` is not a descent direction τ grows tenfold, and it
+shrinks tenfold after each accepted step. One :class:`~shelljax.linsolve.Factorizer`
+per solve reuses the symbolic analysis across iterations and shift retries.
 
 A solve never returns NaN silently: :class:`Result` says whether it converged and
 why it stopped.
@@ -19,9 +33,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .linsolve import FactorizationError, factorize
+from .linsolve import FactorizationError, Factorizer
 
-__all__ = ["Result", "solve", "step", "newton", "STATUS"]
+__all__ = ["Result", "solve", "step", "newton", "STATUS", "NEWTON_HESSIANS"]
+
+NEWTON_HESSIANS = ("gauss-newton", "project", "exact", "hybrid")
 
 STATUS = {
     "converged": "gradient norm below tolerance",
@@ -73,7 +89,7 @@ def newton(
     asm,
     x0: np.ndarray,
     *,
-    hessian: str = "gauss-newton",
+    hessian: str = "hybrid",
     gtol: float = 1e-9,
     rtol: float = 1e-9,
     max_iter: int = 200,
@@ -81,12 +97,16 @@ def newton(
     max_step: float | None = None,
     callback=None,
     verbose: bool = False,
+    switch_after: int = 2,
 ) -> Result:
     """Minimise an :class:`~shelljax.assembly.Assembler`'s energy from x0 (n, 3).
 
     Converged when ``max|g| <= gtol + rtol·max|g(x0)|`` over free degrees of freedom.
     ``callback(iteration, x, record)`` is called after every iteration; a True return
-    stops the solve (status ``max_iterations``).
+    stops the solve (status ``max_iterations``). ``hessian`` is one of
+    :data:`NEWTON_HESSIANS` (see the module docstring); ``switch_after`` is the number
+    of consecutive full, uncapped Gauss–Newton steps after which ``"hybrid"`` switches
+    to the exact Hessian. Each history record names the treatment used (``hessian``).
     """
     t0 = time.perf_counter()
     x = np.array(x0, dtype=float)
@@ -94,10 +114,21 @@ def newton(
         raise ValueError(f"x0 must have shape ({asm.n_nodes}, 3), got {x.shape}")
     if not np.all(np.isfinite(x)):
         raise ValueError("x0 contains NaN or Inf")
+    if hessian not in NEWTON_HESSIANS:
+        raise ValueError(f"unknown Hessian treatment {hessian!r}; use one of {NEWTON_HESSIANS}")
     history: list[dict] = []
     tau_rel = 0.0
     factor = None
-    e, g, H = asm.evaluate(x, hessian)
+    # A symmetric-indefinite factorisation for every treatment (PARDISO mtype -2, or LU):
+    # an indefinite direction is kept when it descends, otherwise the shift grows. (A
+    # Cholesky of the PSD Gauss-Newton matrices measured no faster here, and made the
+    # round-off-level tail backend-dependent.)
+    fac = Factorizer(linear_solver, spd=False)
+    # "hybrid": Gauss-Newton while steps are cut (far from a minimum), the exact
+    # Hessian once `switch_after` consecutive full, uncapped steps show the local regime
+    mode = "gauss-newton" if hessian == "hybrid" else hessian
+    local_steps = 0
+    e, g, H = asm.evaluate(x, mode)
     g0 = float(np.abs(g).max())
     tol = gtol + rtol * g0
     status = "max_iterations"
@@ -121,10 +152,8 @@ def newton(
         gf = g.ravel()
         d = None
         while tau_rel <= 1e8:
-            A = H.copy()
-            A.data[asm.diag_slots] += tau_rel * dscale
             try:
-                factor = factorize(A, linear_solver)
+                factor = fac(H, tau_rel * dscale)
                 d = -factor(gf)
             except FactorizationError:
                 d = None
@@ -135,10 +164,12 @@ def newton(
         if d is None:  # fall back to steepest descent, scaled by the diagonal
             d = -gf / dscale
         d = d.reshape(-1, 3)
+        capped = False
         if max_step is not None:
             dmax = float(np.sqrt((d * d).sum(1)).max())
             if dmax > max_step:
                 d *= max_step / dmax
+                capped = True
         slope = float(gf @ d.ravel())
         alpha, accepted = 1.0, False
         for _ in range(40):
@@ -158,17 +189,26 @@ def newton(
                 and np.abs(gn_new).max() < gn
             ):
                 xn, alpha, accepted = x + d, 1.0, True
+            elif mode == "exact" and hessian == "hybrid":
+                mode, local_steps = "gauss-newton", 0  # left the local regime: back to GN
+                e, g, H = asm.evaluate(x, mode)
+                continue
             else:
                 status = "converged_roundoff" if gn <= 1e3 * tol else "line_search_failed"
                 break
         x = xn
-        e, g, H = asm.evaluate(x, hessian)
+        if hessian == "hybrid":
+            local_steps = local_steps + 1 if (alpha == 1.0 and not capped) else 0
+            if mode == "gauss-newton" and local_steps >= switch_after:
+                mode = "exact"
+        e, g, H = asm.evaluate(x, mode)
         rec = {
             "iteration": it + 1,
             "energy": float(e),
             "grad_norm": float(np.abs(g).max()),
             "step": alpha,
             "shift": tau_rel,
+            "hessian": mode,
             "time": time.perf_counter() - t0,
         }
         history.append(rec)
