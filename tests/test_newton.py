@@ -63,11 +63,11 @@ def test_fixed_nodes_stay_put_and_are_eliminated():
     s = PLAIN.fix([0, 1, 2], pos).drag(N - 1, (1.0, 1.2, 0.5))
     assert s.assembler.fixed_dof.sum() == 9
     x0 = s.sheet.flat_state()  # fixed nodes not yet in place: solve places them
-    r = sj.solve(s, x0)
+    r = sj.solve(s, x0, gtol=1e-10, rtol=0.0)
     assert r.converged, r.summary()
     np.testing.assert_array_equal(r.x[:3], pos)
     g = sj.gradient(s, r.x)
-    assert np.abs(g[3:]).max() <= 1e-8  # equilibrium of the free nodes only
+    assert np.abs(g[3:]).max() <= 1e-9  # equilibrium of the free nodes only
     assert np.abs(g[:3]).max() > 1e-3  # the constraints carry a reaction force
     _, ge, He = s.assembler.evaluate(r.x, "gauss-newton")
     assert np.all(ge[:3] == 0)
