@@ -36,7 +36,8 @@ def editor(tmp_path_factory):
     if not (os.path.exists(CHROMIUM) or shutil.which("chromium")):
         pytest.skip("no Chromium at /usr/bin/chromium")
     root = tmp_path_factory.mktemp("editor")
-    session = Session(sj.Scene.rectangle(nx=8, ny=12), path=root / "scene.json")
+    # the size of test_session's sheet: the same compiled kernels when run together
+    session = Session(sj.Scene.rectangle(nx=4, ny=6), path=root / "scene.json")
     srv = EditorServer(session, port=0).start()
     pw = sync_api.sync_playwright().start()
     try:
@@ -119,9 +120,9 @@ def test_cut_from_the_page_changes_topology(editor):
     n0 = len(state(page)["vertices"])
     page.click("#tool-cut")
     V = session.scene.sheet.vertices
-    for node in (4, 4 + 9 * 5):  # bottom edge, middle column, up five rows
+    for node in (2, 2 + 5 * 3):  # bottom edge, middle column, up three rows
         click_template(page, V[node])
-    page.wait_for_function("window.shelljaxEditor.state.cut_preview.length === 6", timeout=10_000)
+    page.wait_for_function("window.shelljaxEditor.state.cut_preview.length === 4", timeout=10_000)
     shoot(page, shots, "3-cut-preview")
     page.click("#cut-confirm")
     page.wait_for_function(f"window.shelljaxEditor.state.vertices.length > {n0}", timeout=10_000)
