@@ -171,6 +171,355 @@ def _papercraft():
     ]
 
 
+@notebook("03_inverse_design")
+def _inverse_design():
+    return [
+        (
+            "md",
+            "# Inverse design through the differentiable equilibrium\n\n"
+            "A paper strip clamped at one end sags under its own weight. Which **template** (the flat "
+            "cut-out: its length and how much it tapers) makes it hang in a wanted shape? "
+            "`sj.equilibrium(scene, params)` returns the static equilibrium x* as a JAX array that "
+            "`jax.grad` differentiates by the implicit function theorem (one sparse adjoint solve per "
+            "gradient, see `docs/differentiation.md`); SciPy's L-BFGS-B does the rest. You learn how to "
+            "parametrise the template's rest positions, write a loss on x*, and read the result.",
+        ),
+        (
+            "code",
+            "import numpy as np\nimport jax, jax.numpy as jnp\nimport scipy.optimize as so\nimport shelljax as sj\n"
+            "from shelljax.designs import PAPER_DENSITY   # copy paper's weight relative to its bending stiffness\n\n"
+            "L0, W0, nx, ny = 1.5, 0.3, 12, 2            # a 15 cm x 3 cm strip (1 unit = 10 cm)\n"
+            "h = L0 / nx\n"
+            "scene = sj.Scene.rectangle(L0, W0, nx, ny).with_gravity().with_material(density=PAPER_DENSITY)\n"
+            "v = scene.sheet.vertices\n"
+            "scene = scene.fix(np.flatnonzero(v[:, 0] < 1.5 * h))   # two node columns clamped\n"
+            "mid = np.flatnonzero(np.isclose(v[:, 1], W0 / 2))        # centre-line nodes\n"
+            "print(scene.sheet.n_nodes, 'nodes;', sorted(sj.default_params(scene)))",
+        ),
+        (
+            "md",
+            "The design parameters θ = (a, b) map the sheet's rest positions (`params['rest']`, (n, 2)) with "
+            "`jax.numpy` only, so the map is differentiable: beyond the clamp the strip is stretched by a "
+            "factor *a* along its length and its width tapers linearly to (1 − *b*) at the tip.",
+        ),
+        (
+            "code",
+            "V = jnp.asarray(v)\n\n"
+            "def template(theta):\n"
+            "    a, b = theta\n"
+            "    s = jnp.clip((V[:, 0] - h) / (L0 - h), 0.0, None)         # 0 at the clamp, 1 at the tip\n"
+            "    x = jnp.where(V[:, 0] > h, h + a * (V[:, 0] - h), V[:, 0])\n"
+            "    y = W0 / 2 + (V[:, 1] - W0 / 2) * (1 - b * s)\n"
+            "    return jnp.stack([x, y], axis=1)\n\n"
+            "def shape(theta):\n"
+            "    return sj.equilibrium(scene, {'rest': template(theta)}, max_step=0.05)",
+        ),
+        (
+            "md",
+            "The wanted shape: the centre line of a strip with a = 1.2, b = 0.4 (in practice a sketch or a "
+            "scan). The loss is the squared distance of the centre-line nodes to it.",
+        ),
+        (
+            "code",
+            "x_target = shape(jnp.array([1.2, 0.4]))\n\n"
+            "def loss(theta):\n"
+            "    return jnp.sum((shape(theta)[mid] - x_target[mid]) ** 2)\n\n"
+            "value_and_grad = jax.value_and_grad(loss)\nhistory = []\n\n"
+            "def f(theta):\n"
+            "    l, g = value_and_grad(jnp.asarray(theta))\n"
+            "    history.append(float(l))\n"
+            "    return float(l), np.asarray(g)\n\n"
+            "theta0 = np.array([1.0, 0.0])                 # start: the plain 15 cm strip\n"
+            "x_start = shape(jnp.asarray(theta0))\n"
+            "opt = so.minimize(f, theta0, jac=True, method='L-BFGS-B', bounds=[(0.8, 1.4), (0.0, 0.5)])\n"
+            "print(opt.message, '| theta =', np.round(opt.x, 5), '| loss', f'{history[0]:.2e} -> {opt.fun:.2e}',\n"
+            "      '|', len(history), 'equilibria + gradients')",
+        ),
+        (
+            "code",
+            "import matplotlib.pyplot as plt\n"
+            "x_opt = np.asarray(shape(jnp.asarray(opt.x)))\n"
+            "fig, ax = plt.subplots(1, 3, figsize=(11, 2.8), dpi=60)\n"
+            "ax[0].semilogy(history, 'o-'); ax[0].set(title='loss', xlabel='evaluation')\n"
+            "for x, lab, st in ((x_start, 'start', 'C0--'), (x_opt, 'optimised', 'C1-'), (x_target, 'target', 'k:')):\n"
+            "    x = np.asarray(x)[mid]\n"
+            "    ax[1].plot(x[:, 0], x[:, 2], st, lw=2, label=lab)\n"
+            "ax[1].set(title='centre line (side view)', xlabel='x', ylabel='z', aspect='equal'); ax[1].legend(fontsize=8)\n"
+            "for th, lab, st in ((theta0, 'start', 'C0--'), (opt.x, 'optimised', 'C1-')):\n"
+            "    r = np.asarray(template(jnp.asarray(th)))\n"
+            "    ax[2].triplot(r[:, 0], r[:, 1], scene.sheet.triangles, st, lw=0.6)\n"
+            "ax[2].plot([], [], 'C0--', label='start'); ax[2].plot([], [], 'C1-', label='optimised')\n"
+            "ax[2].set(title='template', aspect='equal', ylim=(-0.05, 0.75)); ax[2].legend(fontsize=8, ncol=2)\n"
+            "fig.tight_layout()",
+        ),
+        (
+            "md",
+            "Why the taper matters: a strip's stiffness and weight both scale with its width, so a "
+            "uniformly wider strip sags the same; a narrower tip carries less weight and sags less. Other "
+            "parameters work the same way: `drag_targets`, `pin_centers`, per-hinge `rest_angle` "
+            "(creases), `kb`, `density`. A loss on something that does not converge raises "
+            "`sj.EquilibriumError` instead of returning a wrong gradient.",
+        ),
+    ]
+
+
+@notebook("04_speed_vs_accuracy")
+def _speed_vs_accuracy():
+    return [
+        (
+            "md",
+            "# Speed vs accuracy\n\nHow mesh size, bending model (`Scene.with_bending`), precision and "
+            "Hessian treatment trade time for accuracy, on one chart, and how to choose. The test: a "
+            "cantilever strip (L = 1, W = 0.1, two node columns clamped) with a dead tip load "
+            "P L²/EI = 2, against the exact elastica. Sizes are kept small so this runs in seconds; "
+            "`python benchmarks/bench_tradeoff.py` sweeps larger meshes (results in `benchmarks/RESULTS.md`).",
+        ),
+        (
+            "code",
+            "import time\nimport numpy as np\nfrom scipy.integrate import solve_bvp\nimport shelljax as sj\n"
+            "from shelljax.elements import midedge\nfrom shelljax.newton import newton\n\nALPHA = 2.0   # P L^2 / EI\n\n"
+            "def elastica_tip(alpha):\n"
+            '    """Tip deflection / L of the clamped elastica: theta\'\' = -alpha cos(theta), theta(0) = theta\'(1) = 0."""\n'
+            "    s = np.linspace(0, 1, 201)\n"
+            "    f = lambda s, y: np.vstack([y[1], -alpha * np.cos(y[0]), np.sin(y[0])])\n"
+            "    bc = lambda a, b: np.array([a[0], b[1], a[2]])\n"
+            "    guess = np.zeros((3, s.size)); guess[0] = 0.5 * s\n"
+            "    return solve_bvp(f, bc, s, guess, tol=1e-10).y[2, -1]\n\n"
+            "ref = elastica_tip(ALPHA)\nprint(f'elastica tip deflection {ref:.5f} L')",
+        ),
+        (
+            "md",
+            "One case = build the strip with `n` cells along, assemble it with the wanted element precision "
+            "(`Assembler(dtype=...)`; the linear algebra stays float64), solve from the flat sheet, time a "
+            "second solve (the first one includes JAX compilation).",
+        ),
+        (
+            "code",
+            "def case(n, model, pattern='regular', hessian='gauss-newton', dtype=np.float64):\n"
+            "    L, W, h = 1.0, 0.1, 1.0 / n\n"
+            "    scene = sj.Scene.rectangle(L, W, n, max(2, n // 10), pattern).with_bending(model)\n"
+            "    v = scene.sheet.vertices\n"
+            "    tip = np.flatnonzero(v[:, 0] > L - 1e-9)\n"
+            "    D = midedge.rigidity(scene.material.kb, scene.material.lam, scene.material.mu)[0]\n"
+            "    Lf = L - h / 2                      # the clamp ends at the first cell's middle\n"
+            "    P = ALPHA * D * W / Lf**2\n"
+            "    scene = scene.fix(np.flatnonzero(v[:, 0] < 1.5 * h)).force(tip, (0, 0, -P / len(tip)))\n"
+            "    asm = sj.Assembler(scene.sheet.n_nodes, scene.element_sets(), fixed=scene.fixed_mask, dtype=dtype)\n"
+            "    opts = dict(hessian=hessian, max_step=0.05, max_iter=300, gtol=0.0, rtol=1e-7)\n"
+            "    x0 = scene.initial_state(0.0)\n"
+            "    newton(asm, x0, **opts)             # warm-up: compiles\n"
+            "    t = time.perf_counter(); res = newton(asm, x0, **opts); t = time.perf_counter() - t\n"
+            "    err = abs(-res.x[tip, 2].mean() / Lf / ref - 1)\n"
+            "    return dict(n=n, model=model, pattern=pattern, hessian=hessian, dtype=np.dtype(dtype).name, time=t,\n"
+            "                iterations=res.iterations, converged=res.converged, error=err)\n\n"
+            "models = ('hinge', 'midedge')\n"
+            "rows = [case(n, m) for m in models for n in (10, 20, 30)]        # regular pattern\n"
+            "rows += [case(20, m, 'alternating') for m in models]             # another mesh pattern\n"
+            "rows += [case(20, 'midedge', hessian='exact'), case(20, 'midedge', dtype=np.float32)]\n"
+            "for r in rows:\n"
+            "    print(f\"{r['model']:8s} {r['pattern']:11s} n={r['n']:3d} {r['hessian']:12s} {r['dtype']:8s} {r['time']:6.3f} s \"\n"
+            "          f\"{r['iterations']:4d} it  error {r['error']:.2%}{'' if r['converged'] else '  NOT converged'}\")",
+        ),
+        (
+            "code",
+            "import matplotlib.pyplot as plt\nfig, ax = plt.subplots(figsize=(6.5, 3.6), dpi=60)\n"
+            "base = lambda r: r['hessian'] == 'gauss-newton' and r['dtype'] == 'float64'\n"
+            "for m, mk in (('hinge', 'o'), ('midedge', 's')):\n"
+            "    rr = [r for r in rows if r['model'] == m and r['pattern'] == 'regular' and base(r)]\n"
+            "    ax.plot([r['time'] for r in rr], [r['error'] for r in rr], mk + '-', label=f'{m}, regular, n = 10, 20, 30')\n"
+            "    r = next(r for r in rows if r['model'] == m and r['pattern'] == 'alternating')\n"
+            "    ax.plot(r['time'], r['error'], mk, mfc='none', ms=9, label=f'{m}, alternating, n = 20')\n"
+            "for r, mk, lab in ((rows[-2], 'r^', 'midedge n=20, exact Hessian'), (rows[-1], 'gv', 'midedge n=20, float32 kernels')):\n"
+            "    ax.plot(r['time'], r['error'], mk, ms=9, label=lab)\n"
+            "ax.set(xscale='log', yscale='log', xlabel='time to solution (s, compile excluded)',\n"
+            "       ylabel='tip deflection error vs elastica')\nax.legend(fontsize=7, loc='center left', bbox_to_anchor=(1, 0.5)); fig.tight_layout()",
+        ),
+        (
+            "md",
+            "**Reading the chart and choosing.**\n\n"
+            "* **Bending model.** The thesis' hinge model is cheapest per element, but its stiffness depends on "
+            "the mesh pattern and cell shape, so its error does *not* fall with refinement (here it grows as the "
+            "cells' aspect changes). The mid-edge model converges with the mesh: use "
+            "`scene.with_bending('midedge')` when the shape must be right (fabrication, comparison with "
+            "experiments); the hinge model is fine for interactive sketching.\n"
+            "* **Mesh size.** Cost grows faster than the node count; pick the coarsest mesh whose error you "
+            "accept (a few % at 20 cells per metre-scale strip here), then refine once to check.\n"
+            "* **Hessian.** `gauss-newton` (default) is PSD and robust far from equilibrium; `exact` converges "
+            "quadratically near one and can be faster when the start is close (warm starts while editing); "
+            "`hybrid` switches automatically. All reach the same answer: the treatment changes the time, not "
+            "the accuracy.\n"
+            "* **Precision.** float32 element kernels change the time little on CPU and round the result at "
+            "about 1e-6 relative; keep float64 (the default) unless memory matters.\n\n"
+            "Timings here come from a shared 2-core machine and small sizes; see `benchmarks/RESULTS.md` for the "
+            "full sweep.",
+        ),
+    ]
+
+
+@notebook("05_real_paper")
+def _real_paper():
+    return [
+        (
+            "md",
+            "# Real paper: physical units, the cantilever test, gravity\n\n"
+            "Give the model a real material (`Material.from_physical`, or the presets "
+            "`Material.paper_80gsm()` / `Material.cardstock_250gsm()`), let a clamped strip of it sag under "
+            "its own weight (the textile/paper *cantilever bending test*) and compare with the elastica of a "
+            "plate of bending stiffness D = Y t³ / (12 (1 − ν²)). You learn the unit conventions and when "
+            "gravity matters for a paper design.",
+        ),
+        (
+            "code",
+            "import numpy as np\nfrom scipy.integrate import solve_bvp\nimport shelljax as sj\n"
+            "from shelljax.materials import plate_constants\n\n"
+            "# template lengths are in units of length_unit metres (default 0.1: the 2.1 x 3.0 sheet is A4)\n"
+            "paper = sj.Material.paper_80gsm()          # Y = 4 GPa, nu = 0.3, t = 0.1 mm, 80 g/m^2\n"
+            "card = sj.Material.cardstock_250gsm()      # Y = 3.5 GPa, t = 0.3 mm, 250 g/m^2\n"
+            "print(paper)",
+        ),
+        (
+            "md",
+            "Units: energies are in joules. λ, μ are the plane-stress membrane constants × t (N/m) × length_unit²; "
+            "kb = D/6 (J) calibrates the hinge model on a cylinder bent along the template axes; `density` is "
+            "kg per model area (ρ t length_unit²) and g = 9.81 m/s² × length_unit. The paper's **bending length** "
+            "(D / (ρ t g))^(1/3) says when gravity matters: much smaller designs ignore it, larger ones sag.",
+        ),
+        (
+            "code",
+            "PROPS = {'paper': (4.0e9, 0.3, 1.0e-4, 800.0), 'card': (3.5e9, 0.3, 3.0e-4, 250e-3 / 3.0e-4)}  # Y, nu, t, rho\n"
+            "for name, (Y, nu, t, rho) in PROPS.items():\n"
+            "    D = plate_constants(Y, nu, t)['D']\n"
+            "    print(f'{name:5s}: D = {D * 1e3:.3f} mN m, bending length {100 * (D / (rho * t * 9.81)) ** (1 / 3):.1f} cm')",
+        ),
+        (
+            "md",
+            "**The cantilever test.** A 10 cm × 2 cm strip, its first two node columns clamped on the table's "
+            "edge, sags under its own weight. The reference is the inextensible elastica "
+            "D θ'' = q (L − s) cos θ, θ(0) = θ'(L) = 0 with q = ρ t g per unit width (a narrow strip can curl "
+            "sideways, so it is a little softer, by up to 1 − ν² = 9 %: both bounds are printed).",
+        ),
+        (
+            "code",
+            "L, W, nx, ny = 1.0, 0.2, 20, 4\nh = L / nx\n"
+            "strip = sj.Scene.rectangle(L, W, nx, ny).with_gravity()\n"
+            "v = strip.sheet.vertices\n"
+            "strip = strip.fix(np.flatnonzero(v[:, 0] < 1.5 * h))\n"
+            "tip = np.flatnonzero(v[:, 0] > L - 1e-9)\nmid = np.flatnonzero(np.isclose(v[:, 1], W / 2))\n"
+            "Lf = (L - h / 2) * 0.1                     # free length in metres (the clamp ends mid-cell)\n\n"
+            "def elastica(q_over_D):\n"
+            "    s = np.linspace(0, Lf, 201)\n"
+            "    f = lambda s, y: np.vstack([y[1], q_over_D * (Lf - s) * np.cos(y[0]), np.cos(y[0]), np.sin(y[0])])\n"
+            "    bc = lambda a, b: np.array([a[0], b[1], a[2], a[3]])\n"
+            "    guess = np.zeros((4, s.size)); guess[2] = s\n"
+            "    y = solve_bvp(f, bc, s, guess, tol=1e-8).y\n"
+            "    return y[2], y[3]                       # x(s), z(s) in metres\n\n"
+            "shapes = {}\n"
+            "for name, mat in (('paper', paper), ('card', card)):\n"
+            "    Y, nu, t, rho = PROPS[name]\n"
+            "    D, q = plate_constants(Y, nu, t)['D'], rho * t * 9.81\n"
+            "    for model in ('hinge', 'midedge'):\n"
+            "        res = sj.solve(strip.with_material(mat).with_bending(model), max_step=0.05, max_iter=300)\n"
+            "        shapes[name, model] = res.x[mid] * 0.1\n"
+            "        print(f'{name:5s} {model:7s}: tip sag {-100 * res.x[tip, 2].mean() * 0.1:.2f} cm '\n"
+            "              f\"({res.iterations} iterations, {'converged' if res.converged else 'NOT converged'})\")\n"
+            "    shapes[name, 'plate'] = elastica(q / D)\n"
+            "    shapes[name, 'beam'] = elastica(q / (D * (1 - nu**2)))\n"
+            "    print(f'{name:5s} elastica: tip sag {-100 * shapes[name, \"plate\"][1][-1]:.2f} cm (plate D), '\n"
+            "          f'{-100 * shapes[name, \"beam\"][1][-1]:.2f} cm (beam Y t^3/12)')",
+        ),
+        (
+            "code",
+            "import matplotlib.pyplot as plt\nfig, ax = plt.subplots(figsize=(6.5, 2.8), dpi=60)\n"
+            "for name, c in (('paper', 'C0'), ('card', 'C1')):\n"
+            "    for model, st in (('hinge', '-'), ('midedge', '--')):\n"
+            "        x = shapes[name, model]\n"
+            "        ax.plot(100 * x[:, 0], 100 * x[:, 2], c + st, label=f'{name}, {model}')\n"
+            "    xe, ze = shapes[name, 'plate']\n"
+            "    ax.plot(100 * (xe + 0.05 * h), 100 * ze, 'k:', lw=1)  # the clamp ends at x = h/2\n"
+            "ax.plot([], [], 'k:', label='elastica (plate D)')\n"
+            "ax.set(xlabel='x (cm)', ylabel='z (cm)', aspect='equal', title='clamped strips under their own weight')\n"
+            "ax.legend(fontsize=7, ncol=3, loc='lower left'); fig.tight_layout()",
+        ),
+        (
+            "md",
+            "Paper sags a couple of centimetres over 10 cm; card, 3x thicker (27x stiffer, 3x heavier), "
+            "barely. Compare the printed numbers: the simulation matches the elastica to the accuracy the "
+            "notebook `04_speed_vs_accuracy` discusses.\n\n"
+            "**Gravity in a design.** `scene.with_gravity()` adds the weight `material.density` × area with "
+            "`material.g`; with `Material.paper_80gsm()` the values are physical. The thesis ignored gravity: "
+            "`shelljax demo boat_gravity` shows its boat's paper mast falling over under the sail's weight "
+            "(`shelljax.designs.PAPER_DENSITY` is copy paper's weight relative to the default `kb`).",
+        ),
+    ]
+
+
+@notebook("06_editor_widget")
+def _editor_widget():
+    return [
+        (
+            "md",
+            "# The interactive editor\n\n"
+            "The editor shows the template (2D) beside the simulated sheet (3D): drag points, CTRL-drag to "
+            "keep them, add/move/rotate/flip pins, cut, undo. You learn the three ways to use it: the web page "
+            "(`shelljax edit`), the same editor as a Jupyter widget, and the `Session` object underneath, which "
+            "you can drive from Python (scripted edits, tests, batch runs). See `docs/editor.md`.",
+        ),
+        (
+            "md",
+            "**From the shell** (opens a local page; Ctrl-C stops it):\n\n"
+            "```bash\nshelljax edit design.json                 # edit a scene file (created on save)\n"
+            "shelljax edit --port 8765 --no-browser    # then open http://127.0.0.1:8765\n```\n\n"
+            "**In Python**, a `Session` holds the scene, its undo history and the simulated state. Every edit is a "
+            "message (the page sends the same ones); bad messages are refused and leave the session unchanged.",
+        ),
+        (
+            "code",
+            "import numpy as np\nimport shelljax as sj\nfrom shelljax.editor import Session\n\n"
+            "session = Session(sj.Scene.rectangle(nx=8, ny=12), iterations=50)\n"
+            "v = session.scene.sheet.vertices\ncorner = int(np.argmax(v.sum(1)))           # the (2.1, 3.0) corner\n"
+            "print(session.handle({'type': 'drag', 'node': corner, 'target': [1.6, 2.5, 0.6]}))\n"
+            "print(session.handle({'type': 'release', 'node': corner, 'keep': True}))   # CTRL-release: keep it\n"
+            "for _ in range(4):                          # the page's simulation thread does this continuously\n"
+            "    session.step()\n"
+            "print({k: session.stats[k] for k in ('energy', 'grad_norm', 'status')}, 'settled:', session.settled)",
+        ),
+        (
+            "code",
+            "pin = {'type': 'add_pin', 'a': {'center': [0.1, 0.5]}, 'b': {'center': [2.0, 0.5]}}\n"
+            "print(session.handle(pin), len(session.scene.pins), 'pin')\n"
+            "print(session.handle({'type': 'add_pin', 'a': {'center': [9.0, 0.5]}, 'b': {'center': [2.0, 0.5]}}))\n"
+            "print(session.handle({'type': 'undo'}), len(session.scene.pins), 'pins after undo')\n"
+            "print(session.handle({'type': 'teleport'}))",
+        ),
+        (
+            "md",
+            "`session.scene` is an ordinary immutable `Scene` (solve it, export it, save it); `session.x` is the "
+            "current (n, 3) state, `session.state()` and `session.frame()` the JSON the page draws from.",
+        ),
+        (
+            "code",
+            "res = sj.solve(session.scene, x0=session.x, max_step=0.1)\nprint(res.summary())\n"
+            "st = session.state(sheet=False)\nprint(sorted(st)[:8], '...', 'can_undo:', st['can_undo'])",
+        ),
+        (
+            "md",
+            '**The widget** needs the `widget` extra (`pip install "shelljax[widget]"`, i.e. anywidget). It '
+            "runs the simulation in a background thread while displayed; `close()` stops it. The cell below "
+            "skips cleanly where anywidget is not installed, and does not simulate, so it also runs headless.",
+        ),
+        (
+            "code",
+            "try:\n    from shelljax.editor import EditorWidget\nexcept ImportError as e:\n"
+            "    EditorWidget = None\n    print(e)\n"
+            "if EditorWidget is not None:\n"
+            "    w = EditorWidget(session=session, simulate=False)   # simulate=True for live editing\n"
+            "    display(w)\n"
+            "    print('widget over the same session:', w.session is session)\n"
+            "    w.close()",
+        ),
+    ]
+
+
 def build(name: str, cells) -> Path:
     nb = nbformat.v4.new_notebook()
     nb.cells = [
