@@ -20,6 +20,7 @@ import base64
 import json
 import threading
 import time
+import traceback
 from pathlib import Path
 
 import numpy as np
@@ -107,6 +108,10 @@ class Session:
             ) as e:
                 self.last_error = str(e)
                 return {"ok": False, "error": str(e)}
+            except Exception as e:  # a bug: report it and keep serving (scene unchanged)
+                traceback.print_exc()
+                self.last_error = f"internal error: {type(e).__name__}: {e}"
+                return {"ok": False, "error": self.last_error}
             self.last_error = None
             out = {"ok": True}
             if result is not None:

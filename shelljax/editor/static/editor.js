@@ -95,7 +95,7 @@ function bary2(p, a, b, c) {
 const VS = `attribute vec3 p; attribute vec3 n; uniform mat4 mvp; uniform float ps; varying vec3 vn;
 void main(){ vn = n; gl_PointSize = ps; gl_Position = mvp * vec4(p, 1.0); }`;
 const FS_SHADE = `precision mediump float; varying vec3 vn; uniform vec3 light, front, back;
-void main(){ vec3 m = normalize(vn); float d = 0.3 + 0.7 * abs(dot(m, light));
+void main(){ vec3 m = normalize(vn); float d = 0.45 + 0.55 * abs(dot(m, light));
   gl_FragColor = vec4((gl_FrontFacing ? front : back) * d, 1.0); }`;
 const FS_FLAT = `precision mediump float; uniform vec4 color; void main(){ gl_FragColor = color; }`;
 
@@ -291,6 +291,7 @@ export function mount(root, transport) {
     btn("save", "Save", "save the scene file", () => op(withPath({ type: "save" })).then(okSaid("saved"))),
     btn("load", "Load", "load the scene file", () => op(withPath({ type: "load" }))),
     btn("open", "Open…", "open a scene file from this computer", () => upload.click()), upload,
+    ...(transport.download ? [el("a", { id: "download", href: transport.download, download: "scene.json", text: "Download" })] : []),
     btn("export", "Export template", "write the printable template", () =>
       op({ type: "export_template", format: fmtSel.value }).then(okSaid("wrote"))), fmtSel);
   const history = el("fieldset", {}, el("legend", { text: "edit" }),
