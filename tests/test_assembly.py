@@ -63,6 +63,8 @@ def _oracle(scene, x):
         )
     sets = {s.name: s for s in scene.element_sets()}
     for name in ("pin", "drag"):
+        if name not in sets:
+            continue
         s = sets[name]
         for idx, w, t, k in zip(
             s.idx,
@@ -120,6 +122,40 @@ def test_assembled_values_match_oracles(seed):
     terms = SCENE.assembler.energy_terms(x)
     assert set(terms) == {"membrane", "hinge", "pin", "drag", "load", "gravity"}
     np.testing.assert_allclose(sum(terms.values()), Eo, rtol=1e-11)
+
+
+def _folded(scene, angle: float) -> np.ndarray:
+    """The sheet folded rigidly by ``angle`` along its grid line y = 0.5."""
+    v = scene.sheet.vertices
+    x = np.column_stack([v, np.zeros(len(v))])
+    up = v[:, 1] > 0.5 + 1e-12
+    r = v[up, 1] - 0.5
+    x[up, 1] = 0.5 + r * np.cos(angle)
+    x[up, 2] = r * np.sin(angle)
+    return x
+
+
+@pytest.mark.parametrize("rest_angle", [0.0, 0.3])
+def test_assembled_values_match_oracles_on_folds(rest_angle):
+    plain = sj.Scene.rectangle(1.0, 1.5, 2, 3)
+    fold = [h for h in plain.sheet.hinges if np.allclose(plain.sheet.vertices[h[:2], 1], 0.5)]
+    assert len(fold) == 2
+    scene = plain
+    for h in fold:
+        scene = scene.crease(h[:2], rest_angle=rest_angle)
+    asm = scene.assembler
+    for deg in (0.0, 5e-8, -5e-8, 170.0, -170.0, 179.0, -179.0):
+        x = _folded(scene, np.radians(deg))
+        th = sorted(abs(o.theta(x[h])) for h in scene.sheet.hinges)
+        np.testing.assert_allclose(th[-2:], np.radians(abs(deg)), rtol=1e-9, atol=1e-15)
+        assert max(th[:-2]) < 1e-12  # every other hinge is flat
+        E, g, H = asm.evaluate(x, "exact", eliminate=False)
+        Eo, go, Ho = _oracle(scene, x)
+        np.testing.assert_allclose(E, Eo, rtol=1e-10, atol=1e-300, err_msg=str(deg))
+        np.testing.assert_allclose(
+            g.ravel(), go, rtol=1e-9, atol=1e-9 * max(np.abs(go).max(), 1e-10)
+        )
+        np.testing.assert_allclose(H.toarray(), Ho, rtol=1e-8, atol=1e-9 * np.abs(Ho).max())
 
 
 def test_sparse_hessian_equals_dense_autodiff_and_is_symmetric():
