@@ -177,3 +177,61 @@ def test_pin_create_flip_undo_save_reload_and_errors(editor):
     )
     shoot(page, shots, "6-reloaded")
     assert not errors, errors
+
+
+WIDGET_PAGE = """<!doctype html><div id="w"></div><script type="module">
+import widget from "./editor.js";
+const listeners = [];
+const model = {  // a stand-in for anywidget's model: messages go to and from Python
+  on(ev, cb) { if (ev === "msg:custom") listeners.push(cb); },
+  send(m) { window.toPython(JSON.stringify(m)); },
+};
+window.fromPython = (m) => listeners.forEach((cb) => cb(m));
+widget.render({ model, el: document.getElementById("w") });
+</script>"""
+
+
+def test_widget_front_end_in_the_browser(editor):
+    pytest.importorskip("anywidget")
+    from shelljax.editor import EditorWidget
+
+    page, _, _, shots, _ = editor
+    w = EditorWidget(sj.Scene.rectangle(nx=4, ny=6), simulate=False)
+    outbox = []
+    w.send = lambda content, buffers=None: outbox.append(content)
+    wp = page.context.browser.new_page(viewport={"width": 1300, "height": 820})
+    errors = []
+    wp.on("pageerror", lambda e: errors.append(str(e)))
+    url = page.url.split("?")[0] + "widget.html"
+    wp.route(url, lambda route: route.fulfill(body=WIDGET_PAGE, content_type="text/html"))
+    wp.expose_function("toPython", lambda s: w._on_msg(w, json.loads(s), []))
+
+    def pump(js, timeout=20.0):  # forward Python's messages until the condition holds
+        for _ in range(int(timeout / 0.05)):
+            while outbox:
+                wp.evaluate("m => window.fromPython(m)", json.loads(json.dumps(outbox.pop(0))))
+            if wp.evaluate(js):
+                return
+            wp.wait_for_timeout(50)
+        raise AssertionError(f"timed out waiting for {js}")
+
+    try:
+        wp.goto(url)
+        ed = "document.getElementById('w').shelljaxEditor"
+        pump(f"{ed} && {ed}.x !== null")
+        wp.click("#tool-pin")
+        for xy in ((0.3, 2.5), (1.8, 2.5)):
+            sx, sy = wp.evaluate(f"{ed}.templateScreen({json.dumps(list(xy))})")
+            wp.mouse.click(sx, sy)
+            pump("true", 0.2)
+        pump(f"{ed}.state.pins.length === 1")
+        assert len(w.session.scene.pins) == 1
+        pump(f"(() => {{ const e = {ed}; e.dirty = true; return true; }})()")
+        wp.wait_for_timeout(200)
+        wp.screenshot(path=str(shots / "7-widget.png"))
+        for cid in ("view2d", "view3d"):
+            assert not_blank(wp.locator(f"#{cid}").screenshot()), f"widget {cid} is blank"
+        assert not errors, errors
+    finally:
+        wp.close()
+        w.close()

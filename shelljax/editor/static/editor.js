@@ -357,6 +357,7 @@ export function mount(root, transport) {
     cutBox.querySelector("#sj-cutlen").textContent = s.cut_preview.length + " nodes";
     if (s.path && !pathIn.value) pathIn.value = s.path.split(/[\\/]/).pop();
     if (ed.sel && ed.sel.pin >= s.pins.length) ed.sel = null;
+    updateSel();
     if (s.error) showError(s.error);
     ed.dirty = true;
   }
@@ -452,7 +453,7 @@ export function mount(root, transport) {
       if (!ed.pinA) { ed.pinA = p; ed.dirty = true; return; }
       const a = { center: ed.pinA, size }, b = { center: p, size };
       ed.pinA = null;
-      op({ type: "add_pin", a, b }).then((r) => { if (r.ok) ed.sel = { pin: r.result.pin, handle: "a" }; ed.dirty = true; });
+      op({ type: "add_pin", a, b }).then((r) => { if (r.ok) ed.sel = { pin: r.result.pin, handle: "a" }; updateSel(); ed.dirty = true; });
     } else if (ed.tool === "cut") {
       ed.waypoints.push(nearestNode(p));
       op({ type: "cut_preview", nodes: ed.waypoints }).then((r) => { if (!r.ok) ed.waypoints.pop(); });
@@ -633,6 +634,7 @@ export function mount(root, transport) {
 export default {
   render({ model, el: root }) {
     const ed = mount(root, widgetTransport(model));
+    root.shelljaxEditor = ed;  // for tests and scripts, like window.shelljaxEditor on the page
     return () => { ed.closed = true; };
   },
 };
