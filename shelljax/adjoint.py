@@ -27,9 +27,10 @@ Singular and indefinite Hessians.
 * Free rigid motions: a scene that is not anchored (no fixed nodes or drags, or a
   piece held only by pins) has an energy invariant under rigid motions, so ``H`` is
   singular in those directions and x* is defined only up to a rigid motion. The
-  backward pass detects the rigid null space of ``H`` at x* (per connected piece,
-  fixed nodes accounted for), solves in its orthogonal complement and drops the
-  cotangent's rigid component. This is exact for losses invariant under those rigid
+  backward pass finds these free rigid motions from the scene's structure (per
+  connected piece: none, one point or one line of anchors, i.e. fixed nodes and drag
+  points), solves in their orthogonal complement and drops the cotangent's rigid
+  component. This is exact for losses invariant under those rigid
   motions (distances, angles, shape measured relative to the piece itself); for
   other losses anchor the scene (:meth:`Scene.fix` or a drag).
 * Other (non-rigid) singular directions, e.g. exactly at a buckling point, make the
@@ -196,7 +197,7 @@ class _Problem:
             asm = entry["asm"]
             _, _, H = asm.evaluate(xs, "exact", eliminate=True)
             entry["H"] = H
-            entry["null"] = _rigid_null_space(asm, H, xs)
+            entry["null"] = _rigid_null_space(self.scene, asm, xs)
             diag = np.abs(H.diagonal()[~asm.fixed_dof])
             scale = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
             # A tiny shift keeps the factorisation defined along rigid modes; iterative
@@ -225,24 +226,34 @@ class _Problem:
         bn = float(np.linalg.norm(b))
         if bn == 0.0:
             return np.zeros((self.n, 3))
+        # Iterative refinement against the unshifted H. Accepted when the residual is
+        # tiny relative to x̄, or has stopped falling at round-off level: small relative
+        # to x̄ (1e-6) and a normwise backward error |r|/(|H||λ| + |x̄|) <= 1e-12, which
+        # is what a condition number of ~1e10 (membrane vs bending) leaves reachable.
+        # A non-rigid singular direction keeps |r|/|x̄| of order one and is refused.
+        Hn = entry.setdefault("Hnorm", float(abs(H).sum(axis=1).max()))
         lam = np.zeros_like(b)
         r = b.copy()
-        rel = np.inf
+        rel, berr, ok = np.inf, np.inf, False
         for _ in range(30):
             lam += solve(r)
             if N.shape[1]:
                 lam -= N @ (N.T @ lam)
             r = b - H @ lam
-            rel_new = float(np.linalg.norm(r)) / bn
-            if rel_new <= 1e-12 or (rel_new > 0.5 * rel and rel_new <= 1e-9):
-                rel = rel_new
+            rn = float(np.linalg.norm(r))
+            rel_new = rn / bn
+            berr = rn / (Hn * float(np.linalg.norm(lam)) + bn)
+            stalled = rel_new > 0.5 * rel
+            rel = min(rel, rel_new)
+            if rel_new <= 1e-10 or (stalled and rel <= 1e-6 and berr <= 1e-12):
+                ok = True
                 break
-            rel = rel_new
-        if not rel <= 1e-9:
+        if not ok:
             raise EquilibriumError(
                 f"backward solve H λ = x̄ at the equilibrium did not converge (relative "
-                f"residual {rel:.2g}): the Hessian is singular in a non-rigid direction "
-                "(e.g. exactly at a buckling point), so the derivative is undefined"
+                f"residual {rel:.2g}, backward error {berr:.2g}): the Hessian is singular "
+                "in a non-rigid direction (e.g. exactly at a buckling point), so the "
+                "derivative is undefined"
             )
         return lam.reshape(self.n, 3)
 
@@ -280,44 +291,56 @@ def _polish(asm: Assembler, res, gtol: float, linear_solver: str, max_iter: int 
     return res
 
 
-def _rigid_null_space(asm: Assembler, H: sp.csr_matrix, x: np.ndarray) -> np.ndarray:
-    """Orthonormal (3n, k) basis of the rigid motions in the null space of H at x.
+def _rigid_null_space(scene, asm: Assembler, x: np.ndarray) -> np.ndarray:
+    """Orthonormal (3n, k) basis of the rigid motions that leave the energy at x unchanged.
 
-    Candidates are the 6 rigid motions of every connected piece (pieces coupled by any
-    element, pins included), zero on fixed nodes; the combinations H maps to ~0 are kept.
+    Decided structurally, not from eigenvalues (stiffness contrasts of 1e7 between
+    membrane and bending make any eigenvalue threshold unreliable): per connected piece
+    (pieces coupled by any non-linear element, pins included), the anchors are its
+    fixed nodes and its drag points. With no anchor all 6 rigid motions are free; with
+    anchors at one point the 3 rotations about it; on one line the rotation about it;
+    otherwise none. Membrane, hinge and pin energies are invariant under rigid motions;
+    loads and gravity are linear and do not enter the Hessian.
     """
     n = asm.n_nodes
     key = asm._key
     G = sp.csr_matrix((np.ones(len(key)), (key // n, key % n)), shape=(n, n))
     ncomp, label = connected_components(G, directed=False)
-    free_node = ~asm.fixed
-    diag = np.abs(H.diagonal()[~asm.fixed_dof])
-    scale = float(diag.max()) if diag.size else 1.0
+    anchors: list[list[np.ndarray]] = [[] for _ in range(ncomp)]
+    for node in np.flatnonzero(asm.fixed):
+        anchors[label[node]].append(x[node])
+    if scene.drags:
+        idx, w = scene._drag_stencil
+        for i, wi in zip(idx, w, strict=True):
+            anchors[label[i[0]]].append(wi @ x[i])
+    span = float(np.ptp(x, axis=0).max()) or 1.0
     modes = []
     for c in range(ncomp):
-        nodes = np.flatnonzero((label == c) & free_node)
+        nodes = np.flatnonzero((label == c) & ~asm.fixed)
         if len(nodes) == 0:
             continue
-        xc = x[nodes] - x[nodes].mean(0)
-        R = np.zeros((3 * n, 6))
-        for a in range(3):
-            e = np.zeros(3)
-            e[a] = 1.0
-            R[3 * nodes + a, a] = 1.0
-            R[(3 * nodes[:, None] + np.arange(3)).ravel(), 3 + a] = np.cross(e, xc).ravel()
-        Q, Rr = np.linalg.qr(R)
-        keep = np.abs(np.diag(Rr)) > 1e-10 * max(np.abs(np.diag(Rr)).max(), 1e-300)
-        Q = Q[:, keep]
-        HQ = H @ Q
-        w, V = np.linalg.eigh(0.5 * (Q.T @ HQ + (Q.T @ HQ).T))
-        for i in np.flatnonzero(np.abs(w) <= 1e-8 * scale):
-            v = Q @ V[:, i]
-            if np.linalg.norm(H @ v) <= 1e-6 * scale:
-                modes.append(v)
+        rel = x[nodes]
+        A = np.array(anchors[c]).reshape(-1, 3)
+        if len(A) == 0:
+            p0, axes = rel.mean(0), np.eye(3)
+            for a in range(3):  # translations
+                v = np.zeros((n, 3))
+                v[nodes, a] = 1.0
+                modes.append(v.ravel())
+        else:
+            p0 = A[0]
+            sv, V = np.linalg.svd(A - p0, full_matrices=True)[1:]
+            rank = int(np.sum(sv > 1e-9 * span))
+            axes = np.eye(3) if rank == 0 else (V[:1] if rank == 1 else np.zeros((0, 3)))
+        for ax in axes:  # rotations about axes through p0
+            v = np.zeros((n, 3))
+            v[nodes] = np.cross(ax, rel - p0)
+            modes.append(v.ravel())
     if not modes:
         return np.zeros((3 * n, 0))
-    Qm, _ = np.linalg.qr(np.stack(modes, axis=1))
-    return Qm
+    Q, R = np.linalg.qr(np.stack(modes, axis=1))
+    keep = np.abs(np.diag(R)) > 1e-10 * max(float(np.abs(np.diag(R)).max()), 1e-300)
+    return Q[:, keep]
 
 
 # ---------------------------------------------------------------------------- JAX side
