@@ -36,6 +36,14 @@ def _cpu() -> str:
     return platform.processor() or "unknown CPU"
 
 
+def _default_hessian() -> str:
+    import inspect
+
+    from shelljax.newton import newton
+
+    return inspect.signature(newton).parameters["hessian"].default
+
+
 def _warm(before: sj.Scene, after: sj.Scene, x: np.ndarray) -> np.ndarray:
     """x for ``after``: old nodes keep their positions, cut copies take their original's."""
     n = before.sheet.n_nodes
@@ -96,7 +104,8 @@ def main(append: bool = False) -> str:
     today = datetime.date.today().isoformat()
     lines = [
         f"Machine: {cpu}, 2 cores shared with other jobs; {today}; "
-        f"jax {__import__('jax').__version__}, Gauss-Newton Hessian, max_step 0.1, "
+        f"jax {__import__('jax').__version__}, Hessian {_default_hessian()!r} (solver default), "
+        "max_step 0.1, "
         f"SuperLU unless CHOLMOD/PARDISO installed; A4 20x30 tube ({s.sheet.n_triangles} triangles).",
         "",
         "| edit | edit + assembler (ms) | solve to equilibrium (s) | Newton iterations | kernels compiled |",
