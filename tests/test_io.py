@@ -157,3 +157,23 @@ def test_from_dict_does_not_touch_the_input():
     snapshot = json.dumps(d)
     from_dict(d)
     assert json.dumps(d) == snapshot
+
+
+def test_cut_history_is_replayed(tmp_path):
+    s = sj.Scene.rectangle(nx=4, ny=6)
+    s = s.cut_polyline([(0.0, 1.5), (1.05, 1.5)]).cut([2, 7, 12])
+    s = s.add_pin(sj.Handle((0.3, 1.2)), sj.Handle((0.3, 1.8))).drag(s.sheet.n_nodes - 1, (0, 0, 1))
+    d = to_dict(s)
+    assert d["cuts"] == [list(c) for c in s.cuts] and len(d["cuts"]) == 2
+    back = sj.load(sj.save(s, tmp_path / "cut.json"))
+    _assert_same_scene(s, back)
+    x = _x(s)
+    assert sj.energy(back, x) == sj.energy(s, x)
+
+
+def test_bad_cut_history_is_named(tmp_path):
+    d = to_dict(sj.Scene.rectangle(nx=4, ny=6).cut_polyline([(0.0, 1.5), (1.05, 1.5)]))
+    d["cuts"][0] = [0, 24]  # not along an edge
+    d["sheet_check"] = None
+    msg = _bad(tmp_path, d)
+    assert msg.startswith("cuts[0]: "), msg

@@ -153,3 +153,11 @@ def test_drag_rejects_bad_points():
     with pytest.raises(sj.SceneError, match="3 finite"):
         s.drag(0, (0, 0))
     assert s.drags == ()
+
+
+def test_moving_a_handle_across_a_cut_is_refused():
+    s = sj.Scene.rectangle(nx=4, ny=6).cut_polyline([(0.0, 1.5), (1.05, 1.5)])
+    s = s.add_pin(sj.Handle((0.3, 1.3)), sj.Handle((1.8, 1.3)))
+    with pytest.raises(sj.SceneError, match="straddles a cut"):
+        s.move_pin(0, "a", (0.5, 1.51))
+    assert s.move_pin(0, "a", (0.5, 1.7)).pins[0].a.center == (0.5, 1.7)  # the other side
