@@ -322,7 +322,7 @@ def _speed_vs_accuracy():
         ),
         (
             "code",
-            "import matplotlib.pyplot as plt\nfig, ax = plt.subplots(figsize=(6.5, 3.6), dpi=60)\n"
+            "import matplotlib.pyplot as plt\nfig, ax = plt.subplots(figsize=(8, 3.4), dpi=60)\n"
             "base = lambda r: r['hessian'] == 'gauss-newton' and r['dtype'] == 'float64'\n"
             "for m, mk in (('hinge', 'o'), ('midedge', 's')):\n"
             "    rr = [r for r in rows if r['model'] == m and r['pattern'] == 'regular' and base(r)]\n"
@@ -338,18 +338,23 @@ def _speed_vs_accuracy():
             "md",
             "**Reading the chart and choosing.**\n\n"
             "* **Bending model.** The thesis' hinge model is cheapest per element, but its stiffness depends on "
-            "the mesh pattern and cell shape, so its error does *not* fall with refinement (here it grows as the "
-            "cells' aspect changes). The mid-edge model converges with the mesh: use "
+            "the mesh pattern and cell shape, so its error does *not* fall with refinement: about 10 % at "
+            "n = 20 and 30 (the 1 % at n = 10, with 2:1 cells, is a lucky cancellation). The mid-edge model "
+            "converges with the mesh on the regular pattern (0.3 %, 0.08 %, 0.03 %): use "
             "`scene.with_bending('midedge')` when the shape must be right (fabrication, comparison with "
-            "experiments); the hinge model is fine for interactive sketching.\n"
+            "experiments); the hinge model is fine for interactive sketching and reproduces the thesis.\n"
+            "* **Mesh pattern.** On the `'alternating'` pattern (the one zigzag cuts need) both models are "
+            "off by 10-16 % in this test at n = 20; for quantitative work prefer `'regular'` or "
+            "`'equilateral'` meshes and check by refining.\n"
             "* **Mesh size.** Cost grows faster than the node count; pick the coarsest mesh whose error you "
-            "accept (a few % at 20 cells per metre-scale strip here), then refine once to check.\n"
-            "* **Hessian.** `gauss-newton` (default) is PSD and robust far from equilibrium; `exact` converges "
-            "quadratically near one and can be faster when the start is close (warm starts while editing); "
-            "`hybrid` switches automatically. All reach the same answer: the treatment changes the time, not "
-            "the accuracy.\n"
-            "* **Precision.** float32 element kernels change the time little on CPU and round the result at "
-            "about 1e-6 relative; keep float64 (the default) unless memory matters.\n\n"
+            "accept, then refine once to check.\n"
+            "* **Hessian.** `gauss-newton` (default) is PSD and robust far from equilibrium; `exact` reaches "
+            "the same answer in fewer iterations (about 50 instead of 85 here, each one dearer) and is the better "
+            "choice near a solution (warm starts while editing); `hybrid` switches automatically. The "
+            "treatment changes the time, not the accuracy.\n"
+            "* **Precision.** float32 element kernels are not faster on CPU and cannot reach a tight gradient "
+            "tolerance (the solve stops at `NOT converged`, though the tip position is still good to the "
+            "discretisation error); keep float64, the default.\n\n"
             "Timings here come from a shared 2-core machine and small sizes; see `benchmarks/RESULTS.md` for the "
             "full sweep.",
         ),
@@ -443,8 +448,10 @@ def _real_paper():
         (
             "md",
             "Paper sags a couple of centimetres over 10 cm; card, 3x thicker (27x stiffer, 3x heavier), "
-            "barely. Compare the printed numbers: the simulation matches the elastica to the accuracy the "
-            "notebook `04_speed_vs_accuracy` discusses.\n\n"
+            "barely. The mid-edge model lands between the plate and the beam references. The hinge model, "
+            "whose kb is calibrated on uniform cylinders, sags about 15 % more than the plate on this coarse "
+            "20 x 4 mesh: use `with_bending('midedge')` when comparing with a physical sheet (see "
+            "`04_speed_vs_accuracy` and `docs/accuracy.md`).\n\n"
             "**Gravity in a design.** `scene.with_gravity()` adds the weight `material.density` × area with "
             "`material.g`; with `Material.paper_80gsm()` the values are physical. The thesis ignored gravity: "
             "`shelljax demo boat_gravity` shows its boat's paper mast falling over under the sail's weight "
@@ -476,9 +483,11 @@ def _editor_widget():
             "code",
             "import numpy as np\nimport shelljax as sj\nfrom shelljax.editor import Session\n\n"
             "session = Session(sj.Scene.rectangle(nx=8, ny=12), iterations=50)\n"
-            "v = session.scene.sheet.vertices\ncorner = int(np.argmax(v.sum(1)))           # the (2.1, 3.0) corner\n"
-            "print(session.handle({'type': 'drag', 'node': corner, 'target': [1.6, 2.5, 0.6]}))\n"
-            "print(session.handle({'type': 'release', 'node': corner, 'keep': True}))   # CTRL-release: keep it\n"
+            "v = session.scene.sheet.vertices\n"
+            "c0, c1 = int(np.argmin(v.sum(1))), int(np.argmax(v[:, 0] - v[:, 1]))   # corners (0, 0), (2.1, 0)\n"
+            "for node, target in ((c0, [0.45, 0.0, 0.3]), (c1, [1.65, 0.0, 0.3])):\n"
+            "    print(session.handle({'type': 'drag', 'node': node, 'target': target}),       # mouse drag\n"
+            "          session.handle({'type': 'release', 'node': node, 'keep': True}))     # CTRL-release: keep\n"
             "for _ in range(4):                          # the page's simulation thread does this continuously\n"
             "    session.step()\n"
             "print({k: session.stats[k] for k in ('energy', 'grad_norm', 'status')}, 'settled:', session.settled)",
