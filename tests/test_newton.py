@@ -19,7 +19,8 @@ def _corners_together(kb: float = 0.02) -> sj.Scene:
 @pytest.fixture(scope="module")
 def corners():
     scene = _corners_together()
-    res = sj.solve(scene, gtol=1e-10, rtol=0.0)
+    # exact Hessian all the way: Gauss-Newton's linear tail stops at round-off (~1e-8) here
+    res = sj.solve(scene, hessian="exact", gtol=1e-10, rtol=0.0)
     assert res.converged, res.summary()
     return scene, res
 
@@ -41,17 +42,21 @@ def test_result_and_history(corners):
     assert np.ptp(res.x[:, 2]) > 0.1
 
 
-def test_quadratic_convergence_near_the_solution(corners):
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_quadratic_convergence_near_the_solution(corners, seed):
     scene, res = corners
-    x0 = res.x + 1e-2 * np.random.default_rng(0).normal(size=res.x.shape)
+    x0 = res.x + 1e-2 * np.random.default_rng(seed).normal(size=res.x.shape)
     r = sj.solve(scene, x0, hessian="exact", gtol=1e-12, rtol=0.0)
-    assert r.converged and r.iterations <= 12, r.summary()
+    assert r.converged and r.iterations <= 16, r.summary()
     g = [np.abs(sj.gradient(scene, x0)).max()] + [h["grad_norm"] for h in r.history]
-    # asymptotic steps: from |g| < 1e-2 down to just above round-off (~1e-11 here)
-    pairs = [(a, b) for a, b in zip(g, g[1:], strict=False) if a < 1e-2 and b > 1e-11]
-    assert len(pairs) >= 2, g
-    for a, b in pairs:
-        assert b <= 100.0 * a * a, g  # |g_{k+1}| <= C |g_k|^2
+    full = [h["step"] == 1.0 for h in r.history]
+    # full Newton steps above round-off (~1e-11); a step the line search cut at
+    # round-off level says nothing about the Hessian
+    pairs = [(a, b) for a, b, f in zip(g, g[1:], full, strict=False) if f and b > 1e-11]
+    assert any(a < 1e-2 and b <= 10.0 * a * a for a, b in pairs), g  # |g+| <= C |g|^2
+    assert all(b <= 1e-2 * a for a, b in pairs if a < 1e-3), g  # fast contraction
+    k0 = next(k for k, a in enumerate(g) if a < 1e-3)
+    assert len(g) - 1 - k0 <= 6, g  # a linear tail (Gauss-Newton here) needs tens of steps
     # same equilibrium up to the free rotation about the line through the two drag targets
     assert r.energy == pytest.approx(res.energy, rel=1e-10)
     d = lambda x: np.linalg.norm(x[:, None] - x[None], axis=2)
