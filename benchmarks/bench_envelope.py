@@ -3,11 +3,11 @@
 A4 sheet (2.1 x 3.0, ``--cells`` x 1.5·cells) with two opposite corners dragged up (the
 smoke-test design), swept one parameter at a time from the defaults: μ/kb, kp (with a
 pin across the sheet), sheet size (everything scaled), drag reach (in sheet sizes), and
-the amplitude of a crumpled random start; for each Hessian treatment, float64/float32
-element kernels and both bending models. float32 runs use ``gtol = 1e-4·max|g(x0)|``
+the amplitude of a crumpled random start; for the default (hybrid) and exact Hessians,
+float64/float32 (hybrid only) element kernels and both bending models. float32 runs use ``gtol = 1e-4·max|g(x0)|``
 (its round-off floor; float64 uses the default 1e-9 + 1e-9·max|g(x0)|).
 
-Run: ``python benchmarks/bench_envelope.py [--cells 6]``; writes ``benchmarks/envelope.md``.
+Run: ``python benchmarks/bench_envelope.py [--cells 4]``; writes ``benchmarks/envelope.md``.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ def run(scene, x0, mode, dtype):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cells", type=int, default=6)
+    ap.add_argument("--cells", type=int, default=4)
     ap.add_argument("--out", default=str(HERE))
     args = ap.parse_args(argv)
     c = args.cells
@@ -90,7 +90,10 @@ def main(argv=None):
                 if model == "midedge" and dtype == "float32":
                     continue
                 cells = []
-                for mode in ("gauss-newton", "project", "exact"):
+                for mode in ("hybrid", "exact"):
+                    if dtype == "float32" and mode == "exact":
+                        cells.append("—")
+                        continue
                     status, it, t, finite = run(sc, start, mode, dtype)
                     ok = status in ("converged", "converged_roundoff")
                     cells.append(
@@ -103,7 +106,7 @@ def main(argv=None):
         f"date {time.strftime('%Y-%m-%d', time.gmtime())}; A4 sheet {c}x{int(1.5 * c)} cells, "
         "two corners dragged; entries: converged (✓) or the stop status, then iterations.\n\n"
     )
-    cols = ("parameter", "value", "bending", "dtype", "gauss-newton", "project", "exact")
+    cols = ("parameter", "value", "bending", "dtype", "hybrid (default)", "exact")
     text = head + "| " + " | ".join(cols) + " |\n|" + "---|" * len(cols) + "\n"
     text += "".join("| " + " | ".join(r) + " |\n" for r in rows)
     print(text)

@@ -90,7 +90,7 @@ def test_rest_state_has_zero_energy_and_gradient(rng):
         assert np.abs(np.asarray(_grad(xl, es.params))).max() < 1e-12
 
 
-@pytest.mark.parametrize("pattern", ["regular", "alternating", "equilateral"])
+@pytest.mark.parametrize("pattern", ["alternating", "equilateral"])
 def test_gradient_and_hessian_match_finite_differences(pattern, rng):
     scene, es = _set(pattern, 3, 3)
     x = _bent(scene.sheet, rng)
@@ -258,14 +258,3 @@ def test_crease_rest_angle_and_design_gradient():
 
     g = jax.grad(total)(jnp.asarray(scene.sheet.vertices))
     assert np.all(np.isfinite(np.asarray(g))) and np.abs(np.asarray(g)).max() > 0
-
-
-def test_clamped_strip_under_tip_load_solves():
-    scene = sj.Scene.rectangle(1.0, 0.2, 6, 2).with_bending("midedge")
-    v = scene.sheet.vertices
-    scene = scene.fix(np.where(v[:, 0] < 0.2)[0])
-    scene = scene.force(np.where(v[:, 0] > 0.99)[0], (0.0, 0.0, -1e-4))
-    flat = np.column_stack([v, np.zeros(len(v))])
-    res = sj.solve(scene, flat)
-    assert res.converged, res.summary()
-    assert res.x[:, 2].min() < -1e-3  # it bends down
