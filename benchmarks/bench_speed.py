@@ -90,7 +90,9 @@ def element_only(asm: Assembler, mode: str):
     def f(x, arrays):
         out = []
         for p, (idx, params, _) in zip(sets, arrays, strict=True):
-            fn = lambda xl, pp, p=p: _element_egh(p.es.energy, p.es.residual, mode, xl, pp)  # noqa: E731
+            fn = lambda xl, pp, p=p: _element_egh(  # noqa: E731
+                p.es.energy, p.es.residual, mode, xl, pp, p.es.translation_invariant
+            )
             out.append(jax.vmap(fn)(x[idx], params))
         return out
 
@@ -438,9 +440,11 @@ def main(argv=None):
         bench_float32(60, 90, 7)
         bench_kernels(60, 90, 7)
         bench_terms(60, 90, 7)
+        bench_treatments(["tube"], ("hybrid", "gauss-newton", "exact", "project"))
+        # the per-element projection is ~30x slower per iteration: not run on the rest
         bench_treatments(
-            [n for n in ("tube", "animal", "boat", "crown") if n in demos.DEMOS],
-            ("hybrid", "gauss-newton", "exact", "project"),
+            [n for n in ("animal", "boat", "crown") if n in demos.DEMOS],
+            ("hybrid", "gauss-newton", "exact"),
         )
     RAW["rows"] = rows
     OUT.mkdir(exist_ok=True)

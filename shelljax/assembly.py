@@ -69,6 +69,10 @@ class ElementSet:
         residual: optional ``residual(x_local, params) -> (r,)`` with
             ``energy = |residual|²``, for Gauss–Newton Hessians.
         linear: the energy is linear in x (zero Hessian; never assembled).
+        translation_invariant: energy (and residual) depend on x only through
+            ``x[1:] - x[0]``; derivatives are then taken with respect to those k-1
+            differences and mapped back (3 fewer forward tangents: the membrane
+            Hessian ~2x, the hinge's ~1.4x cheaper).
     """
 
     name: str
@@ -77,6 +81,7 @@ class ElementSet:
     params: dict
     residual: Callable | None = None
     linear: bool = False
+    translation_invariant: bool = False
 
     def __len__(self) -> int:
         return len(self.idx)
@@ -87,20 +92,41 @@ class ElementSet:
 
 
 # ---------------------------------------------------------------------------- kernels
-def _element_egh(energy, residual, mode, xl, p):
+def _on_differences(f):
+    """``f(x (k, 3), p)`` as a function of ``d = x[1:] - x[0]`` (x[0] put at the origin)."""
+    return lambda d, p: f(jnp.concatenate([jnp.zeros((1, 3), d.dtype), d]), p)
+
+
+def _element_egh(energy, residual, mode, xl, p, translation_invariant=False):
     """(e, g (k, 3), H (3k, 3k)) of one element, all from one JAX derivative pass."""
     k = xl.shape[0]
+    z0 = xl
+    T = None
+    if translation_invariant:
+        # d = T x with T = [-1 | I] ⊗ I₃: derivatives in d, then g = Tᵀ g_d, H = Tᵀ H_d T
+        energy = _on_differences(energy)
+        residual = None if residual is None else _on_differences(residual)
+        z0 = xl[1:] - xl[0]
+        T = jnp.asarray(
+            np.kron(np.hstack([-np.ones((k - 1, 1)), np.eye(k - 1)]), np.eye(3)), xl.dtype
+        )
+    n = z0.size
     if mode == "gauss-newton" and residual is not None:
-        J, r = jax.jacfwd(lambda z: (residual(z, p), residual(z, p)), has_aux=True)(xl)
-        J = J.reshape(-1, 3 * k)
+        J, r = jax.jacfwd(lambda z: (residual(z, p), residual(z, p)), has_aux=True)(z0)
+        J = J.reshape(-1, n)
+        if T is not None:
+            J = J @ T
         return r @ r, (2.0 * (r @ J)).reshape(k, 3), 2.0 * J.T @ J
 
     def vg(z):
         e, g = jax.value_and_grad(energy)(z, p)
         return g, (e, g)
 
-    H, (e, g) = jax.jacfwd(vg, has_aux=True)(xl)
-    H = H.reshape(3 * k, 3 * k)
+    H, (e, g) = jax.jacfwd(vg, has_aux=True)(z0)
+    H = H.reshape(n, n)
+    if T is not None:
+        H = T.T @ H @ T
+        g = (g.reshape(-1) @ T).reshape(k, 3)
     if mode == "project":
         H = 0.5 * (H + H.T)
         w, V = jnp.linalg.eigh(H)
@@ -117,18 +143,18 @@ def _fused(sets: tuple[ElementSet, ...]):
     Keyed by the sets' functions and names only, so scenes with the same terms share
     compiled code (shapes are bucketed by :func:`capacity`).
     """
-    key = tuple((s.energy, s.residual, s.name, s.linear) for s in sets)
+    key = tuple((s.energy, s.residual, s.name, s.linear, s.translation_invariant) for s in sets)
     if key in _KERNELS:
         return _KERNELS[key]
     funcs = key
 
     def _count():
-        for _, _, name, _ in funcs:
+        for _, _, name, _, _ in funcs:
             _COMPILES[name] = _COMPILES.get(name, 0) + 1
 
     def total(x, arrays):
         e = 0.0
-        for (energy, _, _, _), (idx, params, mask) in zip(funcs, arrays, strict=True):
+        for (energy, *_), (idx, params, mask) in zip(funcs, arrays, strict=True):
             e = e + jnp.sum(mask * jax.vmap(energy)(x[idx], params))
         return e
 
@@ -148,7 +174,7 @@ def _fused(sets: tuple[ElementSet, ...]):
         E = 0.0
         g = jnp.zeros_like(x)
         data = jnp.zeros(nnz_up_cap, dtype=x.dtype)
-        for (energy, residual, _, linear), (idx, params, mask), sl in zip(
+        for (energy, residual, _, linear, invariant), (idx, params, mask), sl in zip(
             funcs, arrays, slots, strict=True
         ):
             if linear:  # zero Hessian: energy and gradient only
@@ -156,7 +182,8 @@ def _fused(sets: tuple[ElementSet, ...]):
                 E = E + jnp.sum(mask * e)
                 g = g.at[idx].add(mask[:, None, None] * ge)
                 continue
-            e, ge, He = jax.vmap(partial(_element_egh, energy, residual, mode))(x[idx], params)
+            egh = partial(_element_egh, energy, residual, mode, translation_invariant=invariant)
+            e, ge, He = jax.vmap(egh)(x[idx], params)
             E = E + jnp.sum(mask * e)
             g = g.at[idx].add(mask[:, None, None] * ge)
             local, up_slots, weight = sl

@@ -396,6 +396,7 @@ class Scene:
                     rest[sheet.triangles], P["lam"], P["mu"]
                 ),
                 membrane.residual,
+                translation_invariant=True,
             )
         ]
         if self.bending not in BENDING_MODELS:
@@ -409,7 +410,16 @@ class Scene:
                 jnp.asarray(P["hinge_stiffness"]),
                 jnp.asarray(P["rest_angle"]),
             )
-            sets.append(ElementSet("hinge", hinge.energy, sheet.hinges, hp, hinge.residual))
+            sets.append(
+                ElementSet(
+                    "hinge",
+                    hinge.energy,
+                    sheet.hinges,
+                    hp,
+                    hinge.residual,
+                    translation_invariant=True,
+                )
+            )
         if self.pins:
             tris = self._located_pins  # (P, 2, 3)
             nodes = sheet.triangles[tris]  # (P, 2, 3 corners, 3 nodes)
