@@ -290,8 +290,8 @@ def _speed_vs_accuracy():
         (
             "md",
             "One case = build the strip with `n` cells along, assemble it with the wanted element precision "
-            "(`Assembler(dtype=...)`; the linear algebra stays float64), solve from the flat sheet, time a "
-            "second solve (the first one includes JAX compilation).",
+            "(`Assembler(dtype=...)`; the linear algebra stays float64), solve from the flat sheet, time the best of "
+            "three more solves (the first one includes JAX compilation).",
         ),
         (
             "code",
@@ -308,7 +308,10 @@ def _speed_vs_accuracy():
             "    opts = dict(hessian=hessian, max_step=0.05, max_iter=300, gtol=0.0, rtol=1e-7)\n"
             "    x0 = scene.initial_state(0.0)\n"
             "    newton(asm, x0, **opts)             # warm-up: compiles\n"
-            "    t = time.perf_counter(); res = newton(asm, x0, **opts); t = time.perf_counter() - t\n"
+            "    times = []\n"
+            "    for _ in range(3):                   # best of 3: the machine is shared\n"
+            "        t = time.perf_counter(); res = newton(asm, x0, **opts); times.append(time.perf_counter() - t)\n"
+            "    t = min(times)\n"
             "    err = abs(-res.x[tip, 2].mean() / Lf / ref - 1)\n"
             "    return dict(n=n, model=model, pattern=pattern, hessian=hessian, dtype=np.dtype(dtype).name, time=t,\n"
             "                iterations=res.iterations, converged=res.converged, error=err)\n\n"
@@ -543,6 +546,9 @@ def build(name: str, cells) -> Path:
     NotebookClient(
         nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(HERE)}}
     ).execute()
+    # a widget's saved state holds the editor's whole script (~40 kB) and cannot run
+    # without a kernel anyway: keep the committed notebooks small
+    nb.metadata.pop("widgets", None)
     path = HERE / f"{name}.ipynb"
     nbformat.write(nb, path)
     return path
