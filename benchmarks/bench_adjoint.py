@@ -1,7 +1,7 @@
 """Cost of one gradient through the equilibrium vs one forward solve.
 
 Scene: an A4 sheet (2.1 x 3.0, regular grid) with its bottom node row fixed and its
-top corners dragged up and inwards; design parameters: rest positions, kb, drag
+top corners dragged up (a smooth bend); design parameters: rest positions, kb, drag
 targets; loss: sum of heights. Each size is run twice with different drag targets
 and the second run is timed, so kernels are compiled but the backward pass must
 assemble and factorise a fresh Hessian (no reuse of the first run's factorisation).
@@ -30,36 +30,46 @@ def make_scene(nx: int, ny: int) -> sj.Scene:
     sc = sj.Scene.rectangle(nx=nx, ny=ny)
     n = sc.sheet.n_nodes
     sc = sc.fix(np.arange(nx + 1))
-    return sc.drag(n - 1, (1.8, 2.6, 0.8)).drag(n - 1 - nx, (0.3, 2.6, 0.8))
+    return sc.drag(n - 1, (2.1, 2.7, 0.9)).drag(n - 1 - nx, (0.0, 2.7, 0.9))
 
 
-def run_size(nx: int, ny: int, reps: int = 2) -> dict:
+def run_size(nx: int, ny: int, reps: int = 3) -> dict:
+    """Run 0 compiles; runs 1.. (fresh drag targets, so fresh factorisations) are timed:
+    the minimum wall and CPU (process) time over them is kept."""
     scene = make_scene(nx, ny)
     P0 = scene.default_params()
     keys = ("rest", "kb", "drag_targets")
-    out = {}
+    fw, fc, gw, gc, iters = [], [], [], [], []
     for r in range(reps):
         P = {k: jnp.asarray(P0[k]) for k in keys}
-        P["drag_targets"] = P["drag_targets"] + 0.05 * r
-        t0 = time.perf_counter()
+        P["drag_targets"] = P["drag_targets"] + 0.02 * r
+        w0, c0 = time.perf_counter(), time.process_time()
         x, vjp = jax.vjp(lambda p, scene=scene: sj.equilibrium(scene, p), P)
         x.block_until_ready()
-        t1 = time.perf_counter()
+        w1, c1 = time.perf_counter(), time.process_time()
         ct = jnp.zeros_like(x).at[:, 2].set(1.0)
         g = vjp(ct)[0]
         jax.block_until_ready(g)
-        t2 = time.perf_counter()
-        res = last_result(scene)
-        out = {
-            "size": f"{nx}x{ny}",
-            "triangles": scene.sheet.n_triangles,
-            "forward_s": t1 - t0,
-            "newton_iters": res.iterations,
-            "gradient_s": t2 - t1,
-            "ratio": (t2 - t1) / (t1 - t0),
-            "finite": bool(all(np.all(np.isfinite(v)) for v in g.values())),
-        }
-    return out
+        w2, c2 = time.perf_counter(), time.process_time()
+        assert all(np.all(np.isfinite(v)) for v in g.values())
+        if r == 0:
+            continue
+        fw.append(w1 - w0)
+        fc.append(c1 - c0)
+        gw.append(w2 - w1)
+        gc.append(c2 - c1)
+        iters.append(last_result(scene).iterations)
+    return {
+        "size": f"{nx}x{ny}",
+        "triangles": scene.sheet.n_triangles,
+        "forward_s": min(fw),
+        "forward_cpu_s": min(fc),
+        "newton_iters": int(np.median(iters)),
+        "gradient_s": min(gw),
+        "gradient_cpu_s": min(gc),
+        "ratio": min(gw) / min(fw),
+        "ratio_cpu": min(gc) / min(fc),
+    }
 
 
 def main(argv=None) -> list[dict]:
@@ -79,13 +89,14 @@ def main(argv=None) -> list[dict]:
     lines = [
         head,
         "",
-        "| sheet | triangles | forward solve (s) | Newton iterations | gradient (s) | gradient / forward |",
-        "|---|---|---|---|---|---|",
+        "| sheet | triangles | Newton iterations | forward wall (s) | gradient wall (s) | ratio (wall) | forward CPU (s) | gradient CPU (s) | ratio (CPU) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['size']} | {r['triangles']} | {r['forward_s']:.2f} | {r['newton_iters']} | "
-            f"{r['gradient_s']:.2f} | {r['ratio']:.2f} |"
+            f"| {r['size']} | {r['triangles']} | {r['newton_iters']} | {r['forward_s']:.2f} | "
+            f"{r['gradient_s']:.2f} | {r['ratio']:.2f} | {r['forward_cpu_s']:.2f} | "
+            f"{r['gradient_cpu_s']:.2f} | {r['ratio_cpu']:.2f} |"
         )
     table = "\n".join(lines)
     print(table)
