@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..assembly import capacity
 from ..history import History
 from ..io import SceneFileError, from_dict, load, save
 from ..mesh import MeshError
@@ -36,6 +37,9 @@ from .protocol import ProtocolError, validate
 __all__ = ["Session", "ProtocolError"]
 
 MATERIAL_KEYS = ("lam", "mu", "kb", "kp", "density")
+# PSD and the cheapest per iteration; fixed (no switching to the exact Hessian) so the
+# kernels compiled once by _warm_up are the only ones a drag needs
+HESSIAN = "gauss-newton"
 STOP = ("converged", "converged_roundoff", "line_search_failed")  # nothing left to iterate
 
 
@@ -78,6 +82,7 @@ class Session:
         self.settled = False  # the last Newton iterations converged: nothing to do
         self.last_error: str | None = None
         self._ready: Scene | None = None
+        self._warm: set = set()  # kinds of scenes whose kernels are compiled
         self._stop: threading.Event | None = None  # set by run()
         self.stats = {"energy": float("nan"), "grad_norm": float("nan"), "status": "start"}
 
@@ -358,6 +363,7 @@ class Session:
                 x,
                 max_iter=self.iterations,
                 max_step=self.max_step,
+                hessian=HESSIAN,
                 gtol=1e-7,
                 rtol=0.0,
                 callback=publish,
@@ -410,11 +416,27 @@ class Session:
                     continue
                 scene = tried = self.scene
             try:
-                scene.assembler  # noqa: B018  (cached on the scene)
+                self._warm_up(scene.assembler)
             except (SceneError, MeshError, ValueError):
                 continue  # step() reports it when it reaches this scene
             with self._lock:
                 self._ready = scene
+
+    def _warm_up(self, asm) -> None:
+        """Compile a new kind of scene's kernels here, not in the middle of a Newton step.
+
+        The first scene with a new combination of element sets and capacity buckets
+        (the first pin, drag or cut) traces JAX kernels, which takes seconds; doing it
+        in the helper thread keeps the previous scene animating meanwhile.
+        """
+        key = (capacity(asm.n_nodes),) + tuple((es.name, capacity(len(es))) for es in asm.sets)
+        if key in self._warm:
+            return
+        x = self.x if self.x.shape == (asm.n_nodes, 3) else np.zeros((asm.n_nodes, 3))
+        asm.energy(x)
+        asm.energy_gradient(x)
+        asm.evaluate(x, HESSIAN)
+        self._warm.add(key)
 
     # ------------------------------------------------------------------ serialisation
     def frame(self) -> dict:
