@@ -112,6 +112,24 @@ def test_load_and_drag_in_3d(editor):
     shoot(page, shots, "2-dragging")
     page.mouse.up()
     page.wait_for_function("window.shelljaxEditor.state.drags.length === 0", timeout=10_000)
+    # CTRL on release keeps the node where the mouse left it; undo takes it back
+    sx, sy = page.evaluate(f"window.shelljaxEditor.nodeScreen({node})")
+    page.mouse.move(sx, sy)
+    page.mouse.down()
+    for k in range(1, 6):
+        page.mouse.move(sx + 10 * k, sy)
+        page.wait_for_timeout(30)
+    page.keyboard.down("Control")
+    page.mouse.up()
+    page.keyboard.up("Control")
+    page.wait_for_function(
+        "(() => { const d = window.shelljaxEditor.state.drags;"
+        " return d.length === 1 && d[0].permanent; })()",
+        timeout=10_000,
+    )
+    assert session.scene.drags[0].permanent
+    page.click("#undo")
+    page.wait_for_function("window.shelljaxEditor.state.drags.length === 0", timeout=10_000)
     assert not errors, errors
 
 
