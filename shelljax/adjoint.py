@@ -58,7 +58,7 @@ from .assembly import Assembler
 from .linsolve import FactorizationError, factorize
 from .newton import newton
 
-__all__ = ["equilibrium", "default_params", "EquilibriumError", "total_energy"]
+__all__ = ["equilibrium", "default_params", "EquilibriumError", "total_energy", "last_result"]
 
 jax.config.update("jax_enable_x64", True)
 
@@ -171,8 +171,18 @@ class _Problem:
             res = newton(
                 asm, x, hessian=hess, gtol=gtol, rtol=max(rtol, 1e-6), callback=handover, **opts
             )
+            ls = opts.get("linear_solver", "auto")
             if res.status != "non_finite":
-                res = _polish(asm, res, gtol, opts.get("linear_solver", "auto"))
+                res = _polish(asm, res, gtol, ls)
+            if not res.converged and res.status != "non_finite":
+                # not yet in Newton's quadratic basin: continue the robust solve closer in
+                it0 = res.iterations
+                res = newton(
+                    asm, res.x, hessian=hess, gtol=gtol, rtol=0.0, callback=user_cb, **opts
+                )
+                res.iterations += it0
+                if res.status != "non_finite":
+                    res = _polish(asm, res, gtol, ls)
         else:
             res = newton(asm, x, hessian=hess, gtol=gtol, rtol=rtol, **opts)
         self.last_result = res
@@ -201,9 +211,10 @@ class _Problem:
             diag = np.abs(H.diagonal()[~asm.fixed_dof])
             scale = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
             # A tiny shift keeps the factorisation defined along rigid modes; iterative
-            # refinement against the unshifted H removes its effect elsewhere.
+            # refinement against the unshifted H removes its effect elsewhere (it must stay
+            # below the softest bending eigenvalues, ~1e-11 of the membrane's, to converge).
             A = H.copy().tolil()
-            A.setdiag(H.diagonal() + 1e-10 * scale)
+            A.setdiag(H.diagonal() + 1e-13 * scale)
             try:
                 entry["solve"] = factorize(A.tocsr(), self.options.get("linear_solver", "auto"))
             except FactorizationError as e:
@@ -269,7 +280,8 @@ def _polish(asm: Assembler, res, gtol: float, linear_solver: str, max_iter: int 
     gn = float(np.abs(g).max())
     it = 0
     diag = np.abs(H.diagonal()[~asm.fixed_dof])
-    shift = 1e-10 * (float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0)
+    # far below the softest bending modes (a larger shift damps them: no quadratic steps)
+    shift = 1e-13 * (float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0)
     while gn > gtol and it < max_iter:
         A = H.copy()
         A.data[asm.diag_slots] += shift  # keeps free rigid modes well posed
@@ -277,9 +289,12 @@ def _polish(asm: Assembler, res, gtol: float, linear_solver: str, max_iter: int 
             d = -factorize(A, linear_solver)(g.ravel()).reshape(-1, 3)
         except FactorizationError:
             break
-        xn = x + d
-        _, gn_, Hn = asm.evaluate(xn, "exact")
-        gnn = float(np.abs(gn_).max())
+        for alpha in (1.0, 0.5, 0.25, 0.125):  # backtrack on |g|, not on the energy
+            xn = x + alpha * d
+            _, gn_, Hn = asm.evaluate(xn, "exact")
+            gnn = float(np.abs(gn_).max())
+            if gnn < gn:
+                break
         if not gnn < gn:
             break
         x, g, H, gn, it = xn, gn_, Hn, gnn, it + 1
