@@ -165,6 +165,14 @@ def test_pin_create_flip_undo_save_reload_and_errors(editor):
     shoot(page, shots, "5-pin")
     page.click("#undo")
     page.wait_for_function("window.shelljaxEditor.state.pins[0].b.flip === false", timeout=10_000)
+    # material slider (logarithmic around the start value): one decade up for kb
+    page.eval_on_selector(
+        "#mat-kb", "e => { e.value = '1'; e.dispatchEvent(new Event('change')); }"
+    )
+    page.wait_for_function(
+        "Math.abs(window.shelljaxEditor.state.material.kb - 0.008) < 1e-9", timeout=10_000
+    )
+    assert session.scene.material.kb == pytest.approx(0.008)
     # a library error is shown and changes nothing
     page.click("#tool-pin")
     before = session.scene
