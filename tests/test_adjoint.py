@@ -157,3 +157,13 @@ def test_free_sheet_rigid_invariant_loss():
     assert abs(float(np.sum(G["pin_centers"] * d)) - fd) <= 1e-5 * abs(fd)
     fd = _fd(dist, P, "kb", 1.0, 1e-5, xs)
     assert abs(float(G["kb"]) - fd) <= 1e-5 * abs(fd)
+
+
+def test_singular_hessian_in_a_non_rigid_direction_raises():
+    """No bending stiffness, flat and unstressed: the free row can move out of plane at
+    no cost (a mechanism, not a rigid motion), so dx*/dθ is undefined."""
+    sc = sj.Scene.rectangle(width=1.0, height=1.0, nx=2, ny=2).with_material(kb=0.0)
+    sc = sc.fix([0, 1, 2, 3, 4, 5])
+    x0 = sc.initial_state(0.0)
+    with pytest.raises(EquilibriumError, match="singular in a non-rigid direction"):
+        jax.grad(lambda mu: equilibrium(sc, {"mu": mu}, x0, hessian="exact")[7, 2])(750.0)
