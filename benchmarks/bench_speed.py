@@ -394,7 +394,10 @@ def bench_terms(nx, ny, repeats):
 
 # ------------------------------------------------------------------ Hessian treatments
 def bench_treatments(names, modes):
-    emit("### Hessian treatments from the flat start (max_step=0.1, default solver)")
+    emit(
+        "### Hessian treatments from the flat start (the design's max_step and max_iter, "
+        "else 300; default solver)"
+    )
     emit()
     emit(
         "| design | DOFs | treatment | status | iterations | energy | final max|g| | wall s | CPU s |"
@@ -402,7 +405,7 @@ def bench_treatments(names, modes):
     emit("|---|---|---|---|---|---|---|---|---|")
     for name in names:
         scene, opts = demos.DEMOS[name]()
-        opts = {k: v for k, v in opts.items() if k in ("max_step",)}
+        opts = {"max_iter": 300, **{k: v for k, v in opts.items() if k in ("max_step", "max_iter")}}
         asm = scene.assembler
         x0 = scene.initial_state()
         for m in ("gauss-newton", "exact"):
@@ -410,7 +413,7 @@ def bench_treatments(names, modes):
         asm.energy(x0)
         for mode in modes:
             c, t = time.process_time(), time.perf_counter()
-            r = sj.solve(scene, hessian=mode, max_iter=300, **opts)
+            r = sj.solve(scene, hessian=mode, **opts)
             w, cp = time.perf_counter() - t, time.process_time() - c
             emit(
                 f"| {name} | {3 * scene.sheet.n_nodes} | {mode} | {r.status} | {r.iterations} | "
