@@ -9,8 +9,9 @@ step along ``d = -(H + τI)⁻¹ g``. The Hessian treatment ``hessian=`` is one 
   exact step fails). GN alone finds the smooth shapes from the flat start but has a
   linear tail; exact alone falls into crumpled minima from the flat start. Measured
   from the flat start with ``max_step=0.1`` (``benchmarks/RESULTS.md``): tube 45 vs 118
-  (GN) iterations, animal 38 vs 99, boat 53 vs 149, crown 112 vs 86 but less CPU time;
-  same minima as GN, and a quadratic tail.
+  (GN) iterations, boat 53 vs 140, crown 94 vs 86 with 40 % less CPU; same minima as GN,
+  and a quadratic tail. Where every step stays capped (the animal head) it never
+  switches and equals GN; ``"exact"`` converged faster there.
 * ``"gauss-newton"``: cheapest per iteration (no second derivatives of the energy).
 * ``"project"``: per-element PSD projection of the exact Hessian (an eigendecomposition
   per element: ~4x the cost of ``"exact"``, and slow to converge here).
