@@ -56,6 +56,9 @@ def warm_up(srv, node):
     post(srv.url, {"type": "release", "node": node})
 
 
+made = [float("nan")]  # frames/s the simulation produced (browser run)
+
+
 def in_browser(srv, node, seconds):
     from playwright.sync_api import sync_playwright
 
@@ -69,16 +72,25 @@ def in_browser(srv, node, seconds):
         page.mouse.move(cx, cy)
         page.mouse.down()
         f0 = page.evaluate("window.shelljaxEditor.frames")
+        s0 = srv.session.frame_id
         t0 = time.perf_counter()
-        k = 0
+        # mouse moves at 60 Hz from inside the page, as a browser delivers them to a hand
+        # on the mouse (Playwright's own moves arrive at a few per second on a loaded machine)
+        page.evaluate(
+            """([cx, cy]) => { window.__moves = 0; window.__mover = setInterval(() => {
+                const a = 2 * Math.PI * window.__moves++ / 120;
+                window.dispatchEvent(new MouseEvent("mousemove", { bubbles: true,
+                  clientX: cx + 60 * Math.sin(a), clientY: cy - 60 + 60 * Math.cos(a) }));
+              }, 1000 / 60); }""",
+            [cx, cy],
+        )
         while time.perf_counter() - t0 < seconds:
-            a = 2 * math.pi * k / 120
-            page.mouse.move(cx + 60 * math.sin(a), cy - 60 + 60 * math.cos(a))
-            page.wait_for_timeout(16)
+            page.wait_for_timeout(100)
             ms.append(srv.session.stats.get("ms", float("nan")))
-            k += 1
         frames = page.evaluate("window.shelljaxEditor.frames") - f0
         dt = time.perf_counter() - t0
+        made[0] = (srv.session.frame_id - s0) / dt
+        k = page.evaluate("clearInterval(window.__mover) || window.__moves")
         page.mouse.up()
         page.screenshot(path=str(Path(__file__).parent / "results" / "editor_fps.png"))
         b.close()
@@ -148,6 +160,7 @@ def main():
         ("measured by", how),
         ("Newton iterations per frame", f"1 (up to {args.iterations} per warm-started solve)"),
         ("3D view updates while dragging", f"{fps:.1f} frames/s"),
+        ("frames produced by the simulation", f"{made[0]:.1f} /s"),
         ("mouse moves sent", f"{moves:.0f} /s"),
         ("server time per frame (one Newton iteration), median", f"{np.median(ms):.0f} ms"),
         ("load average (1 min) before / after", f"{load0:.1f} / {load1:.1f} on {os.cpu_count()} cores"),

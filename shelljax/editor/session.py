@@ -82,6 +82,7 @@ class Session:
         self.settled = False  # the last Newton iterations converged: nothing to do
         self.last_error: str | None = None
         self._ready: Scene | None = None
+        self._in_use: Scene | None = None  # the scene step() iterates on
         self._warm: set = set()  # kinds of scenes whose kernels are compiled
         self._stop: threading.Event | None = None  # set by run()
         self.stats = {"energy": float("nan"), "grad_norm": float("nan"), "status": "start"}
@@ -335,6 +336,9 @@ class Session:
             ready = self._ready  # newest scene whose assembler is built (see run)
             if ready is not None and ready.sheet is scene.sheet:
                 scene = ready
+            if scene is not self._in_use:
+                self._in_use = scene
+                self.changed.notify_all()  # the helper may build the next one
             x, topo = self.x.copy(), self.topology
         t = [time.perf_counter()]
         moved = [False]
@@ -411,7 +415,11 @@ class Session:
         tried = None
         while not stop.is_set():
             with self._lock:
-                if self.scene is tried:
+                # one build per scene the solver takes up: on a busy machine building
+                # every mouse move's scene would take the solver's CPU time
+                r = self._ready
+                behind = r is not None and r is not self._in_use and r.sheet is self.scene.sheet
+                if self.scene is tried or behind:
                     self.changed.wait(0.25)
                     continue
                 scene = tried = self.scene
