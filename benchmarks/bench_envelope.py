@@ -5,7 +5,7 @@ smoke-test design), swept one parameter at a time from the defaults: μ/kb, kp (
 pin across the sheet), sheet size (everything scaled), drag reach (in sheet sizes), and
 the amplitude of a crumpled random start; for the default (hybrid) and exact Hessians,
 float64/float32 (hybrid only) element kernels and both bending models. float32 runs use ``gtol = 1e-4·max|g(x0)|``
-(its round-off floor; float64 uses the default 1e-9 + 1e-9·max|g(x0)|).
+(its round-off floor; float64 uses the default 1e-9 + 1e-9·max|g(x0)|) and SuperLU.
 
 Run: ``python benchmarks/bench_envelope.py [--cells 4]``; writes ``benchmarks/envelope.md``.
 """
@@ -49,7 +49,9 @@ def run(scene, x0, mode, dtype):
             scene.sheet.n_nodes, scene.element_sets(), fixed=scene.fixed_mask, dtype=np.float32
         )
     )
-    opts = {} if dtype == "float64" else {"gtol": 0.0, "rtol": 1e-4}
+    # float32 runs use SuperLU: with PARDISO the size-1e-4 case aborts the process with
+    # heap corruption after the solve returns (reported in RESULTS.md)
+    opts = {} if dtype == "float64" else {"gtol": 0.0, "rtol": 1e-4, "linear_solver": "splu"}
     t0 = time.perf_counter()
     try:
         res = newton(asm, x0, hessian=mode, max_iter=300, **opts)
@@ -63,6 +65,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=4)
     ap.add_argument("--out", default=str(HERE))
+    ap.add_argument("--only", nargs="*", help="parameters to sweep (default: all)")
     args = ap.parse_args(argv)
     c = args.cells
     kb = sj.Material().kb
@@ -81,6 +84,8 @@ def main(argv=None):
         x = np.column_stack([s.sheet.vertices, np.zeros(s.sheet.n_nodes)])
         x = x + amp * rng.normal(size=x.shape)
         sweeps.append(("crumpled start", f"{amp:g}", s, x))
+    if args.only:
+        sweeps = [s for s in sweeps if s[0] in args.only]
     rows = []
     for name, val, scene, x0 in sweeps:
         for model in ("hinge", "midedge"):

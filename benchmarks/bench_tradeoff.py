@@ -151,11 +151,12 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--alpha", type=float, default=2.0)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--sizes", type=int, nargs="*", help="cells along the strip")
     ap.add_argument("--out", default=str(HERE))
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    ns = (10, 20) if args.quick else (10, 20, 40, 80)
+    ns = args.sizes or ((10, 20) if args.quick else (10, 20, 40, 80))
     ref = elastica(args.alpha)[1]
     rows = []
     for model in MODELS:

@@ -187,7 +187,8 @@ class Scene:
         """New scene with bending model ``"hinge"`` (thesis, default) or ``"midedge"``.
 
         ``"midedge"`` is the convergent plate model of :mod:`shelljax.elements.midedge`
-        (pattern-independent, D = 6·kb, ν = λ/(λ+2μ)); see ``docs/accuracy.md``.
+        (D = 6·kb, ν = λ/(λ+2μ)): exact plate energies on every pattern; solutions converge
+        on the regular and equilateral patterns, not yet on "alternating" (``docs/accuracy.md``).
         """
         if model not in BENDING_MODELS:
             raise SceneError(f"unknown bending model {model!r}; use one of {BENDING_MODELS}")

@@ -21,6 +21,12 @@ exactly in the small-deflection limit for every pattern; ``θ`` from ``atan2`` k
 rotations (θ → ±π) finite and rotation invariant. This is the rotation-free "basic shell
 triangle" construction (Phaal & Calladine 1992, Oñate & Zárate 2000) with dihedral angles.
 
+Known defect: exact energies do not make exact forces. On translation-invariant meshes
+(the regular and equilateral patterns) a constant-curvature state is in discrete
+equilibrium and solutions converge (cantilever elastica at O(h²)); on the alternating
+pattern it is not (interior forces of order Dκ) and strips come out too soft
+(``docs/accuracy.md``).
+
 Free boundaries: an edge with no neighbour has no angle; its fit equation is replaced by
 the plate's free-edge condition ``M_nn ∝ κ_nn + ν κ_tt = 0`` (n, t: the edge's rest
 normal and tangent), so a strip rolled along its free edges is still exact. (Minimising

@@ -15,7 +15,7 @@ from conftest import FD_STEPS
 import shelljax as sj
 from shelljax.elements import midedge
 
-_PAD = 64  # every batch is padded to this size so that each kernel compiles once
+_PAD = 160  # every batch is padded to this size so that each kernel compiles once
 _jit_energy = jax.jit(jax.vmap(midedge.energy))
 _jit_grad = jax.jit(jax.vmap(jax.grad(midedge.energy)))
 _jit_hess = jax.jit(jax.vmap(jax.hessian(midedge.energy)))
@@ -258,3 +258,36 @@ def test_crease_rest_angle_and_design_gradient():
 
     g = jax.grad(total)(jnp.asarray(scene.sheet.vertices))
     assert np.all(np.isfinite(np.asarray(g))) and np.abs(np.asarray(g)).max() > 0
+
+
+@pytest.mark.parametrize(
+    "pattern",
+    [
+        "regular",
+        "equilateral",
+        pytest.param(
+            "alternating",
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="known defect: on the alternating pattern a constant-curvature state "
+                "is not in discrete equilibrium (interior forces of order D κ), see docs/accuracy.md",
+            ),
+        ),
+    ],
+)
+def test_constant_curvature_is_in_equilibrium_at_interior_nodes(pattern):
+    """Equilibrium patch test: no interior force at a constant-curvature state."""
+    ny = 9 if pattern == "equilateral" else 8
+    scene = sj.Scene.rectangle(1.0, 1.0, 8, ny, pattern).with_bending("midedge")
+    (es,) = [e for e in scene.element_sets() if e.name == "midedge"]
+    v = scene.sheet.vertices
+    kappa = 1e-3
+    x = np.column_stack([v, 0.5 * kappa * (v[:, 0] - 0.5) ** 2])
+    ge = np.asarray(_grad(_local(x, es), es.params))  # (m, 6, 3) per-element gradients
+    g = np.zeros((scene.sheet.n_nodes, 3))
+    np.add.at(g, es.idx, ge)
+    inner = np.all((v > 0.34) & (v < 0.66), axis=1)  # 2 element rings from the boundary
+    assert inner.any()
+    D = 6.0 * scene.material.kb
+    # boundary nodes carry O(Dκ/h) forces; interior ones only the O(κ²) nonlinearity
+    assert np.abs(g[inner]).max() < 1e-3 * D * kappa / 8
