@@ -36,7 +36,7 @@ MODELS = ("hinge", "midedge")
 DTYPES = {"float64": np.float64, "float32": np.float32}
 
 
-def cantilever(model: str, n: int, alpha: float, pattern: str = "alternating"):
+def cantilever(model: str, n: int, alpha: float, pattern: str = "regular"):
     """(scene, x0, tip node ids, free length) of the clamped strip with n cells along."""
     L, W = 1.0, 0.1
     ny = max(2, n // 10)
@@ -52,8 +52,8 @@ def cantilever(model: str, n: int, alpha: float, pattern: str = "alternating"):
     return scene, np.column_stack([v, np.zeros(len(v))]), tip, Lf
 
 
-def run_case(model, n, dtype, mode, alpha, ref, repeats):
-    scene, x0, tip, Lf = cantilever(model, n, alpha)
+def run_case(model, n, dtype, mode, alpha, ref, repeats, pattern="regular"):
+    scene, x0, tip, Lf = cantilever(model, n, alpha, pattern)
     asm = sj.Assembler(
         scene.sheet.n_nodes, scene.element_sets(), fixed=scene.fixed_mask, dtype=DTYPES[dtype]
     )
@@ -121,7 +121,7 @@ def plot(rows, path: Path):
     ax.set_yscale("log")
     ax.set_xlabel("time to solution (s, compile excluded)")
     ax.set_ylabel("tip deflection error vs elastica")
-    ax.set_title("cantilever P L²/EI = 2; points: 10…80 cells along; x: not converged")
+    ax.set_title("cantilever strip vs elastica; points: mesh sizes; x: not converged")
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -152,6 +152,8 @@ def main(argv=None):
     ap.add_argument("--alpha", type=float, default=2.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--sizes", type=int, nargs="*", help="cells along the strip")
+    ap.add_argument("--pattern", default="regular")
+    ap.add_argument("--modes", nargs="*", default=list(MODES), choices=MODES)
     ap.add_argument("--out", default=str(HERE))
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -162,8 +164,8 @@ def main(argv=None):
     for model in MODELS:
         for n in ns:
             for dtype in DTYPES:
-                for mode in MODES:
-                    r = run_case(model, n, dtype, mode, args.alpha, ref, args.repeats)
+                for mode in args.modes:
+                    r = run_case(model, n, dtype, mode, args.alpha, ref, args.repeats, args.pattern)
                     rows.append(r)
                     print(
                         f"{model:8s} n={n:3d} {dtype} {mode:12s} {r['time']:.3f}s "
@@ -172,7 +174,7 @@ def main(argv=None):
                     )
     head = (
         f"Machine: {platform.machine()}, {os.cpu_count()} cores (shared); "
-        f"date {time.strftime('%Y-%m-%d', time.gmtime())}; cantilever α = {args.alpha}, "
+        f"date {time.strftime('%Y-%m-%d', time.gmtime())}; {args.pattern} pattern; cantilever α = {args.alpha}, "
         f"elastica tip deflection {ref:.6f} L; median of {args.repeats} solves.\n\n"
     )
     text = head + table(rows)

@@ -124,13 +124,15 @@ def _element_egh(energy, residual, mode, xl, p, translation_invariant=False):
 
     H, (e, g) = jax.jacfwd(vg, has_aux=True)(z0)
     H = H.reshape(n, n)
-    if T is not None:
-        H = T.T @ H @ T
-        g = (g.reshape(-1) @ T).reshape(k, 3)
     if mode == "project":
+        # In the edge differences when translation invariant: the eigendecomposition is
+        # 3 smaller, and Tᵀ H₊ T stays PSD (the translations are its exact null space)
         H = 0.5 * (H + H.T)
         w, V = jnp.linalg.eigh(H)
         H = (V * jnp.maximum(w, 0.0)) @ V.T
+    if T is not None:
+        H = T.T @ H @ T
+        g = (g.reshape(-1) @ T).reshape(k, 3)
     return e, g, H
 
 
