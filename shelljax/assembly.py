@@ -22,6 +22,7 @@ Padded elements repeat element 0 with a zero mask, so they stay finite.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
@@ -365,6 +366,46 @@ class Assembler:
         )
 
     # ------------------------------------------------------------------ evaluation
+    def with_params(self, name: str, params: dict) -> Assembler:
+        """A copy sharing pattern and kernels, with set ``name``'s params replaced.
+
+        ``params`` must have the set's keys and shapes (a new value per element, same
+        element count), so nothing is rebuilt or recompiled; e.g. a time step's
+        inertia targets.
+        """
+        i = next((i for i, p in enumerate(self._padded) if p.es.name == name), None)
+        if i is None:
+            raise KeyError(f"no element set {name!r} in this assembler")
+        old = self._padded[i]
+        m = len(old.es)
+        if jax.tree_util.tree_structure(params) != jax.tree_util.tree_structure(old.es.params):
+            raise ValueError(f"params of {name!r} must have keys {sorted(old.es.params)}")
+        for k, a in params.items():
+            if np.shape(a) != np.shape(old.es.params[k]):
+                raise ValueError(
+                    f"params[{k!r}] of {name!r} must have shape {np.shape(old.es.params[k])}"
+                )
+        cap = len(old.mask)
+        padded = jax.tree_util.tree_map(
+            lambda a: jnp.asarray(_pad(np.asarray(a, dtype=self.dtype), cap)), params
+        )
+        es = ElementSet(
+            old.es.name,
+            old.es.energy,
+            old.es.idx,
+            params,
+            old.es.residual,
+            old.es.linear,
+            old.es.translation_invariant,
+        )
+        new = copy.copy(self)
+        new._padded = list(self._padded)
+        new._padded[i] = _Padded(es, old.idx, padded, old.mask, old.slots)
+        new.sets = [p.es for p in new._padded]
+        new._arrays = tuple((p.idx, p.params, p.mask) for p in new._padded)
+        assert m == len(es)
+        return new
+
     def _pad_x(self, x) -> jax.Array:
         x = np.asarray(x, dtype=self.dtype)
         if x.shape != (self.n_nodes, 3):

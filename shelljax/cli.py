@@ -97,6 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     d = sub.add_parser("demo", help="simulate a built-in design and write its files")
     d.add_argument("name", choices=sorted(DEMOS))
     d.add_argument("--out", default="out", type=Path)
+    d.add_argument(
+        "--gravity",
+        action="store_true",
+        help="add the weight of 80 g/m² paper, starting from the weightless equilibrium",
+    )
     t = sub.add_parser(
         "export-template", help="write a printable true-scale template (PDF or SVG) of a scene"
     )
@@ -128,14 +133,26 @@ def main(argv: list[str] | None = None) -> int:
             print(f"shelljax edit: {err}", file=sys.stderr)
             return 2
     if args.cmd == "demo":
+        from .demos import with_gravity
         from .io import SOLVE_OPTIONS, save
 
-        scene, opts = DEMOS[args.name]()
+        name = "boat" if args.name == "boat_gravity" else args.name
+        if args.gravity or args.name == "boat_gravity":
+            print(f"[shelljax] {name}: solving without gravity first", flush=True)
+            try:
+                scene, opts, before = with_gravity(name)
+            except ValueError as err:
+                print(f"shelljax demo: {err}", file=sys.stderr)
+                return 2
+            print(f"  {before}", flush=True)
+        else:
+            scene, opts = DEMOS[args.name]()
         # the scene simulated, as a file users can start from (`shelljax run NAME.json`);
         # only plain solver options are stored (not e.g. a demo's x0)
         stored = {k: v for k, v in opts.items() if k in SOLVE_OPTIONS}
-        print(f"  wrote {save(scene, args.out / f'{args.name}.json', solve=stored)}")
-        return _simulate(scene, opts, args.out, args.name, REPORTS.get(args.name))
+        label = f"{name}_gravity" if scene.gravity and not name.endswith("_gravity") else name
+        print(f"  wrote {save(scene, args.out / f'{label}.json', solve=stored)}")
+        return _simulate(scene, opts, args.out, label, REPORTS.get(name))
     if args.cmd == "run":
         from .io import SceneFileError, load_with_options
 

@@ -3,7 +3,7 @@
 Each demo is a function returning ``(scene, solve_options)``; :data:`REPORTS` holds, for
 some demos, a function ``(scene, x) -> str`` printing what the demo measures. The
 thesis' designs (``crown``, ``animal``, ``boat``) are the packaged scene files of
-:mod:`shelljax.designs`; ``boat_gravity`` is the boat with the weight of real paper.
+:mod:`shelljax.designs`; ``--gravity`` (:func:`with_gravity`) adds the weight of real paper to any of them.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 from .pins import Handle
 from .scene import Scene
 
-__all__ = ["DEMOS", "REPORTS", "tube", "crown", "animal", "boat", "boat_gravity"]
+__all__ = ["DEMOS", "REPORTS", "tube", "crown", "animal", "boat", "boat_gravity", "with_gravity"]
 
 
 def tube(nx: int = 14, ny: int = 20) -> tuple[Scene, dict]:
@@ -44,43 +44,48 @@ def boat() -> tuple[Scene, dict]:
     return design("boat")
 
 
-_UPRIGHT: dict[str, str] = {}
+def with_gravity(name: str, density: float | None = None) -> tuple[Scene, dict, str]:
+    """Demo ``name`` with gravity on, started from its own equilibrium without gravity.
+
+    The weightless equilibrium is solved first (the thesis ignored gravity), so the
+    result shows what the weight of real paper (``density`` per unit area; default
+    80 g/m² copy paper in the designs' units) does to the design. Returns ``(scene,
+    solve_options, line)`` with ``line`` describing the weightless state.
+    """
+    from .designs import PAPER_DENSITY
+    from .newton import solve
+
+    s, opts = DEMOS[name]()
+    if not s.fixed and not any(d.permanent for d in s.drags):
+        raise ValueError(
+            f"demo {name!r} has nothing holding it (no fixed nodes or permanent drags): "
+            "under gravity it would fall forever"
+        )
+    res = solve(s, **opts)
+    report = REPORTS.get(name)
+    state = report(s, res.x).strip() if report else f"energy {res.energy:.6g}"
+    line = f"without gravity: {state} ({'converged' if res.converged else 'NOT converged'})"
+    g = s.with_gravity().with_material(density=PAPER_DENSITY if density is None else density)
+    # falling over is a long way (the boat's mast: ~400 capped Newton steps)
+    return g, {**opts, "x0": res.x, "max_iter": max(800, opts.get("max_iter", 0))}, line
 
 
 def boat_gravity() -> tuple[Scene, dict]:
-    """The boat with the weight of copy paper, solved from the boat's equilibrium without it.
-
-    Solves the weightless boat first (its mast stands) and starts from there, so the
-    printed report compares the mast with and without gravity.
-    """
-    from .designs import PAPER_DENSITY, design, mast_report
-    from .newton import solve
-
-    s, opts = design("boat")
-    res = solve(s, **opts)
-    _UPRIGHT["boat_gravity"] = (
-        f"{mast_report(s, res.x)} ({'converged' if res.converged else 'NOT converged'})"
-    )
-    g = s.with_gravity().with_material(density=PAPER_DENSITY)
-    # falling over is a long way: ~400 capped Newton steps
-    return g, {**opts, "x0": res.x, "max_iter": 800}
+    """The boat with the weight of copy paper (``shelljax demo boat --gravity``)."""
+    scene, opts, _ = with_gravity("boat")
+    return scene, opts
 
 
 def _boat_report(scene: Scene, x) -> str:
     from .designs import mast_report
 
-    return f"  [boat] {mast_report(scene, x)}"
-
-
-def _boat_gravity_report(scene: Scene, x) -> str:
-    from .designs import mast_report
-
-    return (
-        f"  [boat] without gravity: {_UPRIGHT.get('boat_gravity', '(not solved)')}\n"
-        f"  [boat] with gravity:    {mast_report(scene, x)}\n"
-        "  [boat] the thesis ignored gravity: a paper mast 0.3 wide, held only at its foot,\n"
-        "         cannot carry a sail several times its own area, so the real one fell over."
-    )
+    text = f"  [boat] {mast_report(scene, x)}"
+    if scene.gravity:
+        text += (
+            "\n  [boat] the thesis ignored gravity: a paper mast 0.3 wide, held only at its foot,"
+            "\n         cannot carry a sail several times its own area, so the real one fell over."
+        )
+    return text
 
 
 DEMOS = {
@@ -90,4 +95,4 @@ DEMOS = {
     "boat": boat,
     "boat_gravity": boat_gravity,
 }
-REPORTS = {"boat": _boat_report, "boat_gravity": _boat_gravity_report}
+REPORTS = {"boat": _boat_report, "boat_gravity": _boat_report}

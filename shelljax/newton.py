@@ -42,9 +42,13 @@ NEWTON_HESSIANS = ("gauss-newton", "project", "exact", "hybrid")
 
 STATUS = {
     "converged": "gradient norm below tolerance",
-    "converged_roundoff": "energy can no longer decrease within round-off; gradient small",
+    "converged_roundoff": (
+        "energy can no longer decrease within round-off; gradient within 1e3 of the "
+        "tolerance or 1e4 below its start"
+    ),
     "max_iterations": "iteration limit reached",
     "line_search_failed": "no step along the Newton direction decreased the energy",
+    "stalled": "neither energy nor gradient norm improved over the last iterations",
     "non_finite": "energy or gradient became NaN or Inf",
 }
 
@@ -99,6 +103,7 @@ def newton(
     callback=None,
     verbose: bool = False,
     switch_after: int = 2,
+    stall_window: int = 30,
 ) -> Result:
     """Minimise an :class:`~shelljax.assembly.Assembler`'s energy from x0 (n, 3).
 
@@ -108,6 +113,9 @@ def newton(
     :data:`NEWTON_HESSIANS` (see the module docstring); ``switch_after`` is the number
     of consecutive full, uncapped Gauss–Newton steps after which ``"hybrid"`` switches
     to the exact Hessian. Each history record names the treatment used (``hessian``).
+    A solve whose energy and best gradient norm both stop improving for
+    ``stall_window`` iterations (0: never) ends as ``converged_roundoff`` when the
+    gradient is within 1e3 of the tolerance, else as ``stalled`` (not converged).
     """
     t0 = time.perf_counter()
     x = np.array(x0, dtype=float)
@@ -134,6 +142,7 @@ def newton(
     tol = gtol + rtol * g0
     status = "max_iterations"
     it = 0
+    best_g, best_at = g0, 0
     for it in range(max_iter + 1):
         gn = float(np.abs(g).max())
         if not (np.isfinite(e) and np.isfinite(gn)):
@@ -190,12 +199,18 @@ def newton(
                 and np.abs(gn_new).max() < gn
             ):
                 xn, alpha, accepted = x + d, 1.0, True
+            elif gn <= 1e3 * tol or (-slope <= 1e-11 * max(abs(e), 1.0) and gn <= 1e-4 * g0):
+                # round-off level (the whole predicted decrease is below the energy's
+                # round-off, the gradient down 1e4 from the start): going back to GN
+                # would only crawl
+                status = "converged_roundoff"
+                break
             elif mode == "exact" and hessian == "hybrid":
                 mode, local_steps = "gauss-newton", 0  # left the local regime: back to GN
                 e, g, H = asm.evaluate(x, mode)
                 continue
             else:
-                status = "converged_roundoff" if gn <= 1e3 * tol else "line_search_failed"
+                status = "line_search_failed"
                 break
         x = xn
         if hessian == "hybrid":
@@ -213,6 +228,18 @@ def newton(
             "time": time.perf_counter() - t0,
         }
         history.append(rec)
+        # Stall: over `stall_window` iterations neither a relative energy decrease above
+        # round-off nor a halving of the best gradient norm (e.g. a linear GN tail at
+        # round-off level, or a step cap against an indefinite well)
+        if rec["grad_norm"] < 0.5 * best_g:
+            best_g, best_at = rec["grad_norm"], it
+        if (
+            stall_window
+            and it - best_at >= stall_window
+            and history[-stall_window - 1]["energy"] - e <= 1e-12 * max(abs(e), 1.0)
+        ):
+            status = "converged_roundoff" if rec["grad_norm"] <= 1e3 * tol else "stalled"
+            break
         if verbose:
             print(
                 f"  iter {it + 1:3d}  E={e:.8g}  |g|={rec['grad_norm']:.3e}  "
@@ -266,13 +293,17 @@ def step(
     xhat = x + dt * v
     n = scene.sheet.n_nodes
     mass = scene.material.density * scene.sheet.nodal_areas
-    inertia = ElementSet(
-        "inertia",
-        spring.energy,
-        np.arange(n)[:, None],
-        {"w": np.ones((n, 1)), "target": xhat, "k": mass / dt**2},
-        spring.residual,
-    )
-    asm = Assembler(n, scene.element_sets() + [inertia], fixed=scene.fixed_mask)
+    params = {"w": np.ones((n, 1)), "target": xhat, "k": mass / dt**2}
+    # one assembler per scene (pattern built once); each step swaps the inertia targets
+    base = scene.__dict__.get("_step_assembler")
+    if base is None:
+        inertia = ElementSet(
+            "inertia", spring.energy, np.arange(n)[:, None], params, spring.residual
+        )
+        base = Assembler(n, scene.element_sets() + [inertia], fixed=scene.fixed_mask)
+        scene.__dict__["_step_assembler"] = base  # frozen dataclass: cache as cached_property does
+        asm = base
+    else:
+        asm = base.with_params("inertia", params)
     res = newton(asm, xhat, **options)
     return res.x, (res.x - x) / dt, res

@@ -98,3 +98,29 @@ def test_run_simulates_a_scene_file_and_demo_writes_its_scene(tmp_path, monkeypa
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "shelljax-scene", "version": 7}')
     assert main(["run", str(bad), "--out", str(out)]) == 2
+
+
+def test_gravity_option_refuses_a_design_nothing_holds(capsys):
+    from shelljax.demos import with_gravity
+
+    with pytest.raises(ValueError, match="nothing holding it"):
+        with_gravity("tube")
+    assert main(["demo", "tube", "--gravity", "--out", "unused"]) == 2
+    assert "fall forever" in capsys.readouterr().err
+
+
+def test_gravity_option_starts_from_the_weightless_equilibrium(monkeypatch):
+    from shelljax import demos
+
+    calls = []
+    real = sj.solve
+
+    def few(scene, x0=None, **opts):  # the crown's weightless solve, shortened
+        calls.append(scene.gravity)
+        return real(scene, x0, **{**opts, "max_iter": 5})
+
+    monkeypatch.setattr(sj.newton, "solve", few)
+    scene, opts, line = demos.with_gravity("crown", density=0.5)
+    assert calls == [False] and scene.gravity and scene.material.density == 0.5
+    assert opts["x0"].shape == (scene.sheet.n_nodes, 3) and opts["max_iter"] >= 800
+    assert line.startswith("without gravity:")

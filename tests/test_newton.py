@@ -112,3 +112,97 @@ def test_iteration_limit_is_reported():
     assert not r.converged and r.status == "max_iterations" and r.iterations == 2
     assert "NOT converged (max_iterations)" in r.summary()
     assert np.all(np.isfinite(r.x))
+
+
+def test_hybrid_ends_at_round_off_instead_of_crawling():
+    # a tolerance below round-off: the hybrid must stop (converged_roundoff), not fall
+    # back to Gauss-Newton's linear tail until the iteration limit
+    r = sj.solve(_corners_together(), gtol=1e-13, rtol=0.0, max_iter=300)
+    assert r.status == "converged_roundoff", r.summary()
+    assert r.iterations < 100 and r.grad_norm < 1e-9
+
+
+def test_unreachable_tolerance_stops_as_stalled_or_round_off():
+    r = sj.solve(_corners_together(), hessian="gauss-newton", gtol=1e-15, rtol=0.0, max_iter=2000)
+    assert r.status in ("converged_roundoff", "stalled"), r.summary()
+    assert r.iterations < 2000
+    # and no stall detector: the limit is what stops it
+    r = sj.solve(
+        _corners_together(),
+        hessian="gauss-newton",
+        gtol=1e-15,
+        rtol=0.0,
+        max_iter=80,
+        stall_window=0,
+    )
+    assert r.status in ("max_iterations", "converged_roundoff", "line_search_failed")
+
+
+# ---------------------------------------------------------------------- implicit Euler
+G = np.array([0.0, 0.0, -9.81])
+
+
+def test_step_free_fall_is_exact():
+    # a flat, unstrained sheet under gravity: every node obeys x' = x + dt v + dt² g
+    s = sj.Scene.rectangle(1.0, 1.0, 3, 3).with_gravity()
+    x = s.sheet.flat_state(0.0)
+    v = np.zeros_like(x)
+    for dt in (0.01, 0.05):
+        x1, v1, r = sj.step(s, x, v, dt)
+        assert r.converged, r.summary()
+        np.testing.assert_allclose(x1 - x, np.broadcast_to(dt**2 * G, x.shape), atol=1e-10)
+        np.testing.assert_allclose(v1, np.broadcast_to(dt * G, x.shape), atol=1e-8)
+
+
+def test_step_at_rest_stays_at_rest():
+    s = sj.Scene.rectangle(1.0, 1.0, 3, 3)
+    x = s.sheet.flat_state(0.0)
+    x1, v1, r = sj.step(s, x, np.zeros_like(x), 0.02)
+    assert r.converged
+    np.testing.assert_allclose(x1, x, atol=1e-12)
+    np.testing.assert_allclose(v1, 0.0, atol=1e-10)
+
+
+def test_step_dissipates_and_reuses_its_assembler():
+    # a flap hanging from a clamped edge, released from horizontal: implicit Euler never
+    # gains energy (kinetic + elastic + potential), and later steps compile nothing
+    s = sj.Scene.rectangle(1.0, 0.5, 6, 3).with_material(kb=0.05).with_gravity()
+    x = s.sheet.flat_state(0.0)
+    s = s.fix(np.flatnonzero(s.sheet.vertices[:, 0] < 1e-9))
+    v = np.zeros_like(x)
+    mass = s.material.density * s.sheet.nodal_areas
+
+    def total(x, v):
+        return s.assembler.energy(x) + 0.5 * float((mass[:, None] * v * v).sum())
+
+    e0 = total(x, v)
+    x, v, r = sj.step(s, x, v, 0.02)
+    asm = s.__dict__["_step_assembler"]
+    before = sj.compile_count()
+    energies = [e0, total(x, v)]
+    for _ in range(8):
+        x, v, r = sj.step(s, x, v, 0.02)
+        assert r.converged, r.summary()
+        energies.append(total(x, v))
+    assert sj.compile_count() == before and s.__dict__["_step_assembler"] is asm
+    assert np.all(np.diff(energies) <= 1e-9 * abs(e0) + 1e-12)
+    assert x[:, 2].min() < -0.01  # it does fall
+    assert np.all(np.isfinite(x))
+
+
+def test_step_refuses_bad_dt():
+    s = sj.Scene.rectangle(1.0, 1.0, 2, 2)
+    x = s.sheet.flat_state(0.0)
+    with pytest.raises(ValueError, match="dt"):
+        sj.step(s, x, np.zeros_like(x), 0.0)
+
+
+def test_with_params_checks_names_and_shapes():
+    asm = sj.Scene.rectangle(1.0, 1.0, 2, 2).drag(0, (0, 0, 1)).assembler
+    name = next(s.name for s in asm.sets if "drag" in s.name or "spring" in s.name)
+    with pytest.raises(KeyError, match="no element set"):
+        asm.with_params("nope", {})
+    p = next(s.params for s in asm.sets if s.name == name)
+    bad = {k: np.zeros((len(v) + 1,) + np.shape(v)[1:]) for k, v in p.items()}
+    with pytest.raises(ValueError, match="shape"):
+        asm.with_params(name, bad)

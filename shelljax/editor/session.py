@@ -40,7 +40,12 @@ MATERIAL_KEYS = ("lam", "mu", "kb", "kp", "density")
 # PSD and the cheapest per iteration; fixed (no switching to the exact Hessian) so the
 # kernels compiled once by _warm_up are the only ones a drag needs
 HESSIAN = "gauss-newton"
-STOP = ("converged", "converged_roundoff", "line_search_failed")  # nothing left to iterate
+STOP = (
+    "converged",
+    "converged_roundoff",
+    "line_search_failed",
+    "stalled",
+)  # nothing left to iterate
 
 
 class Session:

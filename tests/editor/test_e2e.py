@@ -61,11 +61,8 @@ def editor(tmp_path_factory):
     srv.stop()
 
 
-def not_blank(png: bytes) -> bool:
-    """More than 1 % of the pixels differ from the background, in more than 20 colours."""
-    import matplotlib.image as mpimg
-
-    img = (mpimg.imread(io.BytesIO(png), format="png")[..., :3] * 255).astype(np.uint8)
+def not_blank(img: np.ndarray) -> bool:
+    """More than 1 % of the pixels (h, w, 3) differ from the background, in > 20 colours."""
     px = img.reshape(-1, 3)
     colours, counts = np.unique(px, axis=0, return_counts=True)
     background = colours[np.argmax(counts)]
@@ -79,9 +76,21 @@ def shoot(page, shots, name):
         "(() => { const e = window.shelljaxEditor; e.dirty = true; return e.renders; })()"
     )
     page.wait_for_function(f"window.shelljaxEditor.renders > {r}", timeout=10_000)
-    page.screenshot(path=str(shots / f"{name}.png"))
+    assert_views_drawn(page, shots / f"{name}.png", name)
+
+
+def assert_views_drawn(page, path, label):
+    """Both canvases of ``page`` hold a picture (checked on one saved page screenshot)."""
+    import matplotlib.image as mpimg
+
+    # one page screenshot cropped to each canvas: an element screenshot can re-layout the
+    # page, and a resized WebGL canvas is cleared until its next frame (seen on a cold CI)
+    png = page.screenshot(path=str(path))
+    img = (mpimg.imread(io.BytesIO(png), format="png")[..., :3] * 255).astype(np.uint8)
     for cid in ("view2d", "view3d"):
-        assert not_blank(page.locator(f"#{cid}").screenshot()), f"{cid} is blank ({name})"
+        b = page.locator(f"#{cid}").bounding_box()
+        crop = img[int(b["y"]) : int(b["y"] + b["height"]), int(b["x"]) : int(b["x"] + b["width"])]
+        assert not_blank(crop), f"{cid} is blank ({label})"
 
 
 def state(page):
@@ -254,9 +263,7 @@ def test_widget_front_end_in_the_browser(editor):
         assert len(w.session.scene.pins) == 1
         pump(f"(() => {{ const e = {ed}; e.dirty = true; return true; }})()")
         wp.wait_for_timeout(200)
-        wp.screenshot(path=str(shots / "7-widget.png"))
-        for cid in ("view2d", "view3d"):
-            assert not_blank(wp.locator(f"#{cid}").screenshot()), f"widget {cid} is blank"
+        assert_views_drawn(wp, shots / "7-widget.png", "widget")
         assert not errors, errors
     finally:
         wp.close()
