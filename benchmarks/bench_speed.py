@@ -30,7 +30,7 @@ import numpy as np
 import shelljax as sj
 from shelljax import demos
 from shelljax.assembly import Assembler, _element_egh, compile_count
-from shelljax.linsolve import Factorizer, available_backends
+from shelljax.linsolve import FactorizationError, Factorizer, available_backends
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results"
@@ -157,12 +157,23 @@ def bench_size(nx, ny, repeats, solvers):
     shift = 1e-9 * float(H.diagonal().mean())
     b = np.random.default_rng(1).normal(size=3 * n)
     for s in solvers:
-        fac = Factorizer(s, spd=True)
-        t = time.perf_counter()
-        solve = fac(H, shift)  # first: includes the symbolic analysis for PARDISO
+        # a Cholesky of the free sheet's GN matrix can meet a zero pivot at 1e-9 (seen
+        # with PARDISO at 240x360): grow the shift as newton does and record the one used
+        sh = shift
+        while True:
+            fac = Factorizer(s, spd=True)
+            try:
+                t = time.perf_counter()
+                solve = fac(H, sh)  # first: includes the symbolic analysis for PARDISO
+                break
+            except FactorizationError:
+                if sh > 1e3 * shift:
+                    raise
+                sh *= 10.0
         row[f"{s}:first_factor"] = 1e3 * (time.perf_counter() - t)
-        row[f"{s}:factor"] = timed(lambda fac=fac: fac(H, shift), max(2, repeats // 2))
-        solve = fac(H, shift)
+        row[f"{s}:shift"] = sh / shift * 1e-9
+        row[f"{s}:factor"] = timed(lambda fac=fac, sh=sh: fac(H, sh), max(2, repeats // 2))
+        solve = fac(H, sh)
         row[f"{s}:solve"] = timed(lambda solve=solve: solve(b), repeats)
     x0 = scene.initial_state()
     for hess in ("gauss-newton", "exact"):
@@ -207,14 +218,18 @@ def size_tables(rows, solvers):
     emit()
     emit("### Linear solves of H_GN + τI (ms: median wall / min wall / median CPU)")
     emit()
-    emit("| grid | backend | first factorisation (with analysis) | factorisation | solve |")
-    emit("|---|---|---|---|---|")
+    emit(
+        "| grid | backend | first factorisation (with analysis) | factorisation | solve | "
+        "τ / mean diag |"
+    )
+    emit("|---|---|---|---|---|---|")
     for r in rows:
         for s in solvers:
             if f"{s}:factor" in r:
                 emit(
                     f"| {r['grid']} | {s} | {r[f'{s}:first_factor']:.1f} | "
-                    f"{fmt(r[f'{s}:factor'])} | {fmt(r[f'{s}:solve'])} |"
+                    f"{fmt(r[f'{s}:factor'])} | {fmt(r[f'{s}:solve'])} | "
+                    f"{r.get(f'{s}:shift', 1e-9):.0e} |"
                 )
     emit()
     emit("### One full Newton iteration (evaluate, factorise, solve, line search; default solver)")
@@ -438,7 +453,12 @@ def main(argv=None):
         rows = []
         for nx, ny in grids:
             print(f"... {nx}x{ny}", flush=True)
-            rows.append(bench_size(nx, ny, 9 if nx <= 60 else 5, solvers))
+            try:
+                rows.append(bench_size(nx, ny, 9 if nx <= 60 else 5, solvers))
+            except (FactorizationError, MemoryError) as e:  # the size that says stop
+                emit(f"{nx}x{ny}: stopped: {type(e).__name__}: {e}")
+                emit()
+                break
         size_tables(rows, solvers)
         bench_float32(60, 90, 7)
         bench_kernels(60, 90, 7)

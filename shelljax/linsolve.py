@@ -82,7 +82,7 @@ class _Pattern:
 class _Pardiso:
     """MKL PARDISO: symbolic analysis (phase 11) once per pattern, numeric (22) per matrix."""
 
-    def __init__(self, pat: _Pattern, spd: bool):
+    def __init__(self, pat: _Pattern, spd: bool, refine: int = 2):
         import pypardiso
 
         # pypardiso searches sys.prefix for mkl_rt on every new solver (about a second);
@@ -91,7 +91,7 @@ class _Pardiso:
         # two steps of iterative refinement in the solve phase: without them the Newton
         # tail stalls at |g| ~ 1e-10 on nearly singular (free rigid mode) systems, where
         # SuperLU reaches 1e-13
-        self.solver.set_iparm(8, 2)
+        self.solver.set_iparm(8, int(refine))
         os.environ.setdefault("PYPARDISO_MKL_RT", self.solver.libmkl._name)
         self.pat = pat
         self.analysed = False
@@ -161,20 +161,22 @@ class Factorizer:
         spd: the matrices are expected symmetric positive definite; Cholesky backends
             then raise :class:`FactorizationError` on an indefinite matrix (Newton's
             shift loop relies on that). SuperLU factorises indefinite ones either way.
+        refine: PARDISO's iterative-refinement steps per solve (2: what a round-off
+            tail on nearly singular systems needs; 0: a plain solve, ~3x faster).
 
     Calling it returns ``solve(b) -> x``. With PARDISO one Factorizer holds one
     numeric factorisation: a solve function from an earlier call raises once a later
     call has replaced it. The symbolic analysis is redone only when the pattern changes.
     """
 
-    def __init__(self, backend: str = "auto", spd: bool = False):
+    def __init__(self, backend: str = "auto", spd: bool = False, refine: int = 2):
         if backend == "auto":
             backend = available_backends()[0]
         if backend not in ("splu", "pardiso", "cholmod"):
             raise ValueError(
                 f"unknown linear solver {backend!r}; available: {available_backends()}"
             )
-        self.backend, self.spd = backend, spd
+        self.backend, self.spd, self.refine = backend, spd, refine
         self._pat: _Pattern | None = None
         self._impl = None
 
@@ -190,7 +192,7 @@ class Factorizer:
         pat = self._pat
         if self.backend == "pardiso":
             if self._impl is None:
-                self._impl = _Pardiso(pat, self.spd)
+                self._impl = _Pardiso(pat, self.spd, self.refine)
             data = A.data[pat.upper]  # a copy: the shift never touches A
             if shift:
                 data[pat.up_diag] += shift

@@ -21,7 +21,8 @@ The shift τ is adaptive: a floor ``τ₀ = 1e-9·mean(diag H)`` keeps free rigi
 modes well posed; when a factorisation fails (a Cholesky backend meeting an
 indefinite matrix) or ``d`` is not a descent direction τ grows tenfold, and it
 shrinks tenfold after each accepted step. One :class:`~shelljax.linsolve.Factorizer`
-per solve reuses the symbolic analysis across iterations and shift retries.
+per solve and kind (Cholesky for the PSD treatments, symmetric-indefinite for the exact
+Hessian) reuses the symbolic analysis across iterations and shift retries.
 
 A solve never returns NaN silently: :class:`Result` says whether it converged and
 why it stopped.
@@ -90,6 +91,10 @@ class Result:
         )
 
 
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.multiply(a, b).sum())
+
+
 def newton(
     asm,
     x0: np.ndarray,
@@ -128,11 +133,15 @@ def newton(
     history: list[dict] = []
     tau_rel = 0.0
     factor = None
-    # A symmetric-indefinite factorisation for every treatment (PARDISO mtype -2, or LU):
-    # an indefinite direction is kept when it descends, otherwise the shift grows. (A
-    # Cholesky of the PSD Gauss-Newton matrices measured no faster here, and made the
-    # round-off-level tail backend-dependent.)
-    fac = Factorizer(linear_solver, spd=False)
+    # PSD treatments (Gauss-Newton, projection): Cholesky without iterative refinement
+    # (PARDISO mtype 2: at 60x90 43 vs 76 ms factorisation, 8 vs 26 ms solve); the exact
+    # Hessian: symmetric-indefinite (mtype -2, or LU) with refinement, which the
+    # round-off tail on nearly singular systems needs. An indefinite direction is kept
+    # when it descends; a failed factorisation or an ascent direction grows the shift.
+    facs = {
+        True: Factorizer(linear_solver, spd=True, refine=0),
+        False: Factorizer(linear_solver, spd=False),
+    }
     # "hybrid": Gauss-Newton while steps are cut (far from a minimum), the exact
     # Hessian once `switch_after` consecutive full, uncapped steps show the local regime
     mode = "gauss-newton" if hessian == "hybrid" else hessian
@@ -163,11 +172,13 @@ def newton(
         d = None
         while tau_rel <= 1e8:
             try:
-                factor = fac(H, tau_rel * dscale)
+                factor = facs[mode != "exact"](H, tau_rel * dscale)
                 d = -factor(gf)
             except FactorizationError:
                 d = None
-            if d is not None and gf @ d < -1e-14 * np.linalg.norm(gf) * np.linalg.norm(d):
+            # elementwise sums, not BLAS dot: waking BLAS threads right after PARDISO's
+            # measured 6 ms per 16k-vector dot on the 2 shared cores
+            if d is not None and _dot(gf, d) < -1e-14 * np.sqrt(_dot(gf, gf) * _dot(d, d)):
                 break
             tau_rel = max(10.0 * tau_rel, 1e-6)
             d = None
@@ -180,7 +191,7 @@ def newton(
             if dmax > max_step:
                 d *= max_step / dmax
                 capped = True
-        slope = float(gf @ d.ravel())
+        slope = _dot(gf, d.ravel())
         alpha, accepted = 1.0, False
         for _ in range(40):
             xn = x + alpha * d
