@@ -104,6 +104,7 @@ def newton(
     verbose: bool = False,
     switch_after: int = 2,
     stall_window: int = 30,
+    contact=None,
 ) -> Result:
     """Minimise an :class:`~shelljax.assembly.Assembler`'s energy from x0 (n, 3).
 
@@ -116,6 +117,13 @@ def newton(
     A solve whose energy and best gradient norm both stop improving for
     ``stall_window`` iterations (0: never) ends as ``converged_roundoff`` when the
     gradient is within 1e3 of the tolerance, else as ``stalled`` (not converged).
+
+    ``contact``: a :class:`~shelljax.elements.contact.ContactSolver` (or anything with
+    its ``assembler(x)``, ``step_limit(x, d)`` and ``check(x)``): the assembler is
+    taken from it at every accepted iterate (the contact set re-detected) and each
+    Newton step is scaled by its conservative step bound before the line search, so no
+    trial point crosses a contact. x0 must then be strictly feasible (``ValueError``).
+    Without it nothing of this runs.
     """
     t0 = time.perf_counter()
     x = np.array(x0, dtype=float)
@@ -125,6 +133,9 @@ def newton(
         raise ValueError("x0 contains NaN or Inf")
     if hessian not in NEWTON_HESSIANS:
         raise ValueError(f"unknown Hessian treatment {hessian!r}; use one of {NEWTON_HESSIANS}")
+    if contact is not None:
+        contact.check(x)
+        asm = contact.assembler(x)
     history: list[dict] = []
     tau_rel = 0.0
     factor = None
@@ -180,6 +191,13 @@ def newton(
             if dmax > max_step:
                 d *= max_step / dmax
                 capped = True
+        if contact is not None:
+            # scale d itself (not just the first trial): every point the line search and
+            # the round-off fallback below try is then on the safe segment
+            limit = contact.step_limit(x, d)
+            if limit < 1.0:
+                d *= limit
+                capped = True
         slope = float(gf @ d.ravel())
         alpha, accepted = 1.0, False
         for _ in range(40):
@@ -217,6 +235,8 @@ def newton(
             local_steps = local_steps + 1 if (alpha == 1.0 and not capped) else 0
             if mode == "gauss-newton" and local_steps >= switch_after:
                 mode = "exact"
+        if contact is not None:
+            asm = contact.assembler(x)  # contact pairs re-detected at the new iterate
         e, g, H = asm.evaluate(x, mode)
         rec = {
             "iteration": it + 1,
@@ -227,6 +247,8 @@ def newton(
             "hessian": mode,
             "time": time.perf_counter() - t0,
         }
+        if contact is not None:
+            rec["contact_pairs"] = contact.n_pairs
         history.append(rec)
         # Stall: over `stall_window` iterations neither a relative energy decrease above
         # round-off nor a halving of the best gradient norm (e.g. a linear GN tail at
@@ -268,10 +290,16 @@ def solve(scene, x0: np.ndarray | None = None, **options) -> Result:
     """Static equilibrium of ``scene`` from x0 (default: :meth:`Scene.initial_state`).
 
     Options are those of :func:`newton`. Fixed nodes are placed at their positions.
+    A scene with a ground or self-contact is solved contact-aware (see :func:`newton`'s
+    ``contact``); x0 must then be strictly feasible (``ValueError`` otherwise).
     """
     x = scene.initial_state() if x0 is None else np.array(x0, dtype=float)
     for n, p in scene.fixed:
         x[n] = p
+    if scene.has_contact:
+        from .elements.contact import ContactSolver
+
+        options.setdefault("contact", ContactSolver(scene, scene.assembler))
     return newton(scene.assembler, x, **options)
 
 
@@ -281,7 +309,8 @@ def step(
     """One implicit-Euler step with lumped mass (density × nodal area).
 
     Minimises ``E(x') + 1/(2dt²) (x' - x̂)ᵀ M (x' - x̂)``, ``x̂ = x + dt v``, with Newton;
-    returns ``(x', v' = (x' - x)/dt, result)``.
+    returns ``(x', v' = (x' - x)/dt, result)``. With contact (a ground or self-contact)
+    Newton starts from x (feasible) instead of x̂ and never steps through a contact.
     """
     from .assembly import Assembler, ElementSet
     from .elements import spring
@@ -305,5 +334,11 @@ def step(
         asm = base
     else:
         asm = base.with_params("inertia", params)
-    res = newton(asm, xhat, **options)
+    if scene.has_contact:
+        from .elements.contact import ContactSolver
+
+        options.setdefault("contact", ContactSolver(scene, asm))
+        res = newton(asm, x, **options)  # x̂ may lie inside the ground or another layer
+    else:
+        res = newton(asm, xhat, **options)
     return res.x, (res.x - x) / dt, res

@@ -21,10 +21,10 @@ import numpy as np
 
 from . import pins as _pins
 from .assembly import Assembler, ElementSet
-from .elements import gravity, hinge, load, membrane, midedge, pin, spring
+from .elements import contact, gravity, hinge, load, membrane, midedge, pin, spring
 from .mesh import MeshError, Sheet, SurfacePoint
 
-__all__ = ["Material", "Scene", "Drag", "Load", "Crease", "SceneError"]
+__all__ = ["Material", "Scene", "Drag", "Load", "Crease", "Ground", "SelfContact", "SceneError"]
 
 jax.config.update("jax_enable_x64", True)
 
@@ -114,6 +114,53 @@ class Crease:
     stiffness: float = 1.0
 
 
+def _positive(v, what: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise SceneError(f"{what} must be a number, got {v!r}")
+    if not (np.isfinite(v) and v > 0):
+        raise SceneError(f"{what} must be finite and > 0, got {v}")
+    return float(v)
+
+
+@dataclass(frozen=True)
+class Ground:
+    """A table at z = ``height``: a log barrier per free node (:mod:`.elements.contact`).
+
+    dhat: activation distance d̂ (sheet units); stiffness: κ, scaled per node by its
+    rest area (a pressure scale; the resting gap under a load q per area is where
+    κ|b'(d)| = q).
+    """
+
+    height: float = 0.0
+    dhat: float = 0.01
+    stiffness: float = 100.0
+
+    def __post_init__(self):
+        h = self.height
+        if isinstance(h, bool) or not isinstance(h, (int, float, np.integer, np.floating)):
+            raise SceneError(f"ground height must be a number, got {h!r}")
+        if not np.isfinite(h):
+            raise SceneError(f"ground height must be finite, got {h}")
+        object.__setattr__(self, "height", float(h))
+        object.__setattr__(self, "dhat", _positive(self.dhat, "ground dhat"))
+        object.__setattr__(self, "stiffness", _positive(self.stiffness, "ground stiffness"))
+
+
+@dataclass(frozen=True)
+class SelfContact:
+    """Point–triangle self-contact barrier (:mod:`.elements.contact`).
+
+    dhat: activation distance d̂; stiffness: κ, scaled per pair by the node's rest area.
+    """
+
+    dhat: float = 0.01
+    stiffness: float = 100.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "dhat", _positive(self.dhat, "self-contact dhat"))
+        object.__setattr__(self, "stiffness", _positive(self.stiffness, "self-contact stiffness"))
+
+
 def _vec3(v, what: str) -> tuple[float, float, float]:
     a = np.asarray(v, dtype=float).ravel()
     if a.shape != (3,) or not np.all(np.isfinite(a)):
@@ -134,6 +181,8 @@ class Scene:
         template: how the original sheet was made (for scene files).
         cuts: the cut history (for scene files).
         bending: bending model, ``"hinge"`` (thesis) or ``"midedge"`` (convergent).
+        ground: a table the sheet rests on (:class:`Ground`), or None.
+        self_contact: self-contact barrier (:class:`SelfContact`), or None.
     """
 
     sheet: Sheet
@@ -147,6 +196,8 @@ class Scene:
     template: dict | None = None
     cuts: tuple = ()
     bending: str = "hinge"
+    ground: Ground | None = None
+    self_contact: SelfContact | None = None
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -193,6 +244,46 @@ class Scene:
         if model not in BENDING_MODELS:
             raise SceneError(f"unknown bending model {model!r}; use one of {BENDING_MODELS}")
         return self._with(bending=model)
+
+    def with_ground(
+        self, height: float | None = 0.0, *, dhat: float = 0.01, stiffness: float = 100.0
+    ) -> Scene:
+        """New scene with a table at z = ``height`` (None: no table).
+
+        Free nodes are kept strictly above it by a log barrier active within ``dhat``;
+        :func:`~shelljax.newton.solve` and :func:`~shelljax.newton.step` never step
+        through it (see ``docs/contact.md``). Raises :class:`SceneError` on bad values.
+        """
+        if height is None:
+            return self._with(ground=None)
+        return self._with(ground=Ground(height, dhat, stiffness))
+
+    def with_self_contact(
+        self, on: bool = True, *, dhat: float = 0.01, stiffness: float = 100.0
+    ) -> Scene:
+        """New scene with point–triangle self-contact switched on (or off).
+
+        Node–triangle pairs closer than ``dhat`` repel by a log barrier; the solvers
+        detect them as the sheet moves and never step through a triangle (a node's own
+        triangles and those of its 1-ring neighbours are exempt; see ``docs/contact.md``).
+        """
+        if not on:
+            return self._with(self_contact=None)
+        return self._with(self_contact=SelfContact(dhat, stiffness))
+
+    @property
+    def has_contact(self) -> bool:
+        """Whether the scene has a ground or self-contact (the solvers then guard steps)."""
+        return self.ground is not None or self.self_contact is not None
+
+    def contact_assembler(self, x):
+        """The assembler at state x (n, 3) including the self-contact pairs active there.
+
+        Same as :attr:`assembler` without self-contact (whose pairs depend on x).
+        """
+        if self.self_contact is None:
+            return self.assembler
+        return contact.ContactSolver(self, self.assembler).assembler(np.asarray(x, float))
 
     def _point(self, point) -> int | SurfacePoint:
         if isinstance(point, SurfacePoint):
@@ -467,6 +558,22 @@ class Scene:
                 rest[sheet.triangles], P["density"], jnp.asarray(P["g"])
             )
             sets.append(ElementSet("gravity", gravity.energy, sheet.triangles, gp, linear=True))
+        if self.ground is not None:
+            # free nodes only: fixed nodes are hard constraints (e.g. clamped on the table)
+            free = np.flatnonzero(~self.fixed_mask)
+            gr = self.ground
+            sets.append(
+                ElementSet(
+                    "ground",
+                    contact.ground_energy,
+                    free[:, None],
+                    {
+                        "k": gr.stiffness * sheet.nodal_areas[free],
+                        "height": np.full(len(free), gr.height),
+                        "dhat": np.full(len(free), gr.dhat),
+                    },
+                )
+            )
         return sets
 
     @cached_property

@@ -2,6 +2,6 @@
 its stencil arrays. Energies are ``energy(x_local, params) -> scalar``; gradients and
 Hessians come from JAX (see :mod:`shelljax.assembly`)."""
 
-from . import gravity, hinge, load, membrane, midedge, pin, spring
+from . import contact, gravity, hinge, load, membrane, midedge, pin, spring
 
-__all__ = ["gravity", "hinge", "load", "membrane", "midedge", "pin", "spring"]
+__all__ = ["contact", "gravity", "hinge", "load", "membrane", "midedge", "pin", "spring"]

@@ -1,0 +1,177 @@
+"""Contact barriers: IPC log barrier, ground and point–triangle energies against finite
+differences, in every closest-feature case; zero beyond d̂, +inf at contact, no NaN."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import FD_STEPS
+
+from shelljax.elements import contact
+from shelljax.testing import check_gradient, check_hessian
+
+TRI = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.2, 0.9, 0.0]])
+DHAT = 0.5
+# a point for each closest-feature case, at distance ~0.1-0.3 from TRI (within DHAT)
+POINTS = {
+    "face": [0.4, 0.3, 0.2],
+    "edge01": [0.5, -0.15, 0.1],
+    "edge12": [0.75, 0.55, -0.1],
+    "edge20": [-0.1, 0.5, 0.15],
+    "vertex0": [-0.15, -0.1, 0.1],
+    "vertex1": [1.2, -0.1, -0.05],
+    "vertex2": [0.2, 1.15, 0.1],
+}
+P = {"k": jnp.float64(2.0), "dhat": jnp.float64(DHAT)}
+
+
+def _x(name, rng=None):
+    x = np.vstack([POINTS[name], TRI])
+    if rng is not None:  # a generic rigid placement: nothing aligned with the axes
+        Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        x = x @ Q.T + rng.normal(size=3)
+    return x
+
+
+def _brute_distance(x, n=400):
+    """Distance of x[0] to triangle x[1:] by dense barycentric sampling (upper bound)."""
+    u, v = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
+    m = u + v <= 1
+    q = x[1] + u[m, None] * (x[2] - x[1]) + v[m, None] * (x[3] - x[1])
+    return np.sqrt(((q - x[0]) ** 2).sum(1)).min()
+
+
+@pytest.mark.parametrize("name", list(POINTS))
+def test_point_triangle_distance_and_case(name, rng):
+    x = _x(name, rng)
+    s, case = contact.point_triangle_distance2(jnp.asarray(x))
+    assert contact.CASES[int(case)] == name
+    d_ref = _brute_distance(x)
+    assert np.sqrt(float(s)) <= d_ref + 1e-12
+    assert np.sqrt(float(s)) == pytest.approx(d_ref, abs=5e-3)
+    # host (NumPy) and kernel (JAX) versions agree
+    s_np, case_np = contact._pt_distance2(x[0], x[1], x[2], x[3], np)
+    assert int(case_np) == int(case) and float(s_np) == pytest.approx(float(s), rel=1e-12)
+
+
+_E = jax.jit(jax.vmap(contact.point_triangle_energy, (0, None)))
+_G = jax.jit(jax.vmap(jax.grad(contact.point_triangle_energy), (0, None)))
+_H = jax.jit(jax.vmap(jax.hessian(contact.point_triangle_energy), (0, None)))
+
+
+def _fd_errors(X, steps):
+    """Per case and step: relative errors of JAX gradient and Hessian vs central FD.
+
+    All cases and coordinates in one batched call per step (one compile in all).
+    """
+    c, k = len(X), X[0].size
+    g = np.asarray(_G(X, P)).reshape(c, k)
+    H = np.asarray(_H(X, P)).reshape(c, k, k)
+    E = np.eye(k).reshape(k, 4, 3)
+    err_g, err_h = np.zeros((c, len(steps))), np.zeros((c, len(steps)))
+    for j, h in enumerate(steps):
+        Xp = (X[:, None] + h * E[None]).reshape(-1, 4, 3)
+        Xm = (X[:, None] - h * E[None]).reshape(-1, 4, 3)
+        fd_g = (np.asarray(_E(Xp, P)) - np.asarray(_E(Xm, P))).reshape(c, k) / (2 * h)
+        fd_h = (np.asarray(_G(Xp, P)) - np.asarray(_G(Xm, P))).reshape(c, k, k) / (2 * h)
+        err_g[:, j] = np.linalg.norm(fd_g - g, axis=1) / np.linalg.norm(g, axis=1)
+        err_h[:, j] = np.linalg.norm(fd_h - H, axis=(1, 2)) / np.linalg.norm(H, axis=(1, 2))
+    return err_g, err_h, H
+
+
+def test_point_triangle_energy_fd_in_every_case(rng):
+    names = list(POINTS)
+    X = np.stack([_x(n, rng) for n in names])
+    assert np.all(np.asarray(_E(X, P)) > 0)
+    err_g, err_h, H = _fd_errors(X, FD_STEPS)
+    for i, n in enumerate(names):
+        assert err_g[i].min() < 1e-8, (n, err_g[i])
+        assert err_h[i].min() < 1e-7, (n, err_h[i])
+        assert (err_g[i] < 1e-5).sum() >= 3, (n, err_g[i])  # good over several steps
+        np.testing.assert_allclose(H[i], H[i].T, atol=1e-10 * np.abs(H[i]).max())
+    # the shelljax.testing helper agrees on one case
+    assert check_gradient(contact.point_triangle_energy, X[0], P, FD_STEPS).ok(1e-7)
+
+
+def test_point_triangle_energy_rigid_invariance(rng):
+    for name in POINTS:
+        x = _x(name)
+        Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        y = x @ Q.T + rng.normal(size=3)
+        e0 = float(contact.point_triangle_energy(x, P))
+        assert float(contact.point_triangle_energy(y, P)) == pytest.approx(e0, rel=1e-10)
+        g = np.asarray(jax.grad(contact.point_triangle_energy)(x, P))
+        np.testing.assert_allclose(g.sum(0), 0.0, atol=1e-10 * np.abs(g).max())
+
+
+def test_ground_energy_fd():
+    p = {"k": 3.0, "height": -0.2, "dhat": 0.1}
+    for z in (-0.19, -0.15, -0.11):
+        x = np.array([[0.3, -0.4, z]])
+        assert float(contact.ground_energy(x, p)) > 0
+        assert check_gradient(contact.ground_energy, x, p, FD_STEPS).ok(1e-7)
+        assert check_hessian(contact.ground_energy, x, p, FD_STEPS).ok(1e-6)
+
+
+def test_barrier_zero_beyond_dhat_and_c2_there():
+    b = contact.barrier
+    db, ddb = jax.grad(b), jax.grad(jax.grad(b))
+    for d in (0.5, 0.5 + 1e-9, 0.7, 10.0):
+        assert float(b(d, 0.5)) == 0 and float(db(d, 0.5)) == 0 and float(ddb(d, 0.5)) == 0
+    # C² at d̂: value, slope and curvature all go to 0 from inside
+    d = 0.5 - 1e-6
+    assert abs(float(b(d, 0.5))) < 1e-17
+    assert abs(float(db(d, 0.5))) < 1e-11
+    assert abs(float(ddb(d, 0.5))) < 1e-4  # b'' ~ 12 (d̂ - d)/d̂
+    x = _x("face")
+    x[0, 2] = 0.6  # beyond d̂ from the face
+    assert float(contact.point_triangle_energy(x, P)) == 0
+    assert np.all(np.asarray(jax.grad(contact.point_triangle_energy)(x, P)) == 0)
+
+
+def test_barrier_grows_without_bound_and_never_nan():
+    b = contact.barrier
+    vals = [float(b(d, 0.5)) for d in (1e-1, 1e-3, 1e-6, 1e-12, 1e-100)]
+    assert all(np.isfinite(vals)) and np.all(np.diff(vals) > 0) and vals[-1] > 50
+    for d in (0.0, -1e-3, -1.0):
+        assert float(b(d, 0.5)) == np.inf
+        assert float(jax.grad(b)(d, 0.5)) == 0.0  # finite, not NaN
+    for name, q in (("face", [0.4, 0.3, 0.0]), ("edge01", [0.5, 0.0, 0.0])):  # touching
+        x = np.vstack([q, TRI])
+        assert float(contact.point_triangle_energy(x, P)) == np.inf, name
+        assert np.all(np.isfinite(jax.grad(contact.point_triangle_energy)(x, P))), name
+
+
+def test_pairs_exclude_own_and_neighbour_triangles():
+    import shelljax as sj
+
+    sheet = sj.Sheet.rectangle(1.0, 1.0, 4, 4)
+    x = sheet.flat_state(0.0)
+    ex = contact.exclusion_keys(sheet.n_nodes, sheet.edges)
+    pairs, d = contact.point_triangle_pairs(x, sheet.triangles, 10.0, ex)
+    tri = sheet.triangles[pairs[:, 1]]
+    nb = {i: set(sheet.edges[(sheet.edges == i).any(1)].ravel()) for i in range(sheet.n_nodes)}
+    for (i, _), t in zip(pairs, tri, strict=True):
+        assert not (set(t) & nb[i]) and i not in t
+    assert d.min() > 0.2  # a flat sheet: only pairs one cell apart or more
+    # every non-excluded pair is found (the broad phase misses nothing)
+    n_all = sum(
+        1 for i in range(sheet.n_nodes) for t in sheet.triangles if not (set(t) & (nb[i] | {i}))
+    )
+    assert len(pairs) == n_all
+
+
+def test_safe_step_stops_before_a_face_and_ground():
+    x = np.vstack([[0.4, 0.3, 0.2], TRI])
+    tris = np.array([[1, 2, 3]])
+    ex = contact.exclusion_keys(4, np.array([[1, 2], [2, 3], [1, 3]]))
+    nodes = np.arange(4)  # node 0 is on no triangle here
+    dx = np.zeros((4, 3))
+    dx[0, 2] = -1.0  # straight through the face (impact at α = 0.2)
+    a = contact.safe_step(x, dx, triangles=tris, excluded=ex, nodes=nodes)
+    assert 0 < a < 0.2 and a == pytest.approx(0.16, rel=1e-6)
+    dx = np.zeros((4, 3))
+    dx[0, :2] = [5.0, 5.0]  # sliding parallel to the face: never hits it
+    assert contact.safe_step(x, dx, triangles=tris, excluded=ex, nodes=nodes) == 1.0
+    g = contact.safe_step(x, -np.ones((4, 3)), ground=(np.arange(4), -0.5))
+    assert g == pytest.approx(0.8 * 0.5)
