@@ -1,0 +1,154 @@
+"""Contact in solves: a sheet comes to rest on the table, a folded sheet pushed through
+itself stops on itself (and goes through without contact), contact-set changes reuse
+the compiled kernels, scenes without contact pay nothing, scene options and files."""
+
+import json
+
+import numpy as np
+import pytest
+
+import shelljax as sj
+from shelljax.elements import contact
+
+
+def test_sheet_dropped_under_gravity_rests_above_the_ground():
+    h = -0.3
+    s = sj.Scene.rectangle(1.0, 1.0, 4, 4).with_gravity().with_ground(h, dhat=0.01)
+    r = sj.solve(s, max_step=0.1)
+    assert r.converged, r.summary()
+    z = r.x[:, 2]
+    assert z.min() > h and z.max() < h + 0.01  # resting on the table, inside the band
+    assert np.all(np.isfinite(r.x))
+
+
+def test_ground_step_never_goes_below():
+    s = sj.Scene.rectangle(1.0, 1.0, 3, 3).with_gravity().with_ground(-0.05, dhat=0.01)
+    x = s.initial_state(0.0)
+    v = np.zeros_like(x)
+    v[:, 2] = -2.0  # thrown at the table: x̂ = x + dt v is below it after one step
+    for _ in range(4):
+        x, v, r = sj.step(s, x, v, 0.05, max_step=0.1)
+        assert r.converged and x[:, 2].min() > -0.05
+
+
+def _folded():
+    """A T-shaped sheet folded over u = 1 (U-turn of radius 0.4/π, isometric): the wide
+    lower part (u <= 1, y in [0, 1]) held flat, the narrow upper part (y in [0.25,
+    0.75]) over it, its free end dragged to 0.3 below the lower layer.
+
+    The upper part is narrower so that its edges lie over the lower layer's interior:
+    point–triangle contact alone then keeps the layers apart (no edge–edge crossing at
+    aligned boundaries, which this model does not check).
+    """
+    rect = sj.Sheet.rectangle(2.0, 1.0, 10, 4)
+    cen = rect.vertices[rect.triangles].mean(1)
+    keep = (cen[:, 0] < 1) | ((cen[:, 1] > 0.25) & (cen[:, 1] < 0.75))
+    used, tris = np.unique(rect.triangles[keep], return_inverse=True)
+    s = sj.Scene(sj.Sheet(rect.vertices[used], tris.reshape(-1, 3)))
+    v = s.sheet.vertices
+    R = 0.4 / np.pi
+    u, y = v[:, 0], v[:, 1]
+    phi = np.clip((u - 1) / R, 0, np.pi)
+    bend = u < 1 + np.pi * R
+    x0 = np.column_stack(
+        [
+            np.where(u <= 1, u, np.where(bend, 1 + R * np.sin(phi), 1 - (u - 1 - np.pi * R))),
+            y,
+            np.where(u <= 1, 0.0, np.where(bend, R * (1 - np.cos(phi)), 2 * R)),
+        ]
+    )
+    lower = np.flatnonzero(u <= 1 + 1e-9)
+    s = s.fix(lower, x0[lower])
+    for i in np.flatnonzero(np.isclose(u, 2.0)):
+        s = s.drag(int(i), (x0[i, 0], y[i], -0.3))
+    upper = np.flatnonzero(u > 1 + np.pi * R - 1e-9)  # over the lower layer
+    return s, x0, upper
+
+
+def test_folded_sheet_pushed_through_itself_stops_on_itself():
+    s, x0, upper = _folded()
+    free = sj.solve(s, x0, max_step=0.1)
+    assert free.converged and free.x[upper, 2].min() < -0.2  # without contact: through
+    sc = s.with_self_contact(dhat=0.01)
+    seen = []  # every accepted iterate
+    r = sj.solve(sc, x0, max_step=0.1, callback=lambda i, x, rec: seen.append(x[upper, 2].min()))
+    assert r.converged, r.summary()
+    # the signed distance to the (flat, held) lower layer stays positive at every
+    # iterate; the dragged end rests on it, inside the barrier's band
+    assert min(seen) > 0 and r.x[upper, 2].min() < 0.01
+    assert max(h["contact_pairs"] for h in r.history) > 0
+
+
+def test_contact_set_changes_within_a_bucket_do_not_recompile():
+    s, x0, upper = _folded()
+    sc = s.with_self_contact(dhat=0.01)
+    solver = contact.ContactSolver(sc, sc.assembler)
+    asms = []
+    for near in ([0, 1], [2, 3], [4, 5], [6, 7]):  # pairs of upper nodes lowered
+        x = x0.copy()
+        x[upper[near], 2] = 0.005
+        asms.append(solver.assembler(x))
+    counts = [len(a.sets[-1]) for a in asms]
+    assert len(set(counts)) >= 2 and all(0 < c <= 32 for c in counts)  # one element bucket
+    assert len({a.nnz_cap for a in asms}) == 1  # and one non-zero bucket
+    asms[0].evaluate(x0, "exact")
+    before = sj.compile_count()
+    for a in asms[1:]:
+        e, g, H = a.evaluate(x0, "exact")
+        assert np.isfinite(e)
+    assert sj.compile_count() == before
+    assert solver.assembler(x) is asms[-1]  # unchanged set: the same assembler
+
+
+def test_scene_without_contact_has_no_contact_set():
+    s = sj.Scene.rectangle(1.0, 1.0, 3, 3)
+    assert not s.has_contact and s.ground is None and s.self_contact is None
+    names = [es.name for es in s.element_sets()]
+    assert "ground" not in names and "self_contact" not in names
+    assert s.contact_assembler(s.initial_state()) is s.assembler
+    r = sj.solve(s.with_gravity().fix([0, 1, 2]), max_iter=3)
+    assert all("contact_pairs" not in h for h in r.history)
+    g = s.with_ground(-1.0)
+    assert [es.name for es in g.element_sets()][-1] == "ground"
+    assert g.with_ground(None).ground is None and not g.with_ground(None).has_contact
+
+
+@pytest.mark.parametrize(
+    "kw", [{"dhat": -0.01}, {"dhat": 0.0}, {"stiffness": np.nan}, {"stiffness": -1.0}]
+)
+def test_bad_contact_options_are_refused(kw):
+    s = sj.Scene.rectangle(1.0, 1.0, 2, 2)
+    with pytest.raises(sj.SceneError):
+        s.with_ground(0.0, **kw)
+    with pytest.raises(sj.SceneError):
+        s.with_self_contact(**kw)
+    with pytest.raises(sj.SceneError):
+        s.with_ground(float("inf"))
+    assert s.ground is None and s.self_contact is None
+
+
+def test_infeasible_start_is_an_error():
+    s = sj.Scene.rectangle(1.0, 1.0, 2, 2).with_ground(0.5)
+    with pytest.raises(ValueError, match="below the ground"):
+        sj.solve(s)
+
+
+def test_scene_files_keep_contact_and_old_files_load(tmp_path):
+    s = sj.Scene.rectangle(1.0, 1.0, 2, 2).with_ground(-0.25, dhat=0.02, stiffness=50.0)
+    s = s.with_self_contact(dhat=0.005)
+    t = sj.load(sj.save(s, tmp_path / "c.json"))
+    assert t.ground == s.ground and t.self_contact == s.self_contact
+    d = json.loads((tmp_path / "c.json").read_text())
+    old = {k: v for k, v in d.items() if k not in ("ground", "self_contact")}
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    o = sj.load(tmp_path / "old.json")
+    assert o.ground is None and o.self_contact is None
+    for field, bad in (
+        ("ground", {"height": 0.0, "dhat": -1.0}),
+        ("ground", {"height": "low"}),
+        ("self_contact", {"dhat": 0.01, "kappa": 3.0}),
+        ("self_contact", 5),
+    ):
+        (tmp_path / "bad.json").write_text(json.dumps({**d, field: bad}))
+        with pytest.raises(sj.SceneFileError, match=field):
+            sj.load(tmp_path / "bad.json")
