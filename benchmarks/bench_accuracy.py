@@ -14,8 +14,8 @@ References no fitting touched:
 ``D = 6 kb`` throughout (the mid-edge model's rigidity; the hinge's for a cylinder across
 a grid axis of the regular pattern), ``ν = λ/(λ+2μ)``.
 
-Run: ``python benchmarks/bench_accuracy.py [--quick]``; writes ``benchmarks/accuracy.md``
-(tables) and ``benchmarks/accuracy_*.png``.
+Run: ``python benchmarks/bench_accuracy.py [--quick]``; writes ``benchmarks/results/accuracy.md``
+(tables) and ``benchmarks/results/accuracy_*.png``.
 """
 
 from __future__ import annotations
@@ -523,7 +523,7 @@ def report(data) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer mesh sizes")
-    ap.add_argument("--out", default=str(HERE))
+    ap.add_argument("--out", default=str(HERE / "results"))
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -7,7 +7,7 @@ the amplitude of a crumpled random start; for the default (hybrid) and exact Hes
 float64/float32 (hybrid only) element kernels and both bending models. float32 runs use ``gtol = 1e-4·max|g(x0)|``
 (its round-off floor; float64 uses the default 1e-9 + 1e-9·max|g(x0)|) and SuperLU.
 
-Run: ``python benchmarks/bench_envelope.py [--cells 4]``; writes ``benchmarks/envelope.md``.
+Run: ``python benchmarks/bench_envelope.py [--cells 4]``; writes ``benchmarks/results/envelope.md``.
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ def run(scene, x0, mode, dtype):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=4)
-    ap.add_argument("--out", default=str(HERE))
+    ap.add_argument("--out", default=str(HERE / "results"))
     ap.add_argument("--only", nargs="*", help="parameters to sweep (default: all)")
     args = ap.parse_args(argv)
     c = args.cells

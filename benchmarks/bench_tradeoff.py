@@ -7,8 +7,8 @@ from the flat sheet. Swept: mesh size × bending model (hinge, midedge) × preci
 (exact, project, gauss-newton). Time to solution is the median wall time of repeated
 solves after a warm-up solve (compilation excluded, reported separately).
 
-Run: ``python benchmarks/bench_tradeoff.py [--quick]``; writes ``benchmarks/tradeoff.png``,
-``benchmarks/tradeoff.md`` and ``benchmarks/tradeoff.json``.
+Run: ``python benchmarks/bench_tradeoff.py [--quick]``; writes ``benchmarks/results/tradeoff.png``,
+``benchmarks/results/tradeoff.md`` and ``benchmarks/results/tradeoff.json``.
 """
 
 from __future__ import annotations
@@ -154,7 +154,7 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="*", help="cells along the strip")
     ap.add_argument("--pattern", default="regular")
     ap.add_argument("--modes", nargs="*", default=list(MODES), choices=MODES)
-    ap.add_argument("--out", default=str(HERE))
+    ap.add_argument("--out", default=str(HERE / "results"))
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -165,6 +165,10 @@ def main(argv=None):
         for n in ns:
             for dtype in DTYPES:
                 for mode in args.modes:
+                    if model == "midedge" and dtype == "float32" and mode == "project":
+                        # XLA's float32 eigh of the (15, 15) mid-edge element Hessians did
+                        # not finish one evaluate in 5 minutes (2026-12-15): not run
+                        continue
                     r = run_case(model, n, dtype, mode, args.alpha, ref, args.repeats, args.pattern)
                     rows.append(r)
                     print(

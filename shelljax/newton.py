@@ -109,6 +109,7 @@ def newton(
     verbose: bool = False,
     switch_after: int = 2,
     stall_window: int = 30,
+    switch_patience: int = 0,
     contact=None,
 ) -> Result:
     """Minimise an :class:`~shelljax.assembly.Assembler`'s energy from x0 (n, 3).
@@ -119,6 +120,11 @@ def newton(
     :data:`NEWTON_HESSIANS` (see the module docstring); ``switch_after`` is the number
     of consecutive full, uncapped Gauss–Newton steps after which ``"hybrid"`` switches
     to the exact Hessian. Each history record names the treatment used (``hessian``).
+    ``switch_patience`` (0: off): ``"hybrid"`` also tries the exact Hessian after that
+    many consecutive Gauss–Newton iterations (doubling after each fall-back). Measured
+    with 60 (docs/solver.md): the animal head in 178 instead of 775 iterations at a lower
+    energy, stiff pins (kp 1e6) in 83 instead of > 800; but the crown and a kp 1e4 sheet
+    end in other, higher-energy minima, so it is off by default.
     A solve whose energy and best gradient norm both stop improving for
     ``stall_window`` iterations (0: never) ends as ``converged_roundoff`` when the
     gradient is within 1e3 of the tolerance, else as ``stalled`` (not converged).
@@ -157,6 +163,7 @@ def newton(
     # Hessian once `switch_after` consecutive full, uncapped steps show the local regime
     mode = "gauss-newton" if hessian == "hybrid" else hessian
     local_steps = 0
+    gn_run, patience = 0, switch_patience  # consecutive GN iterations; when to try exact
     e, g, H = asm.evaluate(x, mode)
     g0 = float(np.abs(g).max())
     tol = gtol + rtol * g0
@@ -236,6 +243,7 @@ def newton(
                 break
             elif mode == "exact" and hessian == "hybrid":
                 mode, local_steps = "gauss-newton", 0  # left the local regime: back to GN
+                gn_run, patience = 0, 2 * patience
                 e, g, H = asm.evaluate(x, mode)
                 continue
             else:
@@ -244,7 +252,13 @@ def newton(
         x = xn
         if hessian == "hybrid":
             local_steps = local_steps + 1 if (alpha == 1.0 and not capped) else 0
-            if mode == "gauss-newton" and local_steps >= switch_after:
+            gn_run = gn_run + 1 if mode == "gauss-newton" else 0
+            # also try the exact Hessian after `patience` GN iterations: capped or cut
+            # steps can keep GN crawling far from the flat start (stiff pins, the
+            # animal head), where the exact Hessian no longer falls into crumpling
+            if mode == "gauss-newton" and (
+                local_steps >= switch_after or (patience and gn_run >= patience)
+            ):
                 mode = "exact"
         if contact is not None:
             asm = contact.assembler(x)  # contact pairs re-detected at the new iterate
