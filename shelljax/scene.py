@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import pins as _pins
-from .assembly import Assembler, ElementSet
+from .assembly import Assembler, ElementSet, capacity
 from .elements import contact, gravity, hinge, load, membrane, midedge, pin, spring
 from .mesh import MeshError, Sheet, SurfacePoint
 
@@ -477,16 +477,18 @@ class Scene:
         Only terms the scene uses are built.
         """
         P = self.default_params() if params is None else {**self.default_params(), **params}
+        # concrete values (the scene's own, or an edit's): NumPy and bucketed jitted maps,
+        # so an edit that changes element counts compiles nothing (eager JAX would
+        # compile each primitive for each new shape: ~0.8 s per cut at 20x30)
+        xp = jnp if _tracing(P) else np
         sheet = self.sheet
-        rest = jnp.asarray(P["rest"])
+        rest = xp.asarray(P["rest"])
         sets = [
             ElementSet(
                 "membrane",
                 membrane.energy,
                 sheet.triangles,
-                jax.vmap(membrane.prepare, (0, None, None))(
-                    rest[sheet.triangles], P["lam"], P["mu"]
-                ),
+                _vmap(membrane.prepare, (0, None, None), rest[sheet.triangles], P["lam"], P["mu"]),
                 membrane.residual,
                 translation_invariant=True,
             )
@@ -494,13 +496,15 @@ class Scene:
         if self.bending not in BENDING_MODELS:
             raise SceneError(f"unknown bending model {self.bending!r}; use one of {BENDING_MODELS}")
         if self.bending == "midedge":
-            sets.append(_midedge_set(sheet, rest, P))
+            sets.append(_midedge_set(sheet, rest, P, xp))
         elif len(sheet.hinges):
-            hp = jax.vmap(hinge.prepare, (0, None, 0, 0))(
+            hp = _vmap(
+                hinge.prepare,
+                (0, None, 0, 0),
                 rest[sheet.hinges],
                 P["kb"],
-                jnp.asarray(P["hinge_stiffness"]),
-                jnp.asarray(P["rest_angle"]),
+                xp.asarray(P["hinge_stiffness"]),
+                xp.asarray(P["rest_angle"]),
             )
             sets.append(
                 ElementSet(
@@ -519,26 +523,26 @@ class Scene:
             for i, p in enumerate(self.pins):
                 for j, h in enumerate((p.a, p.b)):
                     c = _pins.handle_corners(
-                        P["pin_centers"][i, j], P["pin_angles"][i, j], h.size, h.flip, jnp
+                        P["pin_centers"][i, j], P["pin_angles"][i, j], h.size, h.flip, xp
                     )
-                    ws.append(jax.vmap(_bary)(rest[nodes[i, j]], c))
-            W = jnp.stack(ws).reshape(len(self.pins), 2, 3, 3)
+                    ws.append(_vmap(_bary, (0, 0), rest[nodes[i, j]], c))
+            W = xp.stack(ws).reshape(len(self.pins), 2, 3, 3)
             idx = np.concatenate([nodes[:, 0], nodes[:, 1]], axis=2).reshape(
                 -1, 6
             )  # spring per corner
-            pp = jax.vmap(pin.prepare, (0, 0, None))(
-                W[:, 0].reshape(-1, 3), W[:, 1].reshape(-1, 3), P["kp"]
+            pp = _vmap(
+                pin.prepare, (0, 0, None), W[:, 0].reshape(-1, 3), W[:, 1].reshape(-1, 3), P["kp"]
             )
             sets.append(ElementSet("pin", pin.energy, idx, pp, pin.residual))
         if self.drags:
             idx, w = self._drag_stencil
-            k = jnp.broadcast_to(jnp.asarray(P["kd"]), (len(idx),))
+            k = xp.broadcast_to(xp.asarray(P["kd"]), (len(idx),))
             sets.append(
                 ElementSet(
                     "drag",
                     spring.energy,
                     idx,
-                    {"w": jnp.asarray(w), "target": jnp.asarray(P["drag_targets"]), "k": k},
+                    {"w": xp.asarray(w), "target": xp.asarray(P["drag_targets"]), "k": k},
                     spring.residual,
                 )
             )
@@ -549,13 +553,17 @@ class Scene:
                     "load",
                     load.energy,
                     idx,
-                    {"w": jnp.ones((len(idx), 1)), "f": jnp.asarray(P["forces"])},
+                    {"w": xp.ones((len(idx), 1)), "f": xp.asarray(P["forces"])},
                     linear=True,
                 )
             )
         if self.gravity:
-            gp = jax.vmap(gravity.prepare, (0, None, None))(
-                rest[sheet.triangles], P["density"], jnp.asarray(P["g"])
+            gp = _vmap(
+                gravity.prepare,
+                (0, None, None),
+                rest[sheet.triangles],
+                P["density"],
+                xp.asarray(P["g"]),
             )
             sets.append(ElementSet("gravity", gravity.energy, sheet.triangles, gp, linear=True))
         if self.ground is not None:
@@ -654,18 +662,47 @@ class Scene:
         return cut_scene(self, polyline=points, pins=pins)
 
 
-def _midedge_set(sheet: Sheet, rest, P) -> ElementSet:
+def _midedge_set(sheet: Sheet, rest, P, xp=jnp) -> ElementSet:
     """Mid-edge bending set: per-triangle 6-node stencils, creases mapped from hinges."""
     idx, has, hid = midedge.stencil(sheet)
     D, nu = midedge.rigidity(P["kb"], P["lam"], P["mu"])
-    h = jnp.maximum(jnp.asarray(hid), 0)
-    inner = jnp.asarray(hid >= 0)
-    ra = jnp.where(inner, jnp.asarray(P["rest_angle"])[h], 0.0)
-    st = jnp.where(inner, jnp.asarray(P["hinge_stiffness"])[h], 1.0)
-    mp = jax.vmap(midedge.prepare, (0, 0, None, None, 0, 0))(
-        rest[idx], jnp.asarray(has), D, nu, ra, st
-    )
+    h = np.maximum(hid, 0)
+    inner = hid >= 0
+    ra = xp.where(inner, xp.asarray(P["rest_angle"])[h], 0.0)
+    st = xp.where(inner, xp.asarray(P["hinge_stiffness"])[h], 1.0)
+    mp = _vmap(midedge.prepare, (0, 0, None, None, 0, 0), rest[idx], xp.asarray(has), D, nu, ra, st)
     return ElementSet("midedge", midedge.energy, idx, mp, midedge.residual)
+
+
+def _tracing(tree) -> bool:
+    """Whether any leaf of ``tree`` is a JAX tracer (inside jit/grad)."""
+    return any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(tree))
+
+
+_MAPS: dict = {}
+
+
+def _vmap(f, in_axes: tuple, *args):
+    """``jax.vmap(f, in_axes)(*args)``; on concrete inputs, one cached jitted call.
+
+    The batch (axis-0 arguments) is padded to a :func:`capacity` bucket by repeating
+    its first element and the result cut back as NumPy arrays, so element counts that
+    change with every edit hit the same compiled map. Under tracing: a plain vmap.
+    """
+    if _tracing(args):
+        return jax.vmap(f, in_axes)(*args)
+    m = next(len(a) for a, ax in zip(args, in_axes, strict=True) if ax == 0)
+    cap = capacity(m)
+    padded = []
+    for a, ax in zip(args, in_axes, strict=True):
+        if ax == 0:
+            a = np.asarray(a)
+            a = np.concatenate([a, np.repeat(a[:1], cap - m, axis=0)]) if cap > m else a
+        padded.append(a)
+    fn = _MAPS.get((f, in_axes))
+    if fn is None:
+        fn = _MAPS[(f, in_axes)] = jax.jit(jax.vmap(f, in_axes))
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[:m], fn(*padded))
 
 
 def _bary(tri_rest, q):
