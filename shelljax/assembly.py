@@ -98,6 +98,18 @@ def _on_differences(f):
     return lambda d, p: f(jnp.concatenate([jnp.zeros((1, 3), d.dtype), d]), p)
 
 
+def _psd_projection(H: np.ndarray) -> np.ndarray:
+    """(..., n, n) symmetric parts of H with negative eigenvalues clamped to 0 (NumPy).
+
+    On the host, batched: XLA's CPU eigh (a LAPACK custom call parallelised over the
+    intra-op pool) deadlocked the 2-core pool when two ran at once inside one kernel
+    (reproduced: the tube hung within 300 ``"project"`` evaluates).
+    """
+    H = np.asarray(H)
+    w, V = np.linalg.eigh(0.5 * (H + np.swapaxes(H, -1, -2)))
+    return ((V * np.maximum(w, 0.0)[..., None, :]) @ np.swapaxes(V, -1, -2)).astype(H.dtype)
+
+
 def _element_egh(energy, residual, mode, xl, p, translation_invariant=False):
     """(e, g (k, 3), H (3k, 3k)) of one element, all from one JAX derivative pass."""
     k = xl.shape[0]
@@ -128,9 +140,9 @@ def _element_egh(energy, residual, mode, xl, p, translation_invariant=False):
     if mode == "project":
         # In the edge differences when translation invariant: the eigendecomposition is
         # 3 smaller, and Tᵀ H₊ T stays PSD (the translations are its exact null space)
-        H = 0.5 * (H + H.T)
-        w, V = jnp.linalg.eigh(H)
-        H = (V * jnp.maximum(w, 0.0)) @ V.T
+        H = jax.pure_callback(
+            _psd_projection, jax.ShapeDtypeStruct(H.shape, H.dtype), H, vmap_method="broadcast_all"
+        )
     if T is not None:
         H = T.T @ H @ T
         g = (g.reshape(-1) @ T).reshape(k, 3)

@@ -159,6 +159,7 @@ def newton(
         True: Factorizer(linear_solver, spd=True, refine=0),
         False: Factorizer(linear_solver, spd=False),
     }
+    use_cholesky = True
     # "hybrid": Gauss-Newton while steps are cut (far from a minimum), the exact
     # Hessian once `switch_after` consecutive full, uncapped steps show the local regime
     mode = "gauss-newton" if hessian == "hybrid" else hessian
@@ -189,11 +190,18 @@ def newton(
         gf = g.ravel()
         d = None
         while tau_rel <= 1e8:
+            spd = use_cholesky and mode != "exact"
             try:
-                factor = facs[mode != "exact"](H, tau_rel * dscale)
+                factor = facs[spd](H, tau_rel * dscale)
                 d = -factor(gf)
             except FactorizationError:
                 d = None
+                if spd:
+                    # a Cholesky that fails on a PSD treatment's matrix met round-off (seen:
+                    # PARDISO's zero pivot on a 240x360 sheet even at τ = 1e-6): use the
+                    # indefinite factorisation for the rest of the solve, same shift
+                    use_cholesky = False
+                    continue
             # elementwise sums, not BLAS dot: waking BLAS threads right after PARDISO's
             # measured 6 ms per 16k-vector dot on the 2 shared cores
             if d is not None and _dot(gf, d) < -1e-14 * np.sqrt(_dot(gf, gf) * _dot(d, d)):

@@ -206,3 +206,22 @@ def test_with_params_checks_names_and_shapes():
     bad = {k: np.zeros((len(v) + 1,) + np.shape(v)[1:]) for k, v in p.items()}
     with pytest.raises(ValueError, match="shape"):
         asm.with_params(name, bad)
+
+
+def test_a_failing_cholesky_falls_back_to_the_indefinite_factorisation(monkeypatch):
+    from shelljax import linsolve
+
+    calls = []
+    real = linsolve.Factorizer.__call__
+
+    def flaky(self, A, shift=0.0):
+        calls.append(self.spd)
+        if self.spd:
+            raise linsolve.FactorizationError("zero pivot (simulated)")
+        return real(self, A, shift)
+
+    monkeypatch.setattr(linsolve.Factorizer, "__call__", flaky)
+    r = sj.solve(_corners_together(), hessian="gauss-newton")
+    assert r.converged, r.summary()
+    assert calls[0] is True and calls.count(True) == 1  # tried once, then indefinite only
+    assert {h["shift"] for h in r.history} == {1e-9}  # the shift did not have to grow
