@@ -165,10 +165,6 @@ def main(argv=None):
         for n in ns:
             for dtype in DTYPES:
                 for mode in args.modes:
-                    if model == "midedge" and dtype == "float32" and mode == "project":
-                        # XLA's float32 eigh of the (15, 15) mid-edge element Hessians did
-                        # not finish one evaluate in 5 minutes (2026-12-15): not run
-                        continue
                     r = run_case(model, n, dtype, mode, args.alpha, ref, args.repeats, args.pattern)
                     rows.append(r)
                     print(

@@ -48,6 +48,7 @@ SOLVE_OPTIONS = {
     "max_iter": int,
     "linear_solver": str,
     "max_step": float,
+    "switch_patience": int,
 }
 _HEADER = ("format", "version", "template", "sheet_check", "solve")
 

@@ -229,7 +229,10 @@ def animal_head() -> tuple[Scene, dict]:
             root = f((x1, yt))
             tip = root + (W - 0.05 - x1) * d / np.linalg.norm(d)
             s = s.drag((W - 0.05, yt), tip, permanent=True)
-    return s, {**SOLVE, "max_iter": 800}
+    # every step stays capped, so the hybrid would crawl in Gauss-Newton (800+
+    # iterations at the tolerance's edge); trying the exact Hessian after 60 converges in
+    # ~180 to a lower energy with the same look (docs/solver.md)
+    return s, {**SOLVE, "max_iter": 800, "switch_patience": 60}
 
 
 # ---------------------------------------------------------------------------- files
