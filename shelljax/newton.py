@@ -30,6 +30,7 @@ why it stopped.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -89,6 +90,28 @@ class Result:
             f"{self.iterations} iterations: energy {self.energy:.6g}, |g| {self.grad_norm:.3g}, "
             f"{self.time:.2f} s"
         )
+
+
+_LOCAL = threading.local()
+
+
+def _factorizers(asm, linear_solver: str) -> dict:
+    """{spd: Factorizer} for a solve on ``asm``, kept per thread for the latest pattern.
+
+    The next solve on the same sparsity pattern (an editor drag move: a with_params
+    copy shares it) skips PARDISO's set-up and symbolic analysis. One pattern per
+    thread, so memory does not grow with the scenes a session keeps for undo; per
+    thread, since a factorisation must not be shared by concurrent solves.
+    """
+    pattern = getattr(asm, "indices", None)
+    last = getattr(_LOCAL, "last", None)
+    if last is None or last[0] is not pattern or last[1] != linear_solver or pattern is None:
+        facs = {
+            True: Factorizer(linear_solver, spd=True, refine=0),
+            False: Factorizer(linear_solver, spd=False),
+        }
+        last = _LOCAL.last = (pattern, linear_solver, facs)
+    return last[2]
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> float:
@@ -155,10 +178,7 @@ def newton(
     # Hessian: symmetric-indefinite (mtype -2, or LU) with refinement, which the
     # round-off tail on nearly singular systems needs. An indefinite direction is kept
     # when it descends; a failed factorisation or an ascent direction grows the shift.
-    facs = {
-        True: Factorizer(linear_solver, spd=True, refine=0),
-        False: Factorizer(linear_solver, spd=False),
-    }
+    facs = _factorizers(asm, linear_solver)
     use_cholesky = True
     # "hybrid": Gauss-Newton while steps are cut (far from a minimum), the exact
     # Hessian once `switch_after` consecutive full, uncapped steps show the local regime

@@ -12,7 +12,7 @@ parameters with ``jax.numpy`` only, so the map can be differentiated (see
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
 import jax
@@ -317,7 +317,44 @@ class Scene:
         p = self._point(point)
         d = Drag(p, _vec3(target, "drag target"), bool(permanent))
         drags = tuple(o for o in self.drags if not (o.point == p and not o.permanent)) + (d,)
-        return self._with(drags=drags)
+        new = self._with(drags=drags)
+        new.reuse_assembler(self)  # a moved target: same pattern and kernels
+        return new
+
+    def reuse_assembler(self, other: Scene) -> bool:
+        """Take ``other``'s built assembler if the two scenes differ only in drag targets.
+
+        The drag set's targets are swapped in (:meth:`Assembler.with_params`): no new
+        sparsity pattern, element sets or compilation for a drag that moves (each mouse
+        move of the editor). Returns whether it did; otherwise :attr:`assembler` is built
+        as usual when first used.
+        """
+        if "assembler" in self.__dict__ or "assembler" not in other.__dict__:
+            return False
+        if self.sheet is not other.sheet or self.self_contact is not None:
+            return False
+        for f in fields(self):
+            if f.name not in ("sheet", "drags") and getattr(self, f.name) != getattr(other, f.name):
+                return False
+        if len(self.drags) != len(other.drags) or any(
+            a.point != b.point or a.permanent != b.permanent
+            for a, b in zip(self.drags, other.drags, strict=True)
+        ):
+            return False
+        asm = other.assembler
+        if self.drags:
+            idx, w = self._drag_stencil
+            kd = self.material.kd
+            asm = asm.with_params(
+                "drag",
+                {
+                    "w": np.asarray(w),
+                    "target": np.array([d.target for d in self.drags], float),
+                    "k": np.full(len(idx), kd, dtype=float),
+                },
+            )
+        self.__dict__["assembler"] = asm  # frozen dataclass: as cached_property stores it
+        return True
 
     def release(self, point=None, permanent: bool = False) -> Scene:
         """Remove temporary drags (of ``point``, or all); with ``permanent`` also permanent ones."""

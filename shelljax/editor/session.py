@@ -145,6 +145,8 @@ class Session:
 
     def _set_scene(self, scene: Scene) -> None:
         old = self.scene
+        # a moved drag target keeps the pattern and kernels (every mouse move of a drag)
+        scene.reuse_assembler(self._ready if self._ready is not None else old)
         self.scene = scene
         if scene.sheet is not old.sheet:
             self.x = _transfer(old, self.x, scene)
