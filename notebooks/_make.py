@@ -348,7 +348,7 @@ def _speed_vs_accuracy():
             "quantitative work prefer the `'regular'` or `'equilateral'` pattern and check by refining.\n"
             "* **Mesh size.** Cost grows faster than the node count; pick the coarsest mesh whose error you "
             "accept, then refine once to check.\n"
-            "* **Hessian.** `gauss-newton` (default) is PSD and robust far from equilibrium; `exact` reaches "
+            "* **Hessian.** `gauss-newton` (`case`'s default here; the solver's own default is `hybrid`) is PSD and robust far from equilibrium; `exact` reaches "
             "the same answer in fewer iterations (about 50 instead of 85 here, each one dearer) and is the better "
             "choice near a solution (warm starts while editing); `hybrid` switches automatically. The "
             "treatment changes the time, not the accuracy.\n"
@@ -454,7 +454,7 @@ def _real_paper():
             "`04_speed_vs_accuracy` and `docs/accuracy.md`).\n\n"
             "**Gravity in a design.** `scene.with_gravity()` adds the weight `material.density` × area with "
             "`material.g`; with `Material.paper_80gsm()` the values are physical. The thesis ignored gravity: "
-            "`shelljax demo boat_gravity` shows its boat's paper mast falling over under the sail's weight "
+            "`shelljax demo boat --gravity` shows its boat's paper mast falling over under the sail's weight "
             "(`shelljax.designs.PAPER_DENSITY` is copy paper's weight relative to the default `kb`).",
         ),
     ]
