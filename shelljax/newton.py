@@ -21,8 +21,9 @@ The shift τ is adaptive: a floor ``τ₀ = 1e-9·mean(diag H)`` keeps free rigi
 modes well posed; when a factorisation fails (a Cholesky backend meeting an
 indefinite matrix) or ``d`` is not a descent direction τ grows tenfold, and it
 shrinks tenfold after each accepted step. One :class:`~shelljax.linsolve.Factorizer`
-per solve and kind (Cholesky for the PSD treatments, symmetric-indefinite for the exact
-Hessian) reuses the symbolic analysis across iterations and shift retries.
+per kind (Cholesky for the PSD treatments, symmetric-indefinite for the exact Hessian),
+kept per thread for the latest sparsity pattern, reuses the symbolic analysis across
+iterations, shift retries and consecutive solves on one pattern.
 
 A solve never returns NaN silently: :class:`Result` says whether it converged and
 why it stopped.

@@ -343,16 +343,7 @@ class Scene:
             return False
         asm = other.assembler
         if self.drags:
-            idx, w = self._drag_stencil
-            kd = self.material.kd
-            asm = asm.with_params(
-                "drag",
-                {
-                    "w": np.asarray(w),
-                    "target": np.array([d.target for d in self.drags], float),
-                    "k": np.full(len(idx), kd, dtype=float),
-                },
-            )
+            asm = asm.with_params("drag", self._drag_params(self.default_params(), np))
         self.__dict__["assembler"] = asm  # frozen dataclass: as cached_property stores it
         return True
 
@@ -507,6 +498,12 @@ class Scene:
             "forces": self._load_stencil[1],
         }
 
+    def _drag_params(self, P: dict, xp) -> dict:
+        """Element parameters of the drag set from the parameter dict P (see :meth:`default_params`)."""
+        idx, w = self._drag_stencil
+        k = xp.broadcast_to(xp.asarray(P["kd"]), (len(idx),))
+        return {"w": xp.asarray(w), "target": xp.asarray(P["drag_targets"]), "k": k}
+
     def element_sets(self, params: dict | None = None) -> list[ElementSet]:
         """Element sets of this scene with element parameters computed from ``params``.
 
@@ -572,16 +569,9 @@ class Scene:
             )
             sets.append(ElementSet("pin", pin.energy, idx, pp, pin.residual))
         if self.drags:
-            idx, w = self._drag_stencil
-            k = xp.broadcast_to(xp.asarray(P["kd"]), (len(idx),))
+            idx = self._drag_stencil[0]
             sets.append(
-                ElementSet(
-                    "drag",
-                    spring.energy,
-                    idx,
-                    {"w": xp.asarray(w), "target": xp.asarray(P["drag_targets"]), "k": k},
-                    spring.residual,
-                )
+                ElementSet("drag", spring.energy, idx, self._drag_params(P, xp), spring.residual)
             )
         if self.loads:
             idx, _ = self._load_stencil
