@@ -91,7 +91,7 @@ def plot(rows, path: Path):
 
     colors = {"exact": "tab:red", "project": "tab:green", "gauss-newton": "tab:blue"}
     markers = {"hinge": "o", "midedge": "s"}
-    fig, ax = plt.subplots(figsize=(7.5, 5))
+    fig, ax = plt.subplots(figsize=(10, 5))
     for model in MODELS:
         for mode in MODES:
             for dtype in DTYPES:
@@ -122,7 +122,7 @@ def plot(rows, path: Path):
     ax.set_xlabel("time to solution (s, compile excluded)")
     ax.set_ylabel("tip deflection error vs elastica")
     ax.set_title("cantilever strip vs elastica; points: mesh sizes; x: not converged")
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # off the data
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
