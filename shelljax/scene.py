@@ -617,8 +617,14 @@ class Scene:
         return Assembler(self.sheet.n_nodes, self.element_sets(), fixed=self.fixed_mask)
 
     def initial_state(self, curvature: float = 0.05) -> np.ndarray:
-        """(n, 3) the slightly curved flat sheet (see :meth:`Sheet.flat_state`), fixed nodes placed."""
+        """(n, 3) the slightly curved flat sheet (see :meth:`Sheet.flat_state`), fixed nodes placed.
+
+        With a ground, the sheet starts lifted to ``d̂`` above it (outside the barrier's
+        band: contact solves need a strictly feasible start).
+        """
         x = self.sheet.flat_state(curvature)
+        if self.ground is not None:
+            x[:, 2] += max(0.0, self.ground.height + self.ground.dhat - x[:, 2].min())
         for n, p in self.fixed:
             x[n] = p
         return x

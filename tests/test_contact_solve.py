@@ -129,8 +129,9 @@ def test_bad_contact_options_are_refused(kw):
 
 def test_infeasible_start_is_an_error():
     s = sj.Scene.rectangle(1.0, 1.0, 2, 2).with_ground(0.5)
+    x0 = s.sheet.flat_state(0.0)  # the flat sheet at z = 0, under the table
     with pytest.raises(ValueError, match="below the ground"):
-        sj.solve(s)
+        sj.solve(s, x0)
 
 
 def test_scene_files_keep_contact_and_old_files_load(tmp_path):
@@ -152,3 +153,12 @@ def test_scene_files_keep_contact_and_old_files_load(tmp_path):
         (tmp_path / "bad.json").write_text(json.dumps({**d, field: bad}))
         with pytest.raises(sj.SceneFileError, match=field):
             sj.load(tmp_path / "bad.json")
+
+
+def test_default_start_is_lifted_above_the_ground():
+    s = sj.Scene.rectangle(1.0, 1.0, 3, 3).with_gravity().with_ground(0.2, dhat=0.01)
+    x0 = s.initial_state()
+    assert x0[:, 2].min() >= 0.21 - 1e-12
+    r = sj.solve(s)  # the plain call works from the default start
+    assert r.converged, r.summary()
+    assert 0.2 < r.x[:, 2].min() < 0.21  # resting inside the barrier's band
