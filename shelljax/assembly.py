@@ -389,7 +389,6 @@ class Assembler:
         if i is None:
             raise KeyError(f"no element set {name!r} in this assembler")
         old = self._padded[i]
-        m = len(old.es)
         if jax.tree_util.tree_structure(params) != jax.tree_util.tree_structure(old.es.params):
             raise ValueError(f"params of {name!r} must have keys {sorted(old.es.params)}")
         for k, a in params.items():
@@ -415,7 +414,6 @@ class Assembler:
         new._padded[i] = _Padded(es, old.idx, padded, old.mask, old.slots)
         new.sets = [p.es for p in new._padded]
         new._arrays = tuple((p.idx, p.params, p.mask) for p in new._padded)
-        assert m == len(es)
         return new
 
     def _pad_x(self, x) -> jax.Array:

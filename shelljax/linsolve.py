@@ -88,9 +88,9 @@ class _Pardiso:
         # pypardiso searches sys.prefix for mkl_rt on every new solver (about a second);
         # pointing its environment variable at the library it found makes later ones instant
         self.solver = pypardiso.PyPardisoSolver(mtype=2 if spd else -2)
-        # two steps of iterative refinement in the solve phase: without them the Newton
-        # tail stalls at |g| ~ 1e-10 on nearly singular (free rigid mode) systems, where
-        # SuperLU reaches 1e-13
+        # `refine` steps of iterative refinement in the solve phase (default 2): without
+        # them an exact-Newton tail stalls at |g| ~ 1e-10 on nearly singular (free rigid
+        # mode) systems, where SuperLU reaches 1e-13
         self.solver.set_iparm(8, int(refine))
         os.environ.setdefault("PYPARDISO_MKL_RT", self.solver.libmkl._name)
         self.pat = pat

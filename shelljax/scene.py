@@ -114,10 +114,17 @@ class Crease:
     stiffness: float = 1.0
 
 
-def _positive(v, what: str) -> float:
+def _finite(v, what: str) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
         raise SceneError(f"{what} must be a number, got {v!r}")
-    if not (np.isfinite(v) and v > 0):
+    if not np.isfinite(v):
+        raise SceneError(f"{what} must be finite, got {v}")
+    return float(v)
+
+
+def _positive(v, what: str) -> float:
+    v = _finite(v, what)
+    if not v > 0:
         raise SceneError(f"{what} must be finite and > 0, got {v}")
     return float(v)
 
@@ -136,12 +143,7 @@ class Ground:
     stiffness: float = 100.0
 
     def __post_init__(self):
-        h = self.height
-        if isinstance(h, bool) or not isinstance(h, (int, float, np.integer, np.floating)):
-            raise SceneError(f"ground height must be a number, got {h!r}")
-        if not np.isfinite(h):
-            raise SceneError(f"ground height must be finite, got {h}")
-        object.__setattr__(self, "height", float(h))
+        object.__setattr__(self, "height", _finite(self.height, "ground height"))
         object.__setattr__(self, "dhat", _positive(self.dhat, "ground dhat"))
         object.__setattr__(self, "stiffness", _positive(self.stiffness, "ground stiffness"))
 
