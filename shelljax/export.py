@@ -220,7 +220,7 @@ def _norm(field):
     return Normalize(lo, hi if hi > lo else lo + 1e-9, clip=True)
 
 
-def _draw_3d(ax3, scene, x, elev, azim, field, norm, limits, zoom=1.1):
+def _draw_3d(ax3, scene, x, elev, azim, field, norm, limits, zoom=0.85):
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     view = _view_dir(elev, azim)
@@ -231,7 +231,9 @@ def _draw_3d(ax3, scene, x, elev, azim, field, norm, limits, zoom=1.1):
     ax3.set_xlim(lo[0], hi[0])
     ax3.set_ylim(lo[1], hi[1])
     ax3.set_zlim(lo[2], hi[2])
-    ax3.set_box_aspect(hi - lo, zoom=zoom)  # equal scale on all axes, box fitted to the shape
+    # equal scale on all axes, box fitted to the shape; zoom < 1 keeps a long shape's
+    # projected box inside the axes (at 1.1 the demo tube's ends were cut off)
+    ax3.set_box_aspect(hi - lo, zoom=zoom)
     ax3.view_init(elev=elev, azim=azim)
     ax3.set_axis_off()
 
