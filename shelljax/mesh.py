@@ -156,6 +156,25 @@ class Sheet:
             f"unknown pattern {pattern!r}; use 'regular', 'alternating' or 'equilateral'"
         )
 
+    @classmethod
+    def from_outline(
+        cls,
+        outer,
+        holes=(),
+        edge_length: float | None = None,
+        min_angle: float = 25.0,
+        lines=(),
+    ) -> Sheet:
+        """A quality mesh of polygon ``outer`` (k, 2) with ``holes``; see :mod:`shelljax.outline`.
+
+        Triangles have angles >= ``min_angle`` degrees and edges near ``edge_length``;
+        every outline point is a node; ``lines`` (open polylines) become mesh edges.
+        """
+        from .outline import mesh_outline
+
+        m = mesh_outline([outer, *holes], lines, edge_length, min_angle)
+        return cls(m.vertices, m.triangles)
+
     # ------------------------------------------------------------------ validation
     def _check_rest_shape(self) -> None:
         v, t = self.vertices, self.triangles

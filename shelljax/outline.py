@@ -1,0 +1,502 @@
+"""Quality triangle meshes of any outline: polygons with holes and interior lines.
+
+Our own mesher (MIT, no compiled dependency): a conforming Delaunay triangulation
+(``scipy.spatial.Delaunay``) refined in the manner of Ruppert (1995) and Shewchuk
+(2002):
+
+1. The outline's loops and the interior lines (creases, cuts) are made a planar
+   straight-line graph (:func:`planarize`: crossings and touching points become
+   vertices). Input vertices are kept bit for bit.
+2. The sheet is seeded with a hexagonal lattice of spacing ``edge_length`` away from
+   the lines, and every line is split into pieces no longer than ``edge_length``.
+3. Repeat: split every segment *encroached* by a vertex (one inside or on its
+   diametral circle) until none is — then every segment is an edge of the Delaunay
+   triangulation (Gabriel property), so no boundary recovery is needed; triangulate;
+   for each triangle inside the sheet whose smallest angle is below ``min_angle`` or
+   whose circumradius exceeds ``edge_length / sqrt(3)`` by 25 %, insert its
+   circumcentre, or, where that would encroach a segment, split the segment instead.
+   Segments that end on an input vertex are split on "concentric shells" (distances
+   that are powers of two from the vertex), so refinement terminates near small
+   angles between input lines.
+
+Triangles whose smallest angle is an input angle between two constraint lines (a
+corner sharper than ``min_angle``) cannot be improved and are left as they are.
+
+The inside of the sheet follows the even–odd rule over the loops: the outer outline
+and its holes in any orientation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import Delaunay, cKDTree
+
+from .mesh import MeshError
+
+__all__ = ["OutlineMesh", "planarize", "mesh_outline", "triangle_angles"]
+
+_SIZE_SLACK = 1.25  # refine where the circumradius exceeds h/sqrt(3) by this factor
+
+
+@dataclass(frozen=True)
+class OutlineMesh:
+    """Result of :func:`mesh_outline`.
+
+    vertices: (n, 2); triangles: (m, 3) counter-clockwise; edges: (k, 2) mesh edges
+    (sorted node pairs) that lie on an input loop or line; sources: (k,) index of that
+    loop or line in ``loops + lines``.
+    """
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    edges: np.ndarray
+    sources: np.ndarray
+
+
+def triangle_angles(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(m, 3) interior angles in degrees, angle k at corner k."""
+    p = np.asarray(vertices, float)[np.asarray(triangles)]
+    out = np.empty(p.shape[:2])
+    for k in range(3):
+        u = p[:, (k + 1) % 3] - p[:, k]
+        w = p[:, (k + 2) % 3] - p[:, k]
+        cr = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]
+        out[:, k] = np.degrees(np.arctan2(np.abs(cr), (u * w).sum(1)))
+    return out
+
+
+# ---------------------------------------------------------------------- planar graph
+def _merge_points(p: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points closer than tol merged into the first of them: (unique points, (n,) map)."""
+    tree = cKDTree(p)
+    rep = np.arange(len(p))
+    for i, j in sorted(tree.query_pairs(tol)):
+        ri, rj = rep[i], rep[j]
+        while rep[ri] != ri:
+            ri = rep[ri]
+        while rep[rj] != rj:
+            rj = rep[rj]
+        if ri != rj:
+            rep[max(ri, rj)] = min(ri, rj)
+    for i in range(len(p)):
+        r = i
+        while rep[r] != r:
+            r = rep[r]
+        rep[i] = r
+    keep = np.unique(rep)
+    new = -np.ones(len(p), dtype=np.int64)
+    new[keep] = np.arange(len(keep))
+    return p[keep], new[rep]
+
+
+def _cross(a, b):
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def planarize(
+    points: np.ndarray, segments: np.ndarray, labels: np.ndarray, tol: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A planar straight-line graph from possibly crossing segments.
+
+    Args:
+        points: (n, 2); segments: (s, 2) point ids; labels: (s,) a tag per segment;
+        tol: points closer than this are one point, and a point this close to a
+            segment splits it.
+    Returns:
+        (points (n', 2), segments (s', 2), labels (s',)): the input points first
+        (merged ones dropped, the others unchanged), then the crossings; no two
+        segments cross or overlap. Where segments overlap, the piece keeps the label
+        of the earliest input segment.
+    """
+    p, idx = _merge_points(np.asarray(points, float), tol)
+    seg = idx[np.asarray(segments, np.int64)]
+    lab = np.asarray(labels)
+    ok = seg[:, 0] != seg[:, 1]
+    seg, lab = seg[ok], lab[ok]
+    a, b = p[seg[:, 0]], p[seg[:, 1]]
+    d = b - a
+    L = np.linalg.norm(d, axis=1)
+    # proper crossings (interiors intersect in one point)
+    new = []
+    for i in range(len(seg)):
+        j = np.arange(i + 1, len(seg))
+        den = _cross(d[i], d[j])
+        good = np.abs(den) > 1e-12 * L[i] * L[j]
+        den = np.where(good, den, 1.0)
+        r = a[j] - a[i]
+        t = _cross(r, d[j]) / den
+        u = _cross(r, d[i]) / den
+        ei, ej = tol / L[i], tol / L[j]
+        hit = good & (t > ei) & (t < 1 - ei) & (u > ej) & (u < 1 - ej)
+        if hit.any():
+            new.append(a[i] + t[hit, None] * d[i])
+    if new:
+        q = np.concatenate(new)
+        tree = cKDTree(p)
+        dist, _ = tree.query(q)
+        q = q[dist > tol]
+        if len(q):
+            q, _ = _merge_points(q, tol)
+            p = np.concatenate([p, q])
+    # split every segment at the points on it
+    out, out_lab = [], []
+    for s in range(len(seg)):
+        i, j = seg[s]
+        r = p - a[s]
+        t = (r @ d[s]) / L[s] ** 2
+        off = np.abs(_cross(d[s], r)) / L[s]
+        on = (off <= tol) & (t * L[s] > tol) & ((1 - t) * L[s] > tol)
+        on[[i, j]] = False
+        ids = np.concatenate([[i], np.flatnonzero(on)[np.argsort(t[on])], [j]])
+        out.append(np.stack([ids[:-1], ids[1:]], 1))
+        out_lab.append(np.full(len(ids) - 1, s))
+    seg2 = np.concatenate(out)
+    src = np.concatenate(out_lab)
+    key = np.sort(seg2, axis=1)
+    _, first = np.unique(key[:, 0] * len(p) + key[:, 1], return_index=True)
+    first = np.sort(first)  # earliest input segment wins
+    return p, seg2[first], lab[src[first]]
+
+
+# ---------------------------------------------------------------------- geometry helpers
+def _inside(q: np.ndarray, la: np.ndarray, lb: np.ndarray) -> np.ndarray:
+    """(k,) bool: q (k, 2) inside the loops with edges la -> lb (e, 2), even–odd rule."""
+    inside = np.zeros(len(q), dtype=bool)
+    for s in range(0, len(q), 2048):
+        x = q[s : s + 2048, None, :]
+        ya, yb = la[None, :, 1], lb[None, :, 1]
+        straddle = (ya > x[..., 1]) != (yb > x[..., 1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = la[None, :, 0] + (x[..., 1] - ya) * (lb[None, :, 0] - la[None, :, 0]) / (yb - ya)
+        inside[s : s + 2048] = (straddle & (xc > x[..., 0])).sum(1) % 2 == 1
+    return inside
+
+
+def _seg_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(k,) distance of points q (k, 2) from the nearest segment a -> b (s, 2)."""
+    out = np.full(len(q), np.inf)
+    d = b - a
+    dd = np.maximum((d * d).sum(1), 1e-300)
+    for s in range(0, len(q), 1024):
+        r = q[s : s + 1024, None, :] - a[None]
+        t = np.clip((r * d[None]).sum(2) / dd, 0.0, 1.0)
+        out[s : s + 1024] = np.linalg.norm(r - t[..., None] * d[None], axis=2).min(1)
+    return out
+
+
+def _circumcenters(p: np.ndarray) -> np.ndarray:
+    """(m, 2) circumcentres of triangles p (m, 3, 2)."""
+    a = p[:, 0]
+    b, c = p[:, 1] - a, p[:, 2] - a
+    den = 2.0 * _cross(b, c)
+    bb, cc = (b * b).sum(1), (c * c).sum(1)
+    ux = (c[:, 1] * bb - b[:, 1] * cc) / den
+    uy = (b[:, 0] * cc - c[:, 0] * bb) / den
+    return a + np.stack([ux, uy], 1)
+
+
+class _Refiner:
+    """Mutable state of one refinement run (points, segments, their sources)."""
+
+    def __init__(self, p, seg, src, n_input, h, min_angle, max_nodes):
+        self.p = [p]
+        self.n = len(p)
+        self.seg, self.src = seg, src
+        self.n_input = n_input  # ids below this are input vertices
+        self.h, self.min_angle, self.max_nodes = h, min_angle, max_nodes
+        self.apex = [np.full(len(p), -1, dtype=np.int64)]  # input vertex of a shell point
+
+    def apexes(self) -> np.ndarray:
+        if len(self.apex) > 1:
+            self.apex = [np.concatenate(self.apex)]
+        return self.apex[0]
+
+    def points(self) -> np.ndarray:
+        if len(self.p) > 1:
+            self.p = [np.concatenate(self.p)]
+        return self.p[0]
+
+    def add(self, q: np.ndarray, apex: np.ndarray | None = None) -> np.ndarray:
+        ids = np.arange(self.n, self.n + len(q))
+        self.p.append(q)
+        self.apex.append(np.full(len(q), -1, dtype=np.int64) if apex is None else apex)
+        self.n += len(q)
+        if self.n > self.max_nodes:
+            raise MeshError(
+                f"outline meshing needs more than max_nodes={self.max_nodes} nodes; "
+                "raise edge_length or max_nodes, or check the outline for tiny features"
+            )
+        return ids
+
+    def split(self, which: np.ndarray) -> None:
+        """Split segments ``which`` (ids): midpoints, or concentric shells at input vertices."""
+        if not len(which):
+            return
+        p = self.points()
+        s = self.seg[which]
+        a, b = p[s[:, 0]], p[s[:, 1]]
+        L = np.linalg.norm(b - a, axis=1)
+        ia, ib = s[:, 0] < self.n_input, s[:, 1] < self.n_input
+        t = np.full(len(s), 0.5)
+        shell = 2.0 ** np.round(np.log2(0.5 * L))
+        one = ia ^ ib
+        t = np.where(one & ia, shell / L, t)
+        t = np.where(one & ib, 1.0 - shell / L, t)
+        q = a + t[:, None] * (b - a)
+        apex = np.where(one, np.where(ia, s[:, 0], s[:, 1]), -1)
+        ids = self.add(q, apex)
+        keep = np.ones(len(self.seg), dtype=bool)
+        keep[which] = False
+        self.seg = np.concatenate(
+            [self.seg[keep], np.stack([s[:, 0], ids], 1), np.stack([ids, s[:, 1]], 1)]
+        )
+        self.src = np.concatenate([self.src[keep], self.src[which], self.src[which]])
+
+    def encroached_by_points(self) -> np.ndarray:
+        """Ids of segments with a vertex inside or on their diametral circle."""
+        p = self.points()
+        a, b = p[self.seg[:, 0]], p[self.seg[:, 1]]
+        m, r = 0.5 * (a + b), 0.5 * np.linalg.norm(b - a, axis=1)
+        hits = cKDTree(p).query_ball_point(m, r * (1 + 1e-9))
+        return np.array(
+            [i for i, hs in enumerate(hits) if len(set(hs) - set(self.seg[i].tolist()))],
+            dtype=np.int64,
+        )
+
+    def encroached_by(self, q: np.ndarray) -> list[list[int]]:
+        """Per point of q (k, 2): the segments whose diametral circle holds it."""
+        p = self.points()
+        a, b = p[self.seg[:, 0]], p[self.seg[:, 1]]
+        m, r = 0.5 * (a + b), 0.5 * np.linalg.norm(b - a, axis=1)
+        cand = cKDTree(m).query_ball_point(q, r.max() * (1 + 1e-9))
+        out = []
+        for k, cs in enumerate(cand):
+            cs = np.asarray(cs, dtype=np.int64)
+            out.append(cs[np.linalg.norm(q[k] - m[cs], axis=1) <= r[cs] * (1 + 1e-9)].tolist())
+        return out
+
+
+def mesh_outline(
+    loops,
+    lines=(),
+    edge_length: float | None = None,
+    min_angle: float = 25.0,
+    max_nodes: int = 200_000,
+) -> OutlineMesh:
+    """Mesh the region inside ``loops`` (even–odd) with ``lines`` as mesh edges.
+
+    Args:
+        loops: closed polylines, each (k, 2) (the last point need not repeat the
+            first): the outline and its holes, any orientation.
+        lines: open polylines (k, 2) inside the sheet that must become mesh edges
+            (creases, cut lines); pieces outside the sheet are dropped.
+        edge_length: target edge length h (default: 1/20 of the bounding box's
+            larger side).
+        min_angle: smallest triangle angle in degrees (at most 34; corners sharper
+            than it between input lines are kept as they are).
+        max_nodes: refuse (MeshError) rather than make a mesh with more nodes.
+    Returns:
+        :class:`OutlineMesh`; every input vertex is a node, at its exact position.
+    Raises:
+        MeshError: bad input (fewer than 3 points, non-finite values, zero area).
+    """
+    loops = [_polyline(lp, f"loop {i}", closed=True) for i, lp in enumerate(loops)]
+    lines = [_polyline(ln, f"line {i}", closed=False) for i, ln in enumerate(lines)]
+    if not loops:
+        raise MeshError("an outline needs at least one loop")
+    if not (np.isfinite(min_angle) and 0 < min_angle <= 34):
+        raise MeshError(f"min_angle must be in (0, 34] degrees, got {min_angle}")
+    allp = np.concatenate(loops + lines)
+    lo, hi = allp.min(0), allp.max(0)
+    size = float(max(hi - lo))
+    if not size > 0:
+        raise MeshError("the outline has zero extent")
+    if all(abs(_cross(lp, np.roll(lp, -1, 0)).sum()) <= 1e-12 * size**2 for lp in loops):
+        raise MeshError("the outline encloses zero area")
+    h = size / 20 if edge_length is None else float(edge_length)
+    if not (np.isfinite(h) and h > 0):
+        raise MeshError(f"edge_length must be finite and > 0, got {edge_length}")
+    tol = 1e-10 * size
+    # segments of loops and lines, tagged by polyline index
+    pts, segs, tags, off = [], [], [], 0
+    for k, pl in enumerate(loops + lines):
+        n = len(pl)
+        ids = np.arange(off, off + n)
+        nxt = np.roll(ids, -1) if k < len(loops) else ids[1:]
+        cur = ids if k < len(loops) else ids[:-1]
+        pts.append(pl)
+        segs.append(np.stack([cur, nxt], 1))
+        tags.append(np.full(len(cur), k))
+        off += n
+    p, seg, src = planarize(np.concatenate(pts), np.concatenate(segs), np.concatenate(tags), tol)
+    # canonical order (points by x then y, segments by their sorted ends): the mesh
+    # depends on the planar graph only, not on how the loops and lines were listed
+    order = np.lexsort((p[:, 1], p[:, 0]))
+    rank = np.empty(len(p), dtype=np.int64)
+    rank[order] = np.arange(len(p))
+    p, seg = p[order], np.sort(rank[seg], axis=1)
+    so = np.lexsort((seg[:, 1], seg[:, 0]))
+    seg, src = seg[so], src[so]
+    is_loop = src < len(loops)
+    la, lb = p[seg[is_loop, 0]], p[seg[is_loop, 1]]
+    if not len(la):
+        raise MeshError("the loops have no edges")
+    # interior lines: keep the pieces inside the sheet
+    mid = 0.5 * (p[seg[:, 0]] + p[seg[:, 1]])
+    keep = is_loop | _inside(mid, la, lb)
+    seg, src = seg[keep], src[keep]
+    n_input = len(p)
+    # initial split: pieces no longer than h
+    a, b = p[seg[:, 0]], p[seg[:, 1]]
+    k = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / h - 1e-9).astype(int))
+    new_p, new_s, new_src = [], [], []
+    nid = n_input
+    for s in range(len(seg)):
+        t = np.arange(1, k[s]) / k[s]
+        ids = np.concatenate([[seg[s, 0]], nid + np.arange(len(t)), [seg[s, 1]]])
+        nid += len(t)
+        new_p.append(a[s] + t[:, None] * (b[s] - a[s]))
+        new_s.append(np.stack([ids[:-1], ids[1:]], 1))
+        new_src.append(np.full(len(ids) - 1, src[s]))
+    p = np.concatenate([p, *new_p])
+    seg, src = np.concatenate(new_s), np.concatenate(new_src)
+    # hexagonal lattice seeds inside, at least h/2 away from every segment
+    dy = h * np.sqrt(3) / 2
+    ys = np.arange(lo[1] + dy / 2, hi[1], dy)
+    rows = []
+    for j, y in enumerate(ys):
+        xs = np.arange(lo[0] + (0.25 + 0.5 * (j % 2)) * h, hi[0], h)
+        rows.append(np.column_stack([xs, np.full(len(xs), y)]))
+    if rows:
+        seeds = np.concatenate(rows)
+        seeds = seeds[_inside(seeds, la, lb)]
+        if len(seeds):
+            seeds = seeds[_seg_distance(seeds, p[seg[:, 0]], p[seg[:, 1]]) > 0.5 * h]
+        p = np.concatenate([p, seeds])
+    ref = _Refiner(p, seg, src, n_input, h, min_angle, max_nodes)
+    rmax = _SIZE_SLACK * h / np.sqrt(3)
+    for _ in range(500):
+        for _ in range(200):
+            enc = ref.encroached_by_points()
+            if not len(enc):
+                break
+            ref.split(enc)
+        else:
+            raise MeshError("segment splitting did not terminate (check the outline)")
+        p = ref.points()
+        tri = _delaunay(p)
+        inside = _inside(p[tri].mean(1), la, lb)
+        tri = tri[inside]
+        bad, R = _bad_triangles(p, tri, ref, rmax)
+        if not len(bad):
+            break
+        c = _circumcenters(p[tri[bad]])
+        order = np.lexsort((-R[bad],))
+        c, Rb = c[order], R[bad][order]
+        enc = ref.encroached_by(c)
+        to_split: set[int] = set()
+        chosen = []
+        taken = cKDTree(c).query_ball_point(c, 0.5 * Rb)
+        blocked = np.zeros(len(c), dtype=bool)
+        for i in range(len(c)):
+            if blocked[i]:
+                continue
+            if enc[i]:
+                to_split.update(enc[i])
+            else:
+                chosen.append(i)
+            blocked[taken[i]] = True
+        if chosen:
+            q = c[chosen]
+            q = q[_inside(q, la, lb)]
+            if len(q):
+                ref.add(q)
+        ref.split(np.array(sorted(to_split), dtype=np.int64))
+        if not chosen and not to_split:
+            raise MeshError("refinement made no progress (check the outline)")
+    else:
+        raise MeshError("outline refinement did not converge")
+    return _finish(ref.points(), tri, ref.seg, ref.src)
+
+
+def _polyline(pl, what: str, closed: bool) -> np.ndarray:
+    a = np.asarray(pl, dtype=float)
+    if a.ndim != 2 or a.shape[1] != 2 or not np.all(np.isfinite(a)):
+        raise MeshError(f"{what}: expected finite (k, 2) points, got shape {a.shape}")
+    if closed and len(a) > 1 and np.array_equal(a[0], a[-1]):
+        a = a[:-1]
+    if len(a) < (3 if closed else 2):
+        raise MeshError(f"{what}: needs at least {3 if closed else 2} points, got {len(a)}")
+    return a
+
+
+def _delaunay(p: np.ndarray) -> np.ndarray:
+    d = Delaunay(p)
+    if len(d.coplanar):
+        raise MeshError(f"nodes {d.coplanar[:, 0].tolist()} were dropped by the triangulation")
+    t = d.simplices.astype(np.int64)
+    q = p[t]
+    a2 = _cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0])
+    cw = a2 < 0
+    t[cw] = t[cw][:, [0, 2, 1]]
+    # Qhull joins collinear points on the convex hull (a straight outline edge split
+    # into pieces) by zero-area slivers: they are outside the sheet
+    scale = float(np.ptp(p, axis=0).max()) ** 2
+    return t[np.abs(a2) > 1e-12 * scale]
+
+
+def _bad_triangles(p, tri, ref: _Refiner, rmax: float):
+    """Ids of triangles to refine and (m,) circumradii."""
+    q = p[tri]
+    L = np.stack(
+        [np.linalg.norm(q[:, (k + 2) % 3] - q[:, (k + 1) % 3], axis=1) for k in range(3)], 1
+    )
+    area = 0.5 * np.abs(_cross(q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]))
+    R = L.prod(1) / (4 * area)
+    ang = triangle_angles(p, tri)
+    k = ang.argmin(1)
+    amin = ang[np.arange(len(tri)), k]
+    skinny = amin < ref.min_angle - 1e-9
+    # a small angle between two input lines at an input vertex cannot be improved
+    n = ref.n
+    v = tri[np.arange(len(tri)), k]
+    u, w = tri[np.arange(len(tri)), (k + 1) % 3], tri[np.arange(len(tri)), (k + 2) % 3]
+    keys = np.sort(ref.seg, axis=1)
+    keys = keys[:, 0] * n + keys[:, 1]
+    e1 = np.minimum(v, u) * n + np.maximum(v, u)
+    e2 = np.minimum(v, w) * n + np.maximum(v, w)
+    exempt = (v < ref.n_input) & np.isin(e1, keys) & np.isin(e2, keys)
+    # Shewchuk's "seditious" edges: the shortest edge joins two shell points at the same
+    # distance from one input vertex on lines meeting there at under 60 degrees;
+    # splitting such triangles would cascade towards the vertex forever
+    ap = ref.apexes()
+    same = (ap[u] >= 0) & (ap[u] == ap[w])
+    if same.any():
+        c = p[np.maximum(ap[u], 0)]
+        du, dw = np.linalg.norm(p[u] - c, axis=1), np.linalg.norm(p[w] - c, axis=1)
+        cu, cw = p[u] - c, p[w] - c
+        at_apex = np.degrees(np.arctan2(np.abs(_cross(cu, cw)), (cu * cw).sum(1)))
+        exempt |= same & (np.abs(du - dw) <= 1e-9 * du) & (at_apex < 60.0)
+    bad = np.flatnonzero((skinny & ~exempt) | (R > rmax))
+    return bad, R
+
+
+def _finish(p, tri, seg, src) -> OutlineMesh:
+    used = np.unique(tri)
+    new = -np.ones(len(p), dtype=np.int64)
+    new[used] = np.arange(len(used))
+    t = new[tri]
+    s = new[seg]
+    s = s[(s >= 0).all(1)]
+    src = src[(new[seg] >= 0).all(1)]
+    s = np.sort(s, axis=1)
+    n = len(used)
+    he = np.sort(np.stack([t, np.roll(t, -1, 1)], 2).reshape(-1, 2), axis=1)
+    ekeys = np.unique(he[:, 0] * n + he[:, 1])
+    present = np.isin(s[:, 0] * n + s[:, 1], ekeys)
+    if not present.all():
+        raise MeshError(f"{int((~present).sum())} constraint segments are not mesh edges")
+    order = np.lexsort((s[:, 1], s[:, 0]))
+    return OutlineMesh(p[used], t, s[order], src[order])
