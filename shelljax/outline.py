@@ -318,6 +318,14 @@ def mesh_outline(
     h = size / 20 if edge_length is None else float(edge_length)
     if not (np.isfinite(h) and h > 0):
         raise MeshError(f"edge_length must be finite and > 0, got {edge_length}")
+    # refuse before seeding: the lattice alone would have this many nodes
+    area = sum(abs(0.5 * _cross(lp, np.roll(lp, -1, 0)).sum()) for lp in loops)
+    length = sum(np.linalg.norm(np.diff(pl, axis=0), axis=1).sum() for pl in loops + lines)
+    if area / (0.5 * np.sqrt(3) * h * h) + length / h > max_nodes:
+        raise MeshError(
+            f"outline meshing needs more than max_nodes={max_nodes} nodes at edge_length={h:g}; "
+            "raise edge_length or max_nodes"
+        )
     tol = 1e-10 * size
     # segments of loops and lines, tagged by polyline index
     pts, segs, tags, off = [], [], [], 0

@@ -224,6 +224,20 @@ class Scene:
         }
         return cls(sheet, template=tpl, **kw)
 
+    @classmethod
+    def from_fold(cls, source, **kw) -> Scene:
+        """A scene from a FOLD crease pattern; see :func:`shelljax.fold.read_fold`."""
+        from .fold import read_fold
+
+        return read_fold(source, **kw).scene
+
+    @classmethod
+    def from_svg(cls, source, **kw) -> Scene:
+        """A scene from an SVG crease pattern; see :func:`shelljax.svg.read_svg`."""
+        from .svg import read_svg
+
+        return read_svg(source, **kw)
+
     def _with(self, **kw) -> Scene:
         return replace(self, **kw)
 
