@@ -20,7 +20,11 @@ Our own mesher (MIT, no compiled dependency): a conforming Delaunay triangulatio
    angles between input lines.
 
 Triangles whose smallest angle is an input angle between two constraint lines (a
-corner sharper than ``min_angle``) cannot be improved and are left as they are.
+corner sharper than ``min_angle``) cannot be improved and are left as they are; so,
+as in Shewchuk's Triangle, are triangles whose shortest edge joins two shell points
+around an input angle below 60° (splitting them would cascade into the corner), so
+near such corners a few angles may fall below ``min_angle``. Outlines whose corners
+and line crossings are all 60° or more get ``min_angle`` everywhere.
 
 The inside of the sheet follows the even–odd rule over the loops: the outer outline
 and its holes in any orientation.
@@ -348,6 +352,12 @@ def mesh_outline(
     so = np.lexsort((seg[:, 1], seg[:, 0]))
     seg, src = seg[so], src[so]
     is_loop = src < len(loops)
+    deg = np.bincount(seg[is_loop].ravel(), minlength=len(p))
+    bad = np.flatnonzero((deg != 0) & (deg != 2))
+    if len(bad):
+        raise MeshError(
+            f"outline loops cross or touch themselves or each other at {p[bad[:5]].tolist()}"
+        )
     la, lb = p[seg[is_loop, 0]], p[seg[is_loop, 1]]
     if not len(la):
         raise MeshError("the loops have no edges")

@@ -166,6 +166,24 @@ def test_bad_input_is_refused(outer, kw, msg):
         sj.Sheet.from_outline(outer, **kw)
 
 
+def test_crossing_or_touching_loops_are_refused():
+    with pytest.raises(MeshError, match="cross or touch"):
+        sj.Sheet.from_outline(SQUARE, [HOLE + [0.5, 0.0]])  # the hole pokes out
+    with pytest.raises(MeshError, match="cross or touch"):
+        sj.Sheet.from_outline([(0, 0), (2, 2), (2, 0), (0, 1)])  # a bow tie
+    with pytest.raises(MeshError, match="cross or touch"):
+        sj.Sheet.from_outline(SQUARE, [[(0, 0), (0.3, 0.1), (0.1, 0.3)]])  # hole on a corner
+
+
+def test_lines_leaving_the_sheet_are_clipped():
+    m = mesh_outline([SQUARE], [[(0.5, 0.5), (1.5, 0.5)], [(2, 2), (3, 3)]], 0.1)
+    s = sj.Sheet(m.vertices, m.triangles)
+    assert s.area == pytest.approx(1.0, abs=1e-12) and np.all(m.vertices <= 1.0)
+    inner = m.edges[m.sources == 1]
+    length = np.linalg.norm(m.vertices[inner[:, 0]] - m.vertices[inner[:, 1]], axis=1).sum()
+    assert length == pytest.approx(0.5, rel=1e-12) and not np.any(m.sources == 2)
+
+
 def test_max_nodes_refuses():
     with pytest.raises(MeshError, match="max_nodes"):
         mesh_outline([SQUARE], edge_length=0.01, max_nodes=500)
