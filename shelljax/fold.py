@@ -373,7 +373,7 @@ def _chains(edges: np.ndarray) -> list[list[int]]:
     return out
 
 
-def _apply_cuts(scene, edges: np.ndarray):
+def _apply_cuts(scene, edges: np.ndarray, pins: str = "raise"):
     """Cut ``scene`` along the node pairs ``edges`` (k, 2), chained into paths.
 
     Paths are kept as rest positions and re-found after each cut (an earlier cut
@@ -399,7 +399,7 @@ def _apply_cuts(scene, edges: np.ndarray):
                 break
         if path is None:
             raise FoldError(f"cut line through {pts[:2].tolist()}... is no path of mesh edges")
-        scene = scene.cut(path)
+        scene = scene.cut(path, pins=pins)
     return scene
 
 

@@ -700,13 +700,19 @@ class Scene:
 
         return cut_scene(self, path, pins=pins)
 
-    def cut_polyline(self, points, pins: str = "raise") -> Scene:
+    def cut_polyline(self, points, pins: str = "raise", snap: bool = True) -> Scene:
         """New scene cut along a template polyline (p, 2), snapped to mesh edges.
 
         The snapped node path is what :attr:`cuts` records (see
-        :func:`shelljax.cut.snap_polyline` for the rule).
+        :func:`shelljax.cut.snap_polyline` for the rule). ``snap=False`` remeshes
+        around the polyline so the cut follows it exactly (:func:`shelljax.outline.free_cut`).
         """
         from .cut import cut_scene
+
+        if not snap:
+            from .outline import free_cut
+
+            return free_cut(self, points, pins=pins)
 
         return cut_scene(self, polyline=points, pins=pins)
 

@@ -187,3 +187,72 @@ def test_lines_leaving_the_sheet_are_clipped():
 def test_max_nodes_refuses():
     with pytest.raises(MeshError, match="max_nodes"):
         mesh_outline([SQUARE], edge_length=0.01, max_nodes=500)
+
+
+# ---------------------------------------------------------------------- free cuts
+def boundary_length(sheet):
+    be = sheet.boundary_half_edges
+    return np.linalg.norm(sheet.vertices[be[:, 0]] - sheet.vertices[be[:, 1]], axis=1).sum()
+
+
+def piece_areas(sheet):
+    lab = sheet.components()
+    return np.sort(np.bincount(lab, weights=sheet.areas))
+
+
+def test_free_slit_follows_the_polyline_and_keeps_node_ids():
+    scene = sj.Scene.rectangle(2.0, 2.0, 10, 10).fix([0, 5])
+    pts = [(0.0, 0.37), (0.71, 0.93), (1.23, 1.1)]  # off the grid, from the border inwards
+    cut = scene.cut_polyline(pts, snap=False)
+    old, new = scene.sheet, cut.sheet
+    np.testing.assert_array_equal(new.vertices[: old.n_nodes], old.vertices)  # ids and places
+    assert cut.fixed == scene.fixed and cut.template is None and len(cut.cuts) == 1
+    assert new.area == pytest.approx(4.0, abs=1e-12)
+    L = np.linalg.norm(np.diff(np.asarray(pts), axis=0), axis=1).sum()
+    assert boundary_length(new) == pytest.approx(8.0 + 2 * L, rel=1e-12)
+    for q in pts[1:-1]:  # an inner vertex of the polyline: a node and its copy
+        assert ((new.vertices == q).all(1)).sum() == 2
+    assert ((new.vertices == pts[-1]).all(1)).sum() == 1  # the slit's tip
+    assert triangle_angles(new.vertices, new.triangles).min() > 10.0
+    assert np.isfinite(cut.assembler.energy(cut.initial_state()))
+    assert scene.sheet is old  # the scene is unchanged
+
+
+def test_free_closed_loop_cuts_out_the_polygon():
+    loop = [(0.3, 0.3), (1.7, 0.4), (1.2, 1.6), (0.3, 0.3)]
+    cut = sj.Scene.rectangle(2.0, 2.0, 10, 10).cut_polyline(loop, snap=False)
+    inner = shoelace(loop[:-1])
+    np.testing.assert_allclose(piece_areas(cut.sheet), [inner, 4.0 - inner], rtol=1e-12)
+
+
+def test_free_cut_across_the_sheet_clips_at_the_border_and_moves_creases():
+    scene = sj.Scene.rectangle(2.0, 2.0, 10, 10)
+    s = scene.sheet
+    vert = [tuple(e) for e in s.edges.tolist() if np.allclose(s.vertices[e, 0], 1.0)]
+    for e in vert:
+        if s.edge_triangles[s.edges.tolist().index(list(e)), 1] >= 0:
+            scene = scene.crease(e, -0.4, 0.5)
+    cut = scene.cut_polyline([(-0.1, 0.35), (2.1, 0.79)], snap=False)  # y = 0.37 + 0.2 x
+    np.testing.assert_allclose(piece_areas(cut.sheet), [0.74 + 0.4, 4.0 - 1.14], rtol=1e-12)
+    v = cut.sheet.vertices
+    on_line = [c for c in cut.creases if np.allclose(v[list(c.edge), 0], 1.0)]
+    assert len(on_line) == len(cut.creases)
+    assert {(c.rest_angle, c.stiffness) for c in on_line} == {(-0.4, 0.5)}
+    # the crease line x = 1 (all its edges are interior) is still covered on both sides
+    length = sum(abs(v[c.edge[0], 1] - v[c.edge[1], 1]) for c in on_line)
+    assert length == pytest.approx(2.0, rel=1e-12)
+    assert np.isclose(v, [1.0, 0.57], atol=1e-12).all(1).sum() == 2  # the crossing, both sides
+
+
+def test_free_cut_refusals_leave_the_scene_unchanged():
+    scene = sj.Scene.rectangle(2.0, 2.0, 10, 10)
+    with pytest.raises(sj.SceneError, match="misses the sheet"):
+        scene.cut_polyline([(5.0, 5.0), (6.0, 6.0)], snap=False)
+    once = scene.cut([55, 56, 57, 58, 59, 60])  # a straight cut along y = 1, border to border
+    with pytest.raises(sj.SceneError, match="earlier cut"):
+        once.cut_polyline([(1.03, 0.5), (1.03, 1.5)], snap=False)
+    pinned = scene.add_pin(sj.Handle((1.0, 1.0), size=0.1), sj.Handle((0.3, 1.7), size=0.1))
+    with pytest.raises(sj.SceneError, match="pin"):
+        pinned.cut_polyline([(0.0, 1.01), (2.0, 0.99)], snap=False)
+    kept = pinned.cut_polyline([(0.0, 0.31), (2.0, 0.43)], snap=False)
+    assert kept.pins == pinned.pins
