@@ -541,7 +541,8 @@ def insert_polyline(sheet, points, creases=(), band: float = 1.5, min_angle: flo
     :func:`mesh_outline` with the polyline as a line (and the creases there as lines);
     every old node keeps its id and exact position (the ones inside the patch are kept
     as nodes of the new patch), new nodes are appended. Where refinement splits an edge
-    on the patch's rim, the outside triangle on that edge is split into a fan.
+    on the patch's rim, the outside triangle on that edge is split into a fan from its
+    opposite corner (one split side) or from a new node at its centroid (several).
 
     Args:
         sheet: a :class:`~shelljax.mesh.Sheet`; points: (p, 2) polyline, p >= 2;
@@ -605,7 +606,7 @@ def insert_polyline(sheet, points, creases=(), band: float = 1.5, min_angle: flo
     if len(set(ids.tolist()) & set(used.tolist())) != len(used):
         raise MeshError("remeshing around the polyline lost nodes (a node lies on the polyline?)")
     verts = np.concatenate([v, np.array(extra).reshape(-1, 2)])
-    # rim edges split by the patch mesh: fan-split the outside triangle on each
+    # rim edges split by the patch mesh: re-triangulate the outside triangles on them
     keep = t[~rm]
     patch_edges = ids[m.edges]
     rim_src = m.sources < len(loops)
