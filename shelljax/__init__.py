@@ -6,7 +6,9 @@ Public API (explicit re-exports; submodules hold the rest):
 * :class:`Scene`, :class:`Material` — immutable designs (:mod:`shelljax.scene`);
   ``BENDING_MODELS``: ``Scene.with_bending`` choices
 * :class:`Handle`, :class:`Pin` — pin handles (:mod:`shelljax.pins`)
-* :func:`solve`, :func:`step`, :class:`Result` — Newton equilibrium and implicit Euler
+* :class:`Model` — a scene's compiled physics (``scene.compile()``; :mod:`shelljax.model`)
+* :func:`solve`, :func:`step`, :class:`Result`, :class:`Status` — Newton equilibrium and
+  implicit Euler
 * :func:`energy`, :func:`gradient`, :func:`hessian` — the assembled scene energy
 * :func:`equilibrium`, :func:`default_params`, :class:`EquilibriumError` — differentiable
   equilibrium for inverse design (:mod:`shelljax.adjoint`)
@@ -42,7 +44,8 @@ from .fold import to_fold, write_fold  # noqa: E402
 from .history import History  # noqa: E402
 from .io import SceneFileError, load, save  # noqa: E402
 from .mesh import MeshError, Sheet, SurfacePoint  # noqa: E402
-from .newton import Result, solve, step  # noqa: E402
+from .model import Model  # noqa: E402
+from .newton import Result, Status, solve, step  # noqa: E402
 from .pins import Handle, Pin  # noqa: E402
 from .scene import BENDING_MODELS, Crease, Drag, Load, Material, Scene, SceneError  # noqa: E402
 from .template import export_template  # noqa: E402
@@ -51,18 +54,19 @@ __version__ = "0.1.0"
 
 
 def energy(scene: Scene, x) -> float:
-    """Total energy of ``scene`` at x (n, 3)."""
-    return scene.assembler.energy(x)
+    """Total energy of ``scene`` at x (n, 3), contact included (``ValueError`` if x is
+    not a finite (n, 3) state)."""
+    return scene.compile().energy(x)
 
 
 def gradient(scene: Scene, x) -> _np.ndarray:
     """(n, 3) gradient of the total energy at x (fixed nodes included, not zeroed)."""
-    return scene.assembler.energy_gradient(x, eliminate=False)[1]
+    return scene.compile().gradient(x)
 
 
 def hessian(scene: Scene, x, mode: str = "exact"):
     """(3n, 3n) ``scipy.sparse.csr_matrix`` Hessian of the total energy at x."""
-    return scene.assembler.hessian(x, mode)
+    return scene.compile().hessian(x, mode)
 
 
 __all__ = [
@@ -78,12 +82,14 @@ __all__ = [
     "Load",
     "Material",
     "MeshError",
+    "Model",
     "Pin",
     "Result",
     "Scene",
     "SceneError",
     "SceneFileError",
     "StateRecorder",
+    "Status",
     "Sheet",
     "SurfacePoint",
     "compile_count",

@@ -46,6 +46,7 @@ Singular and indefinite Hessians.
 from __future__ import annotations
 
 import hashlib
+import warnings
 from collections import OrderedDict
 
 import jax
@@ -55,16 +56,25 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .assembly import Assembler
-from .linsolve import FactorizationError, factorize
-from .newton import newton
+from .errors import EquilibriumError, FactorizationError
+from .linsolve import factorize
+from .newton import check_options
+from .values import Status, as_state
 
-__all__ = ["equilibrium", "default_params", "EquilibriumError", "total_energy", "last_result"]
+__all__ = [
+    "equilibrium",
+    "default_params",
+    "EquilibriumError",
+    "GradientAccuracyWarning",
+    "total_energy",
+    "last_result",
+]
 
 jax.config.update("jax_enable_x64", True)
 
 
-class EquilibriumError(RuntimeError):
-    """The equilibrium (or its derivative) could not be computed; the message says why."""
+class GradientAccuracyWarning(UserWarning):
+    """The forward state is too far from equilibrium for an accurate implicit gradient."""
 
 
 def default_params(scene) -> dict[str, np.ndarray]:
@@ -105,13 +115,16 @@ def _digest(*arrays) -> bytes:
 
 
 class _Problem:
-    """Host state for one scene: forward solves, cached backward factorisations."""
+    """Host state for one model and parameter keys: forward solves, backward factorisations."""
 
-    def __init__(self, scene, keys: tuple[str, ...], options: dict):
-        self.scene = scene
+    def __init__(self, model, keys: tuple[str, ...], options: dict):
+        self.model = model
+        self.scene = scene = model.scene
         self.keys = keys
         opts = {**_DEFAULTS, **options}
         self.polish = bool(opts.pop("polish", True))
+        self.throw = bool(opts.pop("throw", True))
+        check_options(**opts)
         self.options = opts
         self.cache: OrderedDict[bytes, dict] = OrderedDict()
         self.n = scene.sheet.n_nodes
@@ -132,9 +145,12 @@ class _Problem:
     def _params(self, leaves) -> dict:
         return {k: np.asarray(v, dtype=np.float64) for k, v in zip(self.keys, leaves, strict=True)}
 
-    def _assembler(self, params: dict) -> Assembler:
-        sc = self.scene
-        return Assembler(sc.sheet.n_nodes, sc.element_sets(params), fixed=sc.fixed_mask)
+    def _model(self, leaves):
+        params = self._params(leaves)
+        for k, v in params.items():
+            if not np.all(np.isfinite(v)):
+                raise EquilibriumError(f"parameter {k!r} contains NaN or Inf")
+        return self.model.with_params(params) if params else self.model
 
     def _remember(self, key: bytes, entry: dict) -> dict:
         self.cache[key] = entry
@@ -145,56 +161,64 @@ class _Problem:
 
     # ------------------------------------------------------------------ forward
     def forward(self, x0, *leaves) -> np.ndarray:
-        params = self._params(leaves)
-        for k, v in params.items():
-            if not np.all(np.isfinite(v)):
-                raise EquilibriumError(f"parameter {k!r} contains NaN or Inf")
-        x = np.array(x0, dtype=np.float64)
-        for node, p in self.scene.fixed:
-            x[node] = p
-        asm = self._assembler(params)
+        m = self._model(leaves)
+        x = m.place_fixed(np.asarray(x0, dtype=np.float64))
         opts = dict(self.options)
         gtol, rtol = opts.pop("gtol"), opts.pop("rtol")
-        hess = opts.pop("hessian")
+        budget = opts.pop("max_iter")
+        user_cb = opts.pop("callback", None)
+        g_start = float(np.abs(m.gradient(x, eliminate=True)).max())
+
+        def run(xs, rtol_, cb, left):
+            return m._newton(
+                m.assembler,
+                m.contact,
+                xs,
+                {**opts, "gtol": gtol, "rtol": rtol_, "max_iter": left, "callback": cb},
+            )
+
         if self.polish:
             # the line-searched solve gets near the solution (Gauss-Newton converges only
             # linearly: hand over early, at 1e-6 relative); plain exact Newton steps then
             # reach the tight tolerance the implicit derivative needs
             # (also at 1e4·gtol: near round-off the line search accepts noise-sized steps)
-            user_cb = opts.pop("callback", None)
-
             def handover(it, xk, rec):
                 if user_cb is not None and user_cb(it, xk, rec):
                     return True
                 return rec["grad_norm"] <= 1e4 * gtol
 
-            res = newton(
-                asm, x, hessian=hess, gtol=gtol, rtol=max(rtol, 1e-6), callback=handover, **opts
-            )
-            ls = opts.get("linear_solver", "auto")
-            if res.status != "non_finite":
-                res = _polish(asm, res, gtol, ls)
-            if not res.converged and res.status != "non_finite":
+            res = run(x, max(rtol, 1e-6), handover, budget)
+            if res.status != Status.NON_FINITE:
+                res = _polish(m, res, gtol, opts.get("linear_solver", "auto"), budget)
+            left = budget - res.iterations
+            if not res.converged and res.status != Status.NON_FINITE and left > 0:
                 # not yet in Newton's quadratic basin: continue the robust solve closer in
                 it0 = res.iterations
-                res = newton(
-                    asm, res.x, hessian=hess, gtol=gtol, rtol=0.0, callback=user_cb, **opts
-                )
+                res = run(res.x, 0.0, user_cb, left)
                 res.iterations += it0
-                if res.status != "non_finite":
-                    res = _polish(asm, res, gtol, ls)
+                if res.status != Status.NON_FINITE:
+                    res = _polish(m, res, gtol, opts.get("linear_solver", "auto"), budget)
         else:
-            res = newton(asm, x, hessian=hess, gtol=gtol, rtol=rtol, **opts)
-        self.last_result = res
-        if not res.converged:
+            res = run(x, rtol, user_cb, budget)
+        self.last_result = m.last_result = self.model.last_result = res
+        if not res.converged and self.throw:
             raise EquilibriumError(
                 f"equilibrium solve did not converge ({res.status}: {res.message}) after "
                 f"{res.iterations} iterations, |g| = {res.grad_norm:.3g} > gtol = {gtol:.3g}; "
                 "its derivative would be meaningless (loosen gtol, raise max_iter, set "
                 "max_step, or start from a better x0)"
             )
+        if res.grad_norm > max(1e-6 * g_start, 1e-7):
+            warnings.warn(
+                f"the forward state's residual |g| = {res.grad_norm:.3g} is "
+                f"{res.grad_norm / max(g_start, 1e-300):.2g} of the start's: the implicit "
+                "gradient assumes an equilibrium and is only as accurate as it (use a "
+                "tighter gtol, e.g. the default 1e-10)",
+                GradientAccuracyWarning,
+                stacklevel=2,
+            )
         xs = np.asarray(res.x, dtype=np.float64)
-        self._remember(_digest(xs, *leaves), {"asm": asm})
+        self._remember(_digest(xs, *leaves), {"model": m})
         return xs
 
     # ------------------------------------------------------------------ backward
@@ -202,12 +226,13 @@ class _Problem:
         key = _digest(xs, *leaves)
         entry = self.cache.get(key)
         if entry is None:
-            entry = self._remember(key, {"asm": self._assembler(self._params(leaves))})
+            entry = self._remember(key, {"model": self._model(leaves)})
         if "solve" not in entry:
-            asm = entry["asm"]
+            m = entry["model"]
+            asm = m.assembler_at(xs)
             _, _, H = asm.evaluate(xs, "exact", eliminate=True)
-            entry["H"] = H
-            entry["null"] = _rigid_null_space(self.scene, asm, xs)
+            entry["H"], entry["fixed_dof"] = H, asm.fixed_dof
+            entry["null"] = _rigid_null_space(m, asm, xs)
             diag = np.abs(H.diagonal()[~asm.fixed_dof])
             scale = float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0
             # A tiny shift keeps the factorisation defined along rigid modes; iterative
@@ -227,16 +252,25 @@ class _Problem:
 
     def backward(self, xs, ct, *leaves) -> np.ndarray:
         entry = self._factor(np.asarray(xs, np.float64), leaves)
-        asm, H, N, solve = entry["asm"], entry["H"], entry["null"], entry["solve"]
+        H, N, solve = entry["H"], entry["null"], entry["solve"]
         b = np.array(ct, dtype=np.float64).reshape(-1)
-        b[asm.fixed_dof] = 0.0
+        b[entry["fixed_dof"]] = 0.0
         if not np.all(np.isfinite(b)):
             raise EquilibriumError("cotangent of the equilibrium contains NaN or Inf")
-        if N.shape[1]:
-            b -= N @ (N.T @ b)
         bn = float(np.linalg.norm(b))
         if bn == 0.0:
             return np.zeros((self.n, 3))
+        if N.shape[1]:
+            rigid = N.T @ b
+            if float(np.linalg.norm(rigid)) > 1e-6 * bn:
+                raise EquilibriumError(
+                    f"the loss changes under a free rigid motion of the scene ({N.shape[1]} "
+                    "free: the equilibrium is defined only up to them), so its gradient is "
+                    "meaningless; measure shape relative to the sheet itself (distances, "
+                    "angles) or anchor the scene (Scene.fix or a drag)"
+                )
+            b -= N @ rigid
+            bn = float(np.linalg.norm(b))
         # Iterative refinement against the unshifted H. Accepted when the residual is
         # tiny relative to x̄, or has stopped falling at round-off level: small relative
         # to x̄ (1e-6) and a normwise backward error |r|/(|H||λ| + |x̄|) <= 1e-12, which
@@ -269,53 +303,78 @@ class _Problem:
         return lam.reshape(self.n, 3)
 
 
-def _polish(asm: Assembler, res, gtol: float, linear_solver: str, max_iter: int = 20):
+def _polish(m, res, gtol: float, linear_solver: str, budget: int, max_iter: int = 20):
     """Plain Newton steps with the exact Hessian from a converged ``res`` to ``gtol``.
 
     No line search: this close to the solution energy differences are round-off, so
-    an Armijo test would reject good steps; a step is kept while it shrinks |g|.
+    an Armijo test would reject good steps; a step is kept while it shrinks |g|. With
+    contact each step is bounded by the contact step rule and the active pairs are
+    re-detected. At most ``budget - res.iterations`` steps (the caller's max_iter).
     """
     x = res.x
+    asm = m.assembler_at(x)
     _, g, H = asm.evaluate(x, "exact")
     gn = float(np.abs(g).max())
     it = 0
+    steps = min(max_iter, max(budget - res.iterations, 0))
     diag = np.abs(H.diagonal()[~asm.fixed_dof])
     # far below the softest bending modes (a larger shift damps them: no quadratic steps)
     shift = 1e-13 * (float(diag.mean()) if diag.size and diag.mean() > 0 else 1.0)
-    while gn > gtol and it < max_iter:
+    while gn > gtol and it < steps:
         A = H.copy()
         A.data[asm.diag_slots] += shift  # keeps free rigid modes well posed
         try:
             d = -factorize(A, linear_solver)(g.ravel()).reshape(-1, 3)
         except FactorizationError:
             break
+        if m.contact is not None:
+            d *= m.contact.step_limit(x, d)
         for alpha in (1.0, 0.5, 0.25, 0.125):  # backtrack on |g|, not on the energy
             xn = x + alpha * d
-            _, gn_, Hn = asm.evaluate(xn, "exact")
+            asm_n = m.assembler_at(xn)
+            _, gn_, Hn = asm_n.evaluate(xn, "exact")
             gnn = float(np.abs(gn_).max())
             if gnn < gn:
                 break
         if not gnn < gn:
             break
-        x, g, H, gn, it = xn, gn_, Hn, gnn, it + 1
+        x, g, H, gn, asm, it = xn, gn_, Hn, gnn, asm_n, it + 1
     res.x, res.grad_norm = x, gn
     res.iterations += it
     res.energy = asm.energy(x)
     res.converged = gn <= gtol
-    res.status = "converged" if res.converged else "max_iterations"
+    res.status = Status.CONVERGED if res.converged else Status.MAX_ITERATIONS
     return res
 
 
-def _rigid_null_space(scene, asm: Assembler, x: np.ndarray) -> np.ndarray:
+_LINEAR_GRADS: dict = {}
+
+
+def _linear_forces(sets, x: np.ndarray) -> np.ndarray:
+    """(n, 3) the constant forces of the linear terms (loads, gravity): -∇E_lin."""
+    from .elements import lift
+
+    F = np.zeros_like(x)
+    for s in sets:
+        if s.linear:
+            gfun = _LINEAR_GRADS.setdefault(s.energy, jax.grad(s.energy))
+            g = lift(gfun, (0, 0), x[s.idx], s.params)
+            np.add.at(F, s.idx, -np.asarray(g))
+    return F
+
+
+def _rigid_null_space(model, asm: Assembler, x: np.ndarray) -> np.ndarray:
     """Orthonormal (3n, k) basis of the rigid motions that leave the energy at x unchanged.
 
-    Decided structurally, not from eigenvalues (stiffness contrasts of 1e7 between
+    Decided from the scene, not from eigenvalues (stiffness contrasts of 1e7 between
     membrane and bending make any eigenvalue threshold unreliable): per connected piece
-    (pieces coupled by any non-linear element, pins included), the anchors are its
-    fixed nodes and its drag points. With no anchor all 6 rigid motions are free; with
-    anchors at one point the 3 rotations about it; on one line the rotation about it;
-    otherwise none. Membrane, hinge and pin energies are invariant under rigid motions;
-    loads and gravity are linear and do not enter the Hessian.
+    (pieces coupled by any non-linear element, pins and contact pairs included), the
+    anchors are its fixed nodes and drag points. With no anchor the 6 rigid motions are
+    candidates; anchors at one point leave the 3 rotations about it; on one line the
+    rotation about it; otherwise none. The constant forces of loads and gravity then
+    keep only the motions that leave their work unchanged: a rotation about an axis
+    parallel to every force on the piece (a pendulum swings, but turns freely about
+    the vertical), a translation orthogonal to their sum.
     """
     n = asm.n_nodes
     key = asm._key
@@ -324,11 +383,16 @@ def _rigid_null_space(scene, asm: Assembler, x: np.ndarray) -> np.ndarray:
     anchors: list[list[np.ndarray]] = [[] for _ in range(ncomp)]
     for node in np.flatnonzero(asm.fixed):
         anchors[label[node]].append(x[node])
+    scene = model.scene
     if scene.drags:
-        idx, w = scene._drag_stencil
+        from .elements.spring import drag_stencil
+
+        idx, w = drag_stencil(scene)
         for i, wi in zip(idx, w, strict=True):
             anchors[label[i[0]]].append(wi @ x[i])
+    F = _linear_forces(model.sets, x)
     span = float(np.ptp(x, axis=0).max()) or 1.0
+    fscale = float(np.abs(F).max())
     modes = []
     for c in range(ncomp):
         nodes = np.flatnonzero((label == c) & ~asm.fixed)
@@ -336,17 +400,32 @@ def _rigid_null_space(scene, asm: Assembler, x: np.ndarray) -> np.ndarray:
             continue
         rel = x[nodes]
         A = np.array(anchors[c]).reshape(-1, 3)
+        Fc = F[nodes]
+        loaded = fscale > 0 and float(np.abs(Fc).max()) > 1e-12 * fscale
         if len(A) == 0:
             p0, axes = rel.mean(0), np.eye(3)
-            for a in range(3):  # translations
+            trans = np.eye(3)
+            if loaded:  # translations t with (Σ F)·t = 0
+                total = Fc.sum(0)
+                if np.linalg.norm(total) > 1e-12 * fscale * len(nodes):
+                    trans = np.linalg.svd(total[None])[2][1:]
+            for t in trans:
                 v = np.zeros((n, 3))
-                v[nodes, a] = 1.0
+                v[nodes] = t
                 modes.append(v.ravel())
         else:
             p0 = A[0]
             sv, V = np.linalg.svd(A - p0, full_matrices=True)[1:]
             rank = int(np.sum(sv > 1e-9 * span))
             axes = np.eye(3) if rank == 0 else (V[:1] if rank == 1 else np.zeros((0, 3)))
+        if loaded and len(axes):
+            # rotations about a keep every force's work iff the axis is parallel to
+            # every force: the axes in span(axes) along the forces' common direction
+            big = Fc[np.abs(Fc).max(1) > 1e-12 * fscale]
+            u = big[0] / np.linalg.norm(big[0])
+            common = np.allclose(np.cross(big, u), 0.0, atol=1e-9 * fscale)
+            inside = np.linalg.norm(axes.T @ (axes @ u) - u) < 1e-9
+            axes = u[None] if common and inside else np.zeros((0, 3))
         for ax in axes:  # rotations about axes through p0
             v = np.zeros((n, 3))
             v[nodes] = np.cross(ax, rel - p0)
@@ -394,22 +473,20 @@ def _make(prob: _Problem):
     return eq
 
 
-_PROBLEMS: OrderedDict = OrderedDict()
-
-
-def _problem(scene, keys, options):
-    """(host problem, custom-vjp function), one per (scene, keys, options), so loops
-    reuse the jitted mixed-derivative kernel and the cached factorisations."""
-    k = (id(scene), keys, tuple(sorted((a, repr(b)) for a, b in options.items())))
-    hit = _PROBLEMS.get(k)
-    if hit is not None and hit[0].scene is scene:
-        _PROBLEMS.move_to_end(k)
+def _problem(model, keys, options):
+    """(host problem, custom-vjp function), one per (model, keys, options), kept on the
+    model (bounded), so loops reuse the jitted mixed-derivative kernel and the cached
+    factorisations."""
+    k = (keys, tuple(sorted((a, repr(b)) for a, b in options.items())))
+    hit = model._problems.get(k)
+    if hit is not None:
+        model._problems.move_to_end(k)
         return hit
-    prob = _Problem(scene, keys, options)
-    _PROBLEMS[k] = (prob, _make(prob))
-    while len(_PROBLEMS) > 16:
-        _PROBLEMS.popitem(last=False)
-    return _PROBLEMS[k]
+    prob = _Problem(model, keys, options)
+    model._problems[k] = (prob, _make(prob))
+    while len(model._problems) > 8:
+        model._problems.popitem(last=False)
+    return model._problems[k]
 
 
 def equilibrium(scene, params: dict | None = None, x0=None, **solve_options) -> jax.Array:
@@ -430,14 +507,19 @@ def equilibrium(scene, params: dict | None = None, x0=None, **solve_options) -> 
             ``gtol=1e-10``, ``rtol=0``, ``hessian="gauss-newton"``, and
             ``polish=True`` (once the Gauss–Newton solve has reduced the gradient by
             1e-6, exact-Hessian Newton steps reach ``gtol`` quadratically; the
-            derivative is only as accurate as x*).
+            derivative is only as accurate as x*: a forward residual above 1e-6 of the
+            start's warns with :class:`GradientAccuracyWarning`), and ``throw=True``
+            (``False``: a solve that does not converge returns its last iterate instead
+            of raising; :func:`last_result` says how it ended). ``max_iter`` bounds all
+            Newton iterations of the forward solve, polish included.
 
     Returns:
         x* (n, 3); fixed nodes at their fixed positions.
 
     Raises:
-        EquilibriumError: the solve did not converge, a parameter is not finite, or the
-            Hessian at x* is singular in a non-rigid direction (backward pass). Under
+        EquilibriumError: the solve did not converge (with ``throw=True``), a parameter
+            is not finite, the Hessian at x* is singular in a non-rigid direction, or
+            the loss changes under a free rigid motion (backward pass). Under
             ``jax.jit`` JAX wraps it in a ``JaxRuntimeError`` naming it.
     """
     params = {} if params is None else dict(params)
@@ -454,17 +536,19 @@ def equilibrium(scene, params: dict | None = None, x0=None, **solve_options) -> 
                 f"parameter {k!r} must have shape {np.shape(defaults[k])}, got {v.shape}"
             )
         leaves.append(v)
-    x0 = scene.initial_state() if x0 is None else x0
-    x0 = jnp.asarray(x0, dtype=jnp.float64)
-    if x0.shape != (scene.sheet.n_nodes, 3):
+    model = scene.compile()
+    if x0 is None:
+        x0 = model.initial_state()
+    elif not isinstance(x0, jax.core.Tracer):
+        x0 = as_state(x0, scene.sheet.n_nodes, "x0")
+    elif x0.shape != (scene.sheet.n_nodes, 3):
         raise ValueError(f"x0 must have shape ({scene.sheet.n_nodes}, 3), got {x0.shape}")
-    _, eq = _problem(scene, keys, solve_options)
+    x0 = jnp.asarray(x0, dtype=jnp.float64)
+    _, eq = _problem(model, keys, solve_options)
     return eq(x0, tuple(leaves))
 
 
 def last_result(scene):
-    """The :class:`~shelljax.newton.Result` of the latest forward solve of ``scene``, or None."""
-    for prob, _ in reversed(_PROBLEMS.values()):
-        if prob.scene is scene:
-            return prob.last_result
-    return None
+    """The :class:`~shelljax.newton.Result` of the latest forward solve of ``scene``'s
+    model (:attr:`shelljax.model.Model.last_result`), or None."""
+    return scene.compile().last_result

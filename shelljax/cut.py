@@ -30,12 +30,16 @@ cut can run through an old one.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .mesh import MeshError, Sheet, _fmt
+from . import pins as _pins
+from .errors import MeshError, SceneError
+from .mesh import Sheet, _fmt
+from .values import as_state
 
 __all__ = [
     "CutInfo",
@@ -236,9 +240,10 @@ def transfer_state(before: Sheet, after: Sheet, x) -> np.ndarray:
     every copy starts where its original is, so a solve after an edit can warm-start
     from the equilibrium before it.
     """
-    x = np.asarray(x, dtype=np.float64)
-    if x.shape != (before.n_nodes, 3):
-        raise MeshError(f"x must have shape ({before.n_nodes}, 3), got {x.shape}")
+    try:
+        x = as_state(x, before.n_nodes)
+    except ValueError as e:
+        raise MeshError(str(e)) from None
     if after.n_triangles != before.n_triangles or after.n_nodes < before.n_nodes:
         raise MeshError("the second sheet does not come from the first by cuts")
     origin = np.full(after.n_nodes, -1, dtype=np.int64)
@@ -271,6 +276,37 @@ def remap_edge(before: Sheet, after: Sheet, edge) -> tuple[int, int] | None:
     if e2 < 0 or after.edge_triangles[e2, 1] < 0:
         return None
     return (min(a2, b2), max(a2, b2))
+
+
+def node_path(sheet: Sheet, waypoints: Sequence[int]) -> list[int]:
+    """Shortest edge path (in the rest mesh, by edge length) through the given node ids.
+
+    Raises:
+        MeshError: unknown node ids, or waypoints in different pieces of the sheet.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    nodes = [int(n) for n in sheet._check_nodes(np.asarray(waypoints, dtype=np.int64))]
+    if len(nodes) < 2:
+        return nodes
+    e = sheet.edges
+    w = np.linalg.norm(sheet.vertices[e[:, 0]] - sheet.vertices[e[:, 1]], axis=1)
+    n = sheet.n_nodes
+    G = coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    path = [nodes[0]]
+    for a, b in zip(nodes[:-1], nodes[1:], strict=True):
+        if a == b:
+            continue
+        _, pred = dijkstra(G, directed=False, indices=a, return_predecessors=True)
+        if pred[b] < 0:
+            raise MeshError(f"nodes {a} and {b} are not connected by the sheet")
+        seg, v = [], b
+        while v != a:
+            seg.append(int(v))
+            v = int(pred[v])
+        path.extend(reversed(seg))
+    return path
 
 
 def snap_polyline(
@@ -344,7 +380,8 @@ def snap_polyline(
         if len(common):
             current = current if path else common
             continue
-        if k == len(pts) - 1 and len(path) > 2 and path[0] in targets:
+        closing = k == len(pts) - 1 and len(path) > 2 and path[0] in targets
+        if closing:
             targets = np.array([path[0]])  # close the loop on the node it started from
         a, b = pts[k - 1], pts[k]
         w = elen * (1.0 + penalty * _segment_distance(mid, a, b) / h)
@@ -353,7 +390,7 @@ def snap_polyline(
         ok = np.ones(n, dtype=bool)
         ok[path] = False
         ok[current] = True
-        ok[targets] |= bool(path) and targets[0] == path[0]
+        ok[targets] |= closing
         use = ok[rows] & ok[cols]
         vals = np.concatenate([w, w, wj])[use]
         G = coo_matrix((vals, (rows[use], cols[use])), shape=(n, n)).tocsr()
@@ -405,11 +442,6 @@ def cut_scene(scene, path=None, polyline=None, pins: str = "raise"):
         SceneError: invalid path or polyline, or (``pins="raise"``) a pin handle
             straddling the cut; the scene is unchanged.
     """
-    import warnings
-
-    from . import pins as _pins
-    from .scene import SceneError
-
     if pins not in PIN_POLICIES:
         raise SceneError(f"pins must be one of {PIN_POLICIES}, got {pins!r}")
     old = scene.sheet
@@ -442,6 +474,10 @@ def cut_scene(scene, path=None, polyline=None, pins: str = "raise"):
         if e is not None:
             creases.append(type(c)(e, c.rest_angle, c.stiffness))
     # the history holds node paths (a polyline's snapped path), enough to replay the cut
-    return scene._with(
-        sheet=new, pins=tuple(keep), creases=tuple(creases), cuts=tuple(scene.cuts) + (info.path,)
+    return replace(
+        scene,
+        sheet=new,
+        pins=tuple(keep),
+        creases=tuple(creases),
+        cuts=tuple(scene.cuts) + (info.path,),
     )

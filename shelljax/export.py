@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .pins import handle_corners
+from .values import as_state
 
 __all__ = [
     "StateRecorder",
@@ -83,15 +84,9 @@ def principal_stretches(scene, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_state(scene, x) -> np.ndarray:
-    """x as a float (n, 3) array; ValueError naming the problem if it is not a finite state."""
-    n = scene.sheet.n_nodes
-    x = np.asarray(x, dtype=float)
-    if x.shape != (n, 3):
-        raise ValueError(f"x must have shape ({n}, 3), got {x.shape}")
-    if not np.all(np.isfinite(x)):
-        bad = np.where(~np.isfinite(x).all(1))[0]
-        raise ValueError(f"x has non-finite coordinates at nodes {bad[:10].tolist()}")
-    return x
+    """x as a float (n, 3) array; ValueError naming the problem if it is not a finite
+    state of ``scene`` (:func:`shelljax.values.as_state`)."""
+    return as_state(x, scene.sheet.n_nodes)
 
 
 def write_state(scene, x: np.ndarray, path) -> Path:

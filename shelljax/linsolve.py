@@ -22,11 +22,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .errors import FactorizationError
+
 __all__ = ["factorize", "available_backends", "FactorizationError", "Factorizer"]
-
-
-class FactorizationError(RuntimeError):
-    """The matrix could not be factorised (singular, or not positive definite for Cholesky)."""
 
 
 def _has(mod: str) -> bool:
@@ -153,6 +151,26 @@ def _cholmod(A: sp.csr_matrix) -> Callable:
     return f
 
 
+def _refined(solve: Callable, M: sp.csr_matrix, steps: int) -> Callable:
+    """``solve`` followed by up to ``steps`` refinement steps against M (kept while they help)."""
+
+    def refined(b):
+        x = solve(b)
+        r = b - M @ x
+        rn = float(np.abs(r).max())
+        for _ in range(steps):
+            dx = solve(r)
+            xn = x + dx
+            rn_new = b - M @ xn
+            m = float(np.abs(rn_new).max())
+            if not m < rn:
+                break
+            x, r, rn = xn, rn_new, m
+        return x
+
+    return refined
+
+
 class Factorizer:
     """Factorise ``A + shift·I`` for a sequence of symmetric CSR matrices A (N, N).
 
@@ -161,8 +179,11 @@ class Factorizer:
         spd: the matrices are expected symmetric positive definite; Cholesky backends
             then raise :class:`FactorizationError` on an indefinite matrix (Newton's
             shift loop relies on that). SuperLU factorises indefinite ones either way.
-        refine: PARDISO's iterative-refinement steps per solve (2: what a round-off
-            tail on nearly singular systems needs; 0: a plain solve, ~3x faster).
+        refine: iterative-refinement steps per solve (2: what a round-off tail on nearly
+            singular systems needs; 0: a plain solve, ~3x faster with PARDISO). PARDISO
+            refines inside its solve phase; SuperLU and CHOLMOD against the shifted
+            matrix here (SuperLU factorises without pivoting, so an exact-Newton tail
+            on SciPy alone stalled at |g| ~ 5e-9 without it).
 
     Calling it returns ``solve(b) -> x``. With PARDISO one Factorizer holds one
     numeric factorisation: a solve function from an earlier call raises once a later
@@ -201,11 +222,14 @@ class Factorizer:
             data = A.data.copy() if shift else A.data
             if shift:
                 data[pat.diag] += shift
+            M = sp.csr_matrix((data, pat.indices, pat.indptr), shape=A.shape)
             if self.backend == "splu":
                 # A symmetric CSR matrix is its own CSC transpose: no conversion needed
                 solve = _splu(sp.csc_matrix((data, pat.indices, pat.indptr), shape=A.shape))
             else:
-                solve = _cholmod(sp.csr_matrix((data, pat.indices, pat.indptr), shape=A.shape))
+                solve = _cholmod(M)
+            if self.refine:
+                solve = _refined(solve, M, self.refine)
 
         def checked(b):
             x = solve(b)

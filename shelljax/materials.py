@@ -43,11 +43,15 @@ is ``ρ t length_unit²`` (kg per model area) and gravity is ``g length_unit`` (
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
+from .errors import SceneError
+
 __all__ = [
+    "Material",
     "BENDING_RATIO",
     "bending_ratio",
     "plate_constants",
@@ -55,6 +59,53 @@ __all__ = [
     "paper_80gsm",
     "cardstock_250gsm",
 ]
+
+
+@dataclass(frozen=True)
+class Material:
+    """Material constants (the thesis' values by default; units are the sheet's).
+
+    lam, mu: Lamé parameters of the StVK membrane; kb: hinge bending stiffness;
+    kp: pin spring stiffness; kd: drag spring stiffness; density: area density;
+    g: gravity vector, used only when the scene turns gravity on.
+    """
+
+    lam: float = 0.5
+    mu: float = 750.0
+    kb: float = 0.0008
+    kp: float = 100.0
+    kd: float = 100.0
+    density: float = 1.0
+    g: tuple[float, float, float] = (0.0, 0.0, -9.81)
+
+    def __post_init__(self):
+        for name in ("lam", "mu", "kb", "kp", "kd", "density"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise SceneError(f"material.{name} must be a number, got {v!r}")
+            if not np.isfinite(v) or v < 0:
+                raise SceneError(f"material.{name} must be finite and >= 0, got {v}")
+            object.__setattr__(self, name, float(v))
+        g = tuple(float(v) for v in np.asarray(self.g, dtype=float).ravel())
+        if len(g) != 3 or not all(np.isfinite(g)):
+            raise SceneError(f"material.g must be 3 finite numbers, got {self.g}")
+        object.__setattr__(self, "g", g)
+
+    @classmethod
+    def from_physical(cls, young, poisson, thickness, density, g=9.81, **kw) -> Material:
+        """Material from SI constants; see :func:`from_physical`."""
+        return from_physical(young, poisson, thickness, density, g, **kw)
+
+    @classmethod
+    def paper_80gsm(cls, **kw) -> Material:
+        """80 g/m² office paper; see :func:`paper_80gsm`."""
+        return paper_80gsm(**kw)
+
+    @classmethod
+    def cardstock_250gsm(cls, **kw) -> Material:
+        """250 g/m² card; see :func:`cardstock_250gsm`."""
+        return cardstock_250gsm(**kw)
+
 
 #: hinge energy density on a cylinder / (kb κ²), bending along the template axes
 BENDING_RATIO = {"regular": 3.0, "alternating": 3.0, "equilateral": 3.0}
@@ -132,7 +183,7 @@ def from_physical(
     pattern: str = "regular",
     **overrides,
 ):
-    """A :class:`~shelljax.scene.Material` from physical constants (SI units).
+    """A :class:`Material` from physical constants (SI units).
 
     Args:
         young: Young's modulus Y (Pa); poisson: ν; thickness: t (m);
@@ -146,8 +197,6 @@ def from_physical(
         Material with ``lam = t Y ν/(1-ν²) L²``, ``mu = t Y/(2(1+ν)) L²``,
         ``kb = D/(2c)``, ``density = ρ t L²``, ``g = (0, 0, -g L)`` (L = length_unit).
     """
-    from .scene import Material
-
     if pattern not in BENDING_RATIO:
         raise ValueError(f"unknown pattern {pattern!r}; use one of {sorted(BENDING_RATIO)}")
     if not (density > 0 and length_unit > 0 and np.isfinite(g)):

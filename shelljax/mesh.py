@@ -20,11 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import MeshError
+
 __all__ = ["Sheet", "MeshError", "SurfacePoint"]
-
-
-class MeshError(ValueError):
-    """A rest mesh (or an operation on it) is invalid; the message names the elements."""
 
 
 def _fmt(ids, limit: int = 10) -> str:

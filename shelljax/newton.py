@@ -31,29 +31,23 @@ why it stopped.
 
 from __future__ import annotations
 
-import threading
+import numbers
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .linsolve import FactorizationError, Factorizer
+from .errors import FactorizationError
+from .linsolve import Factorizer, available_backends
+from .values import Status, as_state
 
-__all__ = ["Result", "solve", "step", "newton", "STATUS", "NEWTON_HESSIANS"]
+__all__ = ["Result", "Status", "solve", "step", "newton", "STATUS", "NEWTON_HESSIANS"]
 
 NEWTON_HESSIANS = ("gauss-newton", "project", "exact", "hybrid")
 
-STATUS = {
-    "converged": "gradient norm below tolerance",
-    "converged_roundoff": (
-        "energy can no longer decrease within round-off; gradient within 1e3 of the "
-        "tolerance or 1e4 below its start"
-    ),
-    "max_iterations": "iteration limit reached",
-    "line_search_failed": "no step along the Newton direction decreased the energy",
-    "stalled": "neither energy nor gradient norm improved over the last iterations",
-    "non_finite": "energy or gradient became NaN or Inf",
-}
+#: status name -> what it means (the messages of :class:`Status`)
+STATUS = {s.value: s.message for s in Status}
 
 
 @dataclass
@@ -63,56 +57,109 @@ class Result:
     Attributes:
         x: (n, 3) final positions (the last finite iterate).
         converged: whether the tolerance was met.
-        status: key of :data:`STATUS` saying why it stopped.
+        status: a :class:`Status` (compares equal to its string) saying why it stopped.
         iterations: Newton iterations taken.
         energy, grad_norm: at x (max-norm over free degrees of freedom).
         history: per iteration: energy, grad_norm, step (line-search α), shift (τ),
             time (s since start).
-        factor: the last factorisation's ``solve(b)`` (for the adjoint), or None.
+        intersection_free: whether no two non-adjacent triangles of x intersect (an
+            independent check, not the barrier's bookkeeping); None if not checked.
+        min_eigenvalue: smallest eigenvalue of the Hessian on the free degrees of
+            freedom (free rigid motions removed), relative to the Hessian's scale
+            (< 0: a saddle); None if not checked.
+        stable: ``min_eigenvalue >= -tolerance``; None if not checked.
     """
 
     x: np.ndarray
     converged: bool
-    status: str
+    status: Status
     iterations: int
     energy: float
     grad_norm: float
     history: list[dict] = field(default_factory=list)
     time: float = 0.0
-    factor: object = field(default=None, repr=False)
+    intersection_free: bool | None = None
+    min_eigenvalue: float | None = None
+    stable: bool | None = None
 
     @property
     def message(self) -> str:
-        return STATUS[self.status]
+        return Status(self.status).message
 
     def summary(self) -> str:
+        extra = ""
+        if self.intersection_free is not None:
+            extra += ", intersection-free" if self.intersection_free else ", SELF-INTERSECTING"
+        if self.stable is not None:
+            extra += ", stable" if self.stable else ", UNSTABLE (saddle)"
         return (
             f"{'converged' if self.converged else 'NOT converged'} ({self.status}) in "
             f"{self.iterations} iterations: energy {self.energy:.6g}, |g| {self.grad_norm:.3g}, "
-            f"{self.time:.2f} s"
+            f"{self.time:.2f} s{extra}"
         )
 
 
-_LOCAL = threading.local()
+def new_factorizers(linear_solver: str) -> dict:
+    """{spd: Factorizer} for a sequence of Newton solves on one sparsity pattern.
 
-
-def _factorizers(asm, linear_solver: str) -> dict:
-    """{spd: Factorizer} for a solve on ``asm``, kept per thread for the latest pattern.
-
-    The next solve on the same sparsity pattern (an editor drag move: a with_params
-    copy shares it) skips PARDISO's set-up and symbolic analysis. One pattern per
-    thread, so memory does not grow with the scenes a session keeps for undo; per
-    thread, since a factorisation must not be shared by concurrent solves.
+    PSD treatments (Gauss-Newton, projection) factorise by Cholesky without iterative
+    refinement (PARDISO mtype 2: at 60x90 43 vs 76 ms factorisation, 8 vs 26 ms solve);
+    the exact Hessian symmetric-indefinite (mtype -2, or LU) with refinement, which the
+    round-off tail on nearly singular systems needs.
     """
-    pattern = getattr(asm, "indices", None)
-    last = getattr(_LOCAL, "last", None)
-    if last is None or last[0] is not pattern or last[1] != linear_solver or pattern is None:
-        facs = {
-            True: Factorizer(linear_solver, spd=True, refine=0),
-            False: Factorizer(linear_solver, spd=False),
-        }
-        last = _LOCAL.last = (pattern, linear_solver, facs)
-    return last[2]
+    return {
+        True: Factorizer(linear_solver, spd=True, refine=0),
+        False: Factorizer(linear_solver, spd=False),
+    }
+
+
+def _int_option(v, name: str, minimum: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {v!r}")
+    return int(v)
+
+
+def _float_option(v, name: str, *, positive: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not np.isfinite(v):
+        raise ValueError(f"{name} must be a finite number, got {v!r}")
+    if v < 0 or (positive and v == 0):
+        raise ValueError(f"{name} must be {'> 0' if positive else '>= 0'}, got {v!r}")
+    return float(v)
+
+
+def check_options(
+    *,
+    hessian: str = "hybrid",
+    gtol: float = 1e-9,
+    rtol: float = 1e-9,
+    max_iter: int = 200,
+    linear_solver: str = "auto",
+    max_step: float | None = None,
+    callback: Callable | None = None,
+    switch_after: int = 2,
+    stall_window: int = 30,
+    switch_patience: int = 0,
+    **unknown,
+) -> None:
+    """Raise ``ValueError`` naming the first bad solver option (see :func:`newton`)."""
+    if unknown:
+        raise ValueError(f"unknown solver options {sorted(unknown)}")
+    if hessian not in NEWTON_HESSIANS:
+        raise ValueError(f"unknown Hessian treatment {hessian!r}; use one of {NEWTON_HESSIANS}")
+    _float_option(gtol, "gtol")
+    _float_option(rtol, "rtol")
+    _int_option(max_iter, "max_iter", 0)
+    _int_option(switch_after, "switch_after", 1)
+    _int_option(stall_window, "stall_window", 0)
+    _int_option(switch_patience, "switch_patience", 0)
+    if max_step is not None:
+        _float_option(max_step, "max_step", positive=True)
+    if linear_solver != "auto" and linear_solver not in available_backends():
+        raise ValueError(
+            f"unknown linear solver {linear_solver!r}; available: {['auto', *available_backends()]}"
+        )
+    if callback is not None and not callable(callback):
+        raise ValueError(f"callback must be callable, got {callback!r}")
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> float:
@@ -135,6 +182,7 @@ def newton(
     stall_window: int = 30,
     switch_patience: int = 0,
     contact=None,
+    factorizers: dict | None = None,
 ) -> Result:
     """Minimise an :class:`~shelljax.assembly.Assembler`'s energy from x0 (n, 3).
 
@@ -159,27 +207,34 @@ def newton(
     Newton step is scaled by its conservative step bound before the line search, so no
     trial point crosses a contact. x0 must then be strictly feasible (``ValueError``).
     Without it nothing of this runs.
+
+    ``factorizers``: from :func:`new_factorizers`, to keep PARDISO's symbolic analysis
+    across solves on one pattern (a :class:`~shelljax.model.Model` passes its own);
+    default: new ones for this solve. Raises ``ValueError`` on bad options or x0.
     """
     t0 = time.perf_counter()
-    x = np.array(x0, dtype=float)
-    if x.shape != (asm.n_nodes, 3):
-        raise ValueError(f"x0 must have shape ({asm.n_nodes}, 3), got {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError("x0 contains NaN or Inf")
-    if hessian not in NEWTON_HESSIANS:
-        raise ValueError(f"unknown Hessian treatment {hessian!r}; use one of {NEWTON_HESSIANS}")
+    check_options(
+        hessian=hessian,
+        gtol=gtol,
+        rtol=rtol,
+        max_iter=max_iter,
+        linear_solver=linear_solver,
+        max_step=max_step,
+        callback=callback,
+        switch_after=switch_after,
+        stall_window=stall_window,
+        switch_patience=switch_patience,
+    )
+    x = as_state(x0, asm.n_nodes, "x0").copy()
     if contact is not None:
         contact.check(x)
         asm = contact.assembler(x)
     history: list[dict] = []
     tau_rel = 0.0
-    factor = None
-    # PSD treatments (Gauss-Newton, projection): Cholesky without iterative refinement
-    # (PARDISO mtype 2: at 60x90 43 vs 76 ms factorisation, 8 vs 26 ms solve); the exact
-    # Hessian: symmetric-indefinite (mtype -2, or LU) with refinement, which the
-    # round-off tail on nearly singular systems needs. An indefinite direction is kept
-    # when it descends; a failed factorisation or an ascent direction grows the shift.
-    facs = _factorizers(asm, linear_solver)
+    # Cholesky for the PSD treatments, symmetric-indefinite for the exact Hessian (see
+    # new_factorizers). An indefinite direction is kept when it descends; a failed
+    # factorisation or an ascent direction grows the shift.
+    facs = new_factorizers(linear_solver) if factorizers is None else factorizers
     use_cholesky = True
     # "hybrid": Gauss-Newton while steps are cut (far from a minimum), the exact
     # Hessian once `switch_after` consecutive full, uncapped steps show the local regime
@@ -189,16 +244,16 @@ def newton(
     e, g, H = asm.evaluate(x, mode)
     g0 = float(np.abs(g).max())
     tol = gtol + rtol * g0
-    status = "max_iterations"
+    status = Status.MAX_ITERATIONS
     it = 0
     best_g, best_at = g0, 0
     for it in range(max_iter + 1):
         gn = float(np.abs(g).max())
         if not (np.isfinite(e) and np.isfinite(gn)):
-            status = "non_finite"
+            status = Status.NON_FINITE
             break
         if gn <= tol:
-            status = "converged"
+            status = Status.CONVERGED
             break
         if it == max_iter:
             break
@@ -247,13 +302,18 @@ def newton(
                 capped = True
         slope = _dot(gf, d.ravel())
         alpha, accepted = 1.0, False
-        for _ in range(40):
-            xn = x + alpha * d
-            en = asm.energy(xn)
-            if np.isfinite(en) and en <= e + 1e-4 * alpha * slope:
-                accepted = True
-                break
-            alpha *= 0.5
+        # A predicted decrease below the energy's round-off makes Armijo's test noise (it
+        # then accepts or rejects tiny steps at random and the tail crawls): judge the
+        # full step by the gradient norm instead
+        at_roundoff = -slope <= 64 * np.finfo(float).eps * max(abs(e), 1.0)
+        if not at_roundoff:
+            for _ in range(40):
+                xn = x + alpha * d
+                en = asm.energy(xn)
+                if np.isfinite(en) and en <= e + 1e-4 * alpha * slope:
+                    accepted = True
+                    break
+                alpha *= 0.5
         if not accepted:
             # At round-off level a decrease is not measurable: accept the full step if
             # the gradient still shrinks, otherwise stop and say so.
@@ -268,7 +328,7 @@ def newton(
                 # round-off level (the whole predicted decrease is below the energy's
                 # round-off, the gradient down 1e4 from the start): going back to GN
                 # would only crawl
-                status = "converged_roundoff"
+                status = Status.CONVERGED_ROUNDOFF
                 break
             elif mode == "exact" and hessian == "hybrid":
                 mode, local_steps = "gauss-newton", 0  # left the local regime: back to GN
@@ -276,7 +336,7 @@ def newton(
                 e, g, H = asm.evaluate(x, mode)
                 continue
             else:
-                status = "line_search_failed"
+                status = Status.LINE_SEARCH_FAILED
                 break
         x = xn
         if hessian == "hybrid":
@@ -314,7 +374,7 @@ def newton(
             and it - best_at >= stall_window
             and history[-stall_window - 1]["energy"] - e <= 1e-12 * max(abs(e), 1.0)
         ):
-            status = "converged_roundoff" if rec["grad_norm"] <= 1e3 * tol else "stalled"
+            status = Status.CONVERGED_ROUNDOFF if rec["grad_norm"] <= 1e3 * tol else Status.STALLED
             break
         if verbose:
             print(
@@ -326,73 +386,30 @@ def newton(
         if callback is not None and callback(it + 1, x, rec):
             break
     gn = float(np.abs(g).max())
-    converged = status in ("converged", "converged_roundoff")
     return Result(
         x=x,
-        converged=converged,
+        converged=status.converged,
         status=status,
         iterations=len(history),
         energy=float(e),
         grad_norm=gn,
         history=history,
         time=time.perf_counter() - t0,
-        factor=factor,
     )
 
 
 def solve(scene, x0: np.ndarray | None = None, **options) -> Result:
     """Static equilibrium of ``scene`` from x0 (default: :meth:`Scene.initial_state`).
 
-    Options are those of :func:`newton`. Fixed nodes are placed at their positions.
-    A scene with a ground or self-contact is solved contact-aware (see :func:`newton`'s
-    ``contact``); x0 must then be strictly feasible (``ValueError`` otherwise).
+    The scene's compiled model (:meth:`Scene.compile`) is solved: every term it has,
+    contact included, the same way as :func:`step` and :func:`~shelljax.adjoint.equilibrium`.
+    Options are those of :func:`newton` (see :meth:`shelljax.model.Model.solve`).
     """
-    x = scene.initial_state() if x0 is None else np.array(x0, dtype=float)
-    for n, p in scene.fixed:
-        x[n] = p
-    if scene.has_contact:
-        from .elements.contact import ContactSolver
-
-        options.setdefault("contact", ContactSolver(scene, scene.assembler))
-    return newton(scene.assembler, x, **options)
+    return scene.compile().solve(x0, **options)
 
 
 def step(
     scene, x: np.ndarray, v: np.ndarray, dt: float, **options
 ) -> tuple[np.ndarray, np.ndarray, Result]:
-    """One implicit-Euler step with lumped mass (density × nodal area).
-
-    Minimises ``E(x') + 1/(2dt²) (x' - x̂)ᵀ M (x' - x̂)``, ``x̂ = x + dt v``, with Newton;
-    returns ``(x', v' = (x' - x)/dt, result)``. With contact (a ground or self-contact)
-    Newton starts from x (feasible) instead of x̂ and never steps through a contact.
-    """
-    from .assembly import Assembler, ElementSet
-    from .elements import spring
-
-    if not dt > 0:
-        raise ValueError(f"dt must be positive, got {dt}")
-    x = np.asarray(x, float)
-    v = np.asarray(v, float)
-    xhat = x + dt * v
-    n = scene.sheet.n_nodes
-    mass = scene.material.density * scene.sheet.nodal_areas
-    params = {"w": np.ones((n, 1)), "target": xhat, "k": mass / dt**2}
-    # one assembler per scene (pattern built once); each step swaps the inertia targets
-    base = scene.__dict__.get("_step_assembler")
-    if base is None:
-        inertia = ElementSet(
-            "inertia", spring.energy, np.arange(n)[:, None], params, spring.residual
-        )
-        base = Assembler(n, scene.element_sets() + [inertia], fixed=scene.fixed_mask)
-        scene.__dict__["_step_assembler"] = base  # frozen dataclass: cache as cached_property does
-        asm = base
-    else:
-        asm = base.with_params("inertia", params)
-    if scene.has_contact:
-        from .elements.contact import ContactSolver
-
-        options.setdefault("contact", ContactSolver(scene, asm))
-        res = newton(asm, x, **options)  # x̂ may lie inside the ground or another layer
-    else:
-        res = newton(asm, xhat, **options)
-    return res.x, (res.x - x) / dt, res
+    """One implicit-Euler step with lumped mass; see :meth:`shelljax.model.Model.step`."""
+    return scene.compile().step(x, v, dt, **options)

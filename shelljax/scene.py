@@ -12,162 +12,33 @@ parameters with ``jax.numpy`` only, so the map can be differentiated (see
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
+from . import cut as _cut
+from . import elements
 from . import pins as _pins
-from .assembly import Assembler, ElementSet, capacity
-from .elements import contact, gravity, hinge, load, membrane, midedge, pin, spring
-from .mesh import MeshError, Sheet, SurfacePoint
+from .errors import MeshError, SceneError
+from .materials import Material
+from .mesh import Sheet, SurfacePoint
+from .model import compile_scene
+from .values import Crease, Drag, Ground, Load, SelfContact, vec3
 
-__all__ = ["Material", "Scene", "Drag", "Load", "Crease", "Ground", "SelfContact", "SceneError"]
-
-jax.config.update("jax_enable_x64", True)
-
-
-class SceneError(ValueError):
-    """An operation on a scene was refused; the scene is unchanged."""
-
+__all__ = [
+    "BENDING_MODELS",
+    "Material",
+    "Scene",
+    "Drag",
+    "Load",
+    "Crease",
+    "Ground",
+    "SelfContact",
+    "SceneError",
+]
 
 BENDING_MODELS = ("hinge", "midedge")
-
-
-@dataclass(frozen=True)
-class Material:
-    """Material constants (the thesis' values by default; units are the sheet's).
-
-    lam, mu: Lamé parameters of the StVK membrane; kb: hinge bending stiffness;
-    kp: pin spring stiffness; kd: drag spring stiffness; density: area density;
-    g: gravity vector, used only when the scene turns gravity on.
-    """
-
-    lam: float = 0.5
-    mu: float = 750.0
-    kb: float = 0.0008
-    kp: float = 100.0
-    kd: float = 100.0
-    density: float = 1.0
-    g: tuple[float, float, float] = (0.0, 0.0, -9.81)
-
-    def __post_init__(self):
-        for name in ("lam", "mu", "kb", "kp", "kd", "density"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v < 0:
-                raise SceneError(f"material.{name} must be finite and >= 0, got {v}")
-        g = tuple(float(v) for v in self.g)
-        if len(g) != 3 or not all(np.isfinite(g)):
-            raise SceneError(f"material.g must be 3 finite numbers, got {self.g}")
-        object.__setattr__(self, "g", g)
-
-    @classmethod
-    def from_physical(cls, young, poisson, thickness, density, g=9.81, **kw) -> Material:
-        """Material from SI constants; see :func:`shelljax.materials.from_physical`."""
-        from .materials import from_physical
-
-        return from_physical(young, poisson, thickness, density, g, **kw)
-
-    @classmethod
-    def paper_80gsm(cls, **kw) -> Material:
-        """80 g/m² office paper; see :func:`shelljax.materials.paper_80gsm`."""
-        from .materials import paper_80gsm
-
-        return paper_80gsm(**kw)
-
-    @classmethod
-    def cardstock_250gsm(cls, **kw) -> Material:
-        """250 g/m² card; see :func:`shelljax.materials.cardstock_250gsm`."""
-        from .materials import cardstock_250gsm
-
-        return cardstock_250gsm(**kw)
-
-
-@dataclass(frozen=True)
-class Drag:
-    """Zero-length spring from a node (int) or a surface point to a 3D target.
-
-    ``permanent`` marks the thesis' CTRL-drag (kept after release).
-    """
-
-    point: int | SurfacePoint
-    target: tuple[float, float, float]
-    permanent: bool = False
-
-
-@dataclass(frozen=True)
-class Load:
-    """Constant force ``vector`` (3,) on each of ``nodes``."""
-
-    nodes: tuple[int, ...]
-    vector: tuple[float, float, float]
-
-
-@dataclass(frozen=True)
-class Crease:
-    """Per-edge bending override: rest angle θ̄ (radians) and stiffness factor."""
-
-    edge: tuple[int, int]
-    rest_angle: float = 0.0
-    stiffness: float = 1.0
-
-
-def _finite(v, what: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-        raise SceneError(f"{what} must be a number, got {v!r}")
-    if not np.isfinite(v):
-        raise SceneError(f"{what} must be finite, got {v}")
-    return float(v)
-
-
-def _positive(v, what: str) -> float:
-    v = _finite(v, what)
-    if not v > 0:
-        raise SceneError(f"{what} must be finite and > 0, got {v}")
-    return float(v)
-
-
-@dataclass(frozen=True)
-class Ground:
-    """A table at z = ``height``: a log barrier per free node (:mod:`.elements.contact`).
-
-    dhat: activation distance d̂ (sheet units); stiffness: κ, scaled per node by its
-    rest area (a pressure scale; the resting gap under a load q per area is where
-    κ|b'(d)| = q).
-    """
-
-    height: float = 0.0
-    dhat: float = 0.01
-    stiffness: float = 100.0
-
-    def __post_init__(self):
-        object.__setattr__(self, "height", _finite(self.height, "ground height"))
-        object.__setattr__(self, "dhat", _positive(self.dhat, "ground dhat"))
-        object.__setattr__(self, "stiffness", _positive(self.stiffness, "ground stiffness"))
-
-
-@dataclass(frozen=True)
-class SelfContact:
-    """Point–triangle self-contact barrier (:mod:`.elements.contact`).
-
-    dhat: activation distance d̂; stiffness: κ, scaled per pair by the node's rest area.
-    """
-
-    dhat: float = 0.01
-    stiffness: float = 100.0
-
-    def __post_init__(self):
-        object.__setattr__(self, "dhat", _positive(self.dhat, "self-contact dhat"))
-        object.__setattr__(self, "stiffness", _positive(self.stiffness, "self-contact stiffness"))
-
-
-def _vec3(v, what: str) -> tuple[float, float, float]:
-    a = np.asarray(v, dtype=float).ravel()
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise SceneError(f"{what} must be 3 finite numbers, got {v!r}")
-    return tuple(float(t) for t in a)
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,6 +56,11 @@ class Scene:
         bending: bending model, ``"hinge"`` (thesis) or ``"midedge"`` (convergent).
         ground: a table the sheet rests on (:class:`Ground`), or None.
         self_contact: self-contact barrier (:class:`SelfContact`), or None.
+        extras: ((name, value), ...) data of element types outside the built-in ones
+            (read by their terms' stencil builders; see ``docs/elements.md``).
+
+    The physics of a scene is built in one place, :meth:`compile` (a
+    :class:`~shelljax.model.Model`); every solver entry point goes through it.
     """
 
     sheet: Sheet
@@ -200,6 +76,7 @@ class Scene:
     bending: str = "hinge"
     ground: Ground | None = None
     self_contact: SelfContact | None = None
+    extras: tuple[tuple[str, object], ...] = ()
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -226,6 +103,17 @@ class Scene:
 
     def _with(self, **kw) -> Scene:
         return replace(self, **kw)
+
+    def with_extra(self, name: str, value) -> Scene:
+        """New scene with element-type data ``name`` set to ``value`` (None removes it)."""
+        if not isinstance(name, str) or not name:
+            raise SceneError(f"an extra's name must be a non-empty string, got {name!r}")
+        kept = tuple((k, v) for k, v in self.extras if k != name)
+        return self._with(extras=kept if value is None else kept + ((name, value),))
+
+    def extra(self, name: str, default=None):
+        """The element-type data stored under ``name`` (see :meth:`with_extra`)."""
+        return next((v for k, v in self.extras if k == name), default)
 
     # ------------------------------------------------------------------ operations
     def with_material(self, material: Material | None = None, **kw) -> Scene:
@@ -279,13 +167,8 @@ class Scene:
         return self.ground is not None or self.self_contact is not None
 
     def contact_assembler(self, x):
-        """The assembler at state x (n, 3) including the self-contact pairs active there.
-
-        Same as :attr:`assembler` without self-contact (whose pairs depend on x).
-        """
-        if self.self_contact is None:
-            return self.assembler
-        return contact.ContactSolver(self, self.assembler).assembler(np.asarray(x, float))
+        """The assembler at state x (n, 3) including the contact pairs active there."""
+        return self.compile().assembler_at(x)
 
     def _point(self, point) -> int | SurfacePoint:
         if isinstance(point, SurfacePoint):
@@ -317,37 +200,9 @@ class Scene:
         A new drag on a node or point replaces a temporary drag of the same point.
         """
         p = self._point(point)
-        d = Drag(p, _vec3(target, "drag target"), bool(permanent))
+        d = Drag(p, vec3(target, "drag target"), bool(permanent))
         drags = tuple(o for o in self.drags if not (o.point == p and not o.permanent)) + (d,)
-        new = self._with(drags=drags)
-        new.reuse_assembler(self)  # a moved target: same pattern and kernels
-        return new
-
-    def reuse_assembler(self, other: Scene) -> bool:
-        """Take ``other``'s built assembler if the two scenes differ only in drag targets.
-
-        The drag set's targets are swapped in (:meth:`Assembler.with_params`): no new
-        sparsity pattern, element sets or compilation for a drag that moves (each mouse
-        move of the editor). Returns whether it did; otherwise :attr:`assembler` is built
-        as usual when first used.
-        """
-        if "assembler" in self.__dict__ or "assembler" not in other.__dict__:
-            return False
-        if self.sheet is not other.sheet or self.self_contact is not None:
-            return False
-        for f in fields(self):
-            if f.name not in ("sheet", "drags") and getattr(self, f.name) != getattr(other, f.name):
-                return False
-        if len(self.drags) != len(other.drags) or any(
-            a.point != b.point or a.permanent != b.permanent
-            for a, b in zip(self.drags, other.drags, strict=True)
-        ):
-            return False
-        asm = other.assembler
-        if self.drags:
-            asm = asm.with_params("drag", self._drag_params(self.default_params(), np))
-        self.__dict__["assembler"] = asm  # frozen dataclass: as cached_property stores it
-        return True
+        return self._with(drags=drags)
 
     def release(self, point=None, permanent: bool = False) -> Scene:
         """Remove temporary drags (of ``point``, or all); with ``permanent`` also permanent ones."""
@@ -388,13 +243,13 @@ class Scene:
             nodes = self.sheet._check_nodes(np.atleast_1d(nodes))
         except MeshError as e:
             raise SceneError(str(e)) from None
-        ld = Load(tuple(int(n) for n in nodes), _vec3(vector, "force"))
+        ld = Load(tuple(int(n) for n in nodes), vec3(vector, "force"))
         return self._with(loads=self.loads + (ld,))
 
     def crease(self, edge, rest_angle: float = 0.0, stiffness: float = 1.0) -> Scene:
         """Give an interior edge (node pair) a rest angle and/or stiffness factor (fold lines)."""
         a, b = sorted(int(v) for v in edge)
-        if self._hinge_of_edge(a, b) is None:
+        if elements.hinge.hinge_of_edges(self.sheet, [(a, b)])[0] < 0:
             raise SceneError(f"({a}, {b}) is not an interior edge of the sheet")
         if not (np.isfinite(rest_angle) and np.isfinite(stiffness) and stiffness >= 0):
             raise SceneError("crease rest angle must be finite and stiffness >= 0")
@@ -402,14 +257,6 @@ class Scene:
             Crease((a, b), float(rest_angle), float(stiffness)),
         )
         return self._with(creases=cs)
-
-    def _hinge_of_edge(self, a: int, b: int) -> int | None:
-        e = self.sheet.edges
-        n = self.sheet.n_nodes
-        key = e[self.sheet.hinge_edges]
-        k = key[:, 0] * n + key[:, 1]
-        i = np.searchsorted(k, a * n + b)
-        return int(i) if i < len(k) and k[i] == a * n + b else None
 
     def add_pin(self, a, b) -> Scene:
         """Add a pin between handles ``a`` and ``b`` (:class:`Handle`, or template (x, y))."""
@@ -428,8 +275,11 @@ class Scene:
 
     # ------------------------------------------------------------------ structure
     @cached_property
-    def _located_pins(self):
-        """Per pin and handle: corner triangles (P, 2, 3) and corner node ids (P, 2, 3, 3)."""
+    def located_pins(self) -> np.ndarray:
+        """(P, 2, 3) per pin and handle: the triangles holding the handle's corners.
+
+        Raises :class:`SceneError` naming the pin if a handle no longer lies on the sheet.
+        """
         tris = np.zeros((len(self.pins), 2, 3), dtype=np.int64)
         for i, p in enumerate(self.pins):
             for j, h in enumerate((p.a, p.b)):
@@ -440,26 +290,9 @@ class Scene:
                 tris[i, j] = [s.triangle for s in sps]
         return tris
 
-    @cached_property
-    def _drag_stencil(self):
-        idx, w = [], []
-        for d in self.drags:
-            if isinstance(d.point, SurfacePoint):
-                idx.append(self.sheet.triangles[d.point.triangle])
-                w.append(d.point.weights)
-            else:
-                idx.append([d.point] * 3)
-                w.append((1.0, 0.0, 0.0))
-        return np.array(idx, dtype=np.int64).reshape(-1, 3), np.array(w, float).reshape(-1, 3)
-
-    @cached_property
-    def _load_stencil(self):
-        idx = [n for ld in self.loads for n in ld.nodes]
-        f = [ld.vector for ld in self.loads for _ in ld.nodes]
-        return np.array(idx, dtype=np.int64).reshape(-1, 1), np.array(f, float).reshape(-1, 3)
-
     @property
     def fixed_mask(self) -> np.ndarray:
+        """(n,) bool: nodes held fixed."""
         m = np.zeros(self.sheet.n_nodes, dtype=bool)
         m[[n for n, _ in self.fixed]] = True
         return m
@@ -470,153 +303,30 @@ class Scene:
         Keys: ``rest`` (n, 2) template positions; ``lam``, ``mu``, ``kb``, ``kp``,
         ``kd``, ``density`` (scalars); ``g`` (3,); ``hinge_stiffness`` and
         ``rest_angle`` (h,) per hinge; ``drag_targets`` (d, 3); ``pin_centers``
-        (P, 2, 2) and ``pin_angles`` (P, 2) of the pin handles; ``forces`` (l, 3).
+        (P, 2, 2) and ``pin_angles`` (P, 2) of the pin handles; ``forces`` (l, 3); and
+        those of any further element type (each term declares its own).
         """
-        m = self.material
-        h = len(self.sheet.hinges)
-        stiff, rest_angle = np.ones(h), np.zeros(h)
-        for c in self.creases:
-            i = self._hinge_of_edge(*c.edge)
-            if i is not None:
-                stiff[i], rest_angle[i] = c.stiffness, c.rest_angle
-        return {
-            "rest": np.array(self.sheet.vertices),
-            "lam": np.float64(m.lam),
-            "mu": np.float64(m.mu),
-            "kb": np.float64(m.kb),
-            "kp": np.float64(m.kp),
-            "kd": np.float64(m.kd),
-            "density": np.float64(m.density),
-            "g": np.array(m.g),
-            "hinge_stiffness": stiff,
-            "rest_angle": rest_angle,
-            "drag_targets": np.array([d.target for d in self.drags], float).reshape(-1, 3),
-            "pin_centers": np.array([[p.a.center, p.b.center] for p in self.pins], float).reshape(
-                -1, 2, 2
-            ),
-            "pin_angles": np.array([[p.a.angle, p.b.angle] for p in self.pins], float).reshape(
-                -1, 2
-            ),
-            "forces": self._load_stencil[1],
-        }
+        return elements.design_defaults(self)
 
-    def _drag_params(self, P: dict, xp) -> dict:
-        """Element parameters of the drag set from the parameter dict P (see :meth:`default_params`)."""
-        idx, w = self._drag_stencil
-        k = xp.broadcast_to(xp.asarray(P["kd"]), (len(idx),))
-        return {"w": xp.asarray(w), "target": xp.asarray(P["drag_targets"]), "k": k}
-
-    def element_sets(self, params: dict | None = None) -> list[ElementSet]:
+    def element_sets(self, params: dict | None = None) -> list:
         """Element sets of this scene with element parameters computed from ``params``.
 
         Pure ``jax.numpy`` in ``params`` (differentiable); ``None`` uses the scene's own.
-        Only terms the scene uses are built.
+        Only terms the scene uses are built (see :func:`shelljax.elements.element_sets`).
         """
-        P = self.default_params() if params is None else {**self.default_params(), **params}
-        # concrete values (the scene's own, or an edit's): NumPy and bucketed jitted maps,
-        # so an edit that changes element counts compiles nothing (eager JAX would
-        # compile each primitive for each new shape: ~0.8 s per cut at 20x30)
-        xp = jnp if _tracing(P) else np
-        sheet = self.sheet
-        rest = xp.asarray(P["rest"])
-        sets = [
-            ElementSet(
-                "membrane",
-                membrane.energy,
-                sheet.triangles,
-                _vmap(membrane.prepare, (0, None, None), rest[sheet.triangles], P["lam"], P["mu"]),
-                membrane.residual,
-                translation_invariant=True,
-            )
-        ]
         if self.bending not in BENDING_MODELS:
             raise SceneError(f"unknown bending model {self.bending!r}; use one of {BENDING_MODELS}")
-        if self.bending == "midedge":
-            sets.append(_midedge_set(sheet, rest, P, xp))
-        elif len(sheet.hinges):
-            hp = _vmap(
-                hinge.prepare,
-                (0, None, 0, 0),
-                rest[sheet.hinges],
-                P["kb"],
-                xp.asarray(P["hinge_stiffness"]),
-                xp.asarray(P["rest_angle"]),
-            )
-            sets.append(
-                ElementSet(
-                    "hinge",
-                    hinge.energy,
-                    sheet.hinges,
-                    hp,
-                    hinge.residual,
-                    translation_invariant=True,
-                )
-            )
-        if self.pins:
-            tris = self._located_pins  # (P, 2, 3)
-            nodes = sheet.triangles[tris]  # (P, 2, 3 corners, 3 nodes)
-            ws = []
-            for i, p in enumerate(self.pins):
-                for j, h in enumerate((p.a, p.b)):
-                    c = _pins.handle_corners(
-                        P["pin_centers"][i, j], P["pin_angles"][i, j], h.size, h.flip, xp
-                    )
-                    ws.append(_vmap(_bary, (0, 0), rest[nodes[i, j]], c))
-            W = xp.stack(ws).reshape(len(self.pins), 2, 3, 3)
-            idx = np.concatenate([nodes[:, 0], nodes[:, 1]], axis=2).reshape(
-                -1, 6
-            )  # spring per corner
-            pp = _vmap(
-                pin.prepare, (0, 0, None), W[:, 0].reshape(-1, 3), W[:, 1].reshape(-1, 3), P["kp"]
-            )
-            sets.append(ElementSet("pin", pin.energy, idx, pp, pin.residual))
-        if self.drags:
-            idx = self._drag_stencil[0]
-            sets.append(
-                ElementSet("drag", spring.energy, idx, self._drag_params(P, xp), spring.residual)
-            )
-        if self.loads:
-            idx, _ = self._load_stencil
-            sets.append(
-                ElementSet(
-                    "load",
-                    load.energy,
-                    idx,
-                    {"w": xp.ones((len(idx), 1)), "f": xp.asarray(P["forces"])},
-                    linear=True,
-                )
-            )
-        if self.gravity:
-            gp = _vmap(
-                gravity.prepare,
-                (0, None, None),
-                rest[sheet.triangles],
-                P["density"],
-                xp.asarray(P["g"]),
-            )
-            sets.append(ElementSet("gravity", gravity.energy, sheet.triangles, gp, linear=True))
-        if self.ground is not None:
-            # free nodes only: fixed nodes are hard constraints (e.g. clamped on the table)
-            free = np.flatnonzero(~self.fixed_mask)
-            gr = self.ground
-            sets.append(
-                ElementSet(
-                    "ground",
-                    contact.ground_energy,
-                    free[:, None],
-                    {
-                        "k": gr.stiffness * sheet.nodal_areas[free],
-                        "height": np.full(len(free), gr.height),
-                        "dhat": np.full(len(free), gr.dhat),
-                    },
-                )
-            )
-        return sets
+        return elements.element_sets(self, params)
 
-    @cached_property
-    def assembler(self) -> Assembler:
-        """The scene's assembler (pattern built once per scene)."""
-        return Assembler(self.sheet.n_nodes, self.element_sets(), fixed=self.fixed_mask)
+    def compile(self):
+        """The scene's compiled :class:`~shelljax.model.Model` (element sets, sparsity
+        pattern, kernels, contact, constraints), from a bounded cache keyed by content."""
+        return compile_scene(self)
+
+    @property
+    def assembler(self):
+        """The assembler of the scene's static terms (``self.compile().assembler``)."""
+        return self.compile().assembler
 
     def initial_state(self, curvature: float = 0.05) -> np.ndarray:
         """(n, 3) the slightly curved flat sheet (see :meth:`Sheet.flat_state`), fixed nodes placed.
@@ -682,9 +392,7 @@ class Scene:
         handle the cut would straddle refuses the cut (``pins="raise"``) or is dropped
         with a warning (``pins="drop"``). Raises :class:`SceneError`.
         """
-        from .cut import cut_scene
-
-        return cut_scene(self, path, pins=pins)
+        return _cut.cut_scene(self, path, pins=pins)
 
     def cut_polyline(self, points, pins: str = "raise") -> Scene:
         """New scene cut along a template polyline (p, 2), snapped to mesh edges.
@@ -692,57 +400,4 @@ class Scene:
         The snapped node path is what :attr:`cuts` records (see
         :func:`shelljax.cut.snap_polyline` for the rule).
         """
-        from .cut import cut_scene
-
-        return cut_scene(self, polyline=points, pins=pins)
-
-
-def _midedge_set(sheet: Sheet, rest, P, xp=jnp) -> ElementSet:
-    """Mid-edge bending set: per-triangle 6-node stencils, creases mapped from hinges."""
-    idx, has, hid = midedge.stencil(sheet)
-    D, nu = midedge.rigidity(P["kb"], P["lam"], P["mu"])
-    h = np.maximum(hid, 0)
-    inner = hid >= 0
-    ra = xp.where(inner, xp.asarray(P["rest_angle"])[h], 0.0)
-    st = xp.where(inner, xp.asarray(P["hinge_stiffness"])[h], 1.0)
-    mp = _vmap(midedge.prepare, (0, 0, None, None, 0, 0), rest[idx], xp.asarray(has), D, nu, ra, st)
-    return ElementSet("midedge", midedge.energy, idx, mp, midedge.residual)
-
-
-def _tracing(tree) -> bool:
-    """Whether any leaf of ``tree`` is a JAX tracer (inside jit/grad)."""
-    return any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(tree))
-
-
-_MAPS: dict = {}
-
-
-def _vmap(f, in_axes: tuple, *args):
-    """``jax.vmap(f, in_axes)(*args)``; on concrete inputs, one cached jitted call.
-
-    The batch (axis-0 arguments) is padded to a :func:`capacity` bucket by repeating
-    its first element and the result cut back as NumPy arrays, so element counts that
-    change with every edit hit the same compiled map. Under tracing: a plain vmap.
-    """
-    if _tracing(args):
-        return jax.vmap(f, in_axes)(*args)
-    m = next(len(a) for a, ax in zip(args, in_axes, strict=True) if ax == 0)
-    cap = capacity(m)
-    padded = []
-    for a, ax in zip(args, in_axes, strict=True):
-        if ax == 0:
-            a = np.asarray(a)
-            a = np.concatenate([a, np.repeat(a[:1], cap - m, axis=0)]) if cap > m else a
-        padded.append(a)
-    fn = _MAPS.get((f, in_axes))
-    if fn is None:
-        fn = _MAPS[(f, in_axes)] = jax.jit(jax.vmap(f, in_axes))
-    return jax.tree_util.tree_map(lambda a: np.asarray(a)[:m], fn(*padded))
-
-
-def _bary(tri_rest, q):
-    """Barycentric weights (3,) of q (2,) in a rest triangle (3, 2); jnp, differentiable."""
-    a, b, c = tri_rest
-    T = jnp.stack([b - a, c - a], axis=1)
-    l12 = jnp.linalg.solve(T, q - a)
-    return jnp.concatenate([1.0 - jnp.sum(l12)[None], l12])
+        return _cut.cut_scene(self, polyline=points, pins=pins)

@@ -167,3 +167,50 @@ def test_singular_hessian_in_a_non_rigid_direction_raises():
     x0 = sc.initial_state(0.0)
     with pytest.raises(EquilibriumError, match="singular in a non-rigid direction"):
         jax.grad(lambda mu: equilibrium(sc, {"mu": mu}, x0, hessian="exact")[7, 2])(750.0)
+
+
+@pytest.mark.parametrize("max_iter", [1, 5, 10])
+def test_max_iter_bounds_every_forward_iteration(max_iter):
+    from shelljax.adjoint import last_result
+
+    equilibrium(SCENE, {"kb": 0.011}, hessian="gauss-newton", max_iter=max_iter, throw=False)
+    assert last_result(SCENE).iterations <= max_iter
+
+
+def test_a_loose_forward_tolerance_warns_that_the_gradient_is_inaccurate():
+    from shelljax.adjoint import GradientAccuracyWarning
+
+    with pytest.warns(GradientAccuracyWarning, match="residual"):
+        jax.grad(lambda kb: equilibrium(SCENE, {"kb": kb}, gtol=1e-1)[22, 2])(0.01)
+
+
+def test_a_loss_that_moves_with_a_free_rigid_motion_is_refused():
+    sc = sj.Scene(SCENE.sheet, SCENE.material, pins=SCENE.pins)  # nothing anchors it
+    with pytest.raises(EquilibriumError, match="free rigid motion"):
+        jax.grad(lambda kb: equilibrium(sc, {"kb": kb}, **OPTS)[5, 2])(0.01)
+
+
+def test_a_pendulum_under_gravity_is_not_a_free_rigid_motion():
+    """A strip hanging from one clamped line: gravity holds it (its swing has stiffness),
+    so the backward pass keeps that direction and matches finite differences."""
+    sc = sj.Scene.rectangle(width=1.0, height=0.4, nx=4, ny=2).with_gravity()
+    sc = sc.with_material(kb=0.01, density=0.05)
+    line = np.flatnonzero(sc.sheet.vertices[:, 0] < 1e-9)
+    sc = sc.fix(line)
+    v = sc.sheet.vertices
+    x0 = np.column_stack([0.02 * v[:, 0], v[:, 1], -v[:, 0]])  # hanging, nearly
+    tip = int(np.argmax(v[:, 0]))
+    from shelljax.adjoint import _rigid_null_space
+
+    m = sc.compile()
+    xs = np.asarray(equilibrium(sc, x0=x0, **OPTS))
+    assert _rigid_null_space(m, m.assembler, xs).shape[1] == 0
+
+    def f(gx):
+        g = jnp.stack([gx, 0.0, -9.81])
+        return equilibrium(sc, {"g": g}, x0, **OPTS)[tip, 0]
+
+    d = float(jax.grad(f)(0.5))
+    h = 1e-3
+    fd = float((f(0.5 + h) - f(0.5 - h)) / (2 * h))
+    assert d > 0 and abs(d - fd) <= 1e-4 * abs(fd)

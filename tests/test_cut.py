@@ -359,6 +359,14 @@ def test_polyline_turning_back_avoids_the_nodes_it_already_cut():
     assert new.n_components == 2
 
 
+def test_polyline_returning_to_its_start_before_the_end_is_refused_not_repeated():
+    # the loop-closing exception is for the last segment only: (0,1) -> (0,0) -> (0,1)
+    # would repeat node 3, which a cut path never does
+    s = Sheet.rectangle(2, 2, 2, 2)
+    with pytest.raises(MeshError, match="turns back"):
+        snap_polyline(s, [(0, 1), (0, 0), (0, 1), (0, 2)])
+
+
 def test_polyline_path_hugs_a_diagonal_segment():
     s = grid(pattern="alternating")
     path = snap_polyline(s, [(0.0, 0.0), (4.0, 3.0)])

@@ -177,14 +177,14 @@ def test_step_dissipates_and_reuses_its_assembler():
 
     e0 = total(x, v)
     x, v, r = sj.step(s, x, v, 0.02)
-    asm = s.__dict__["_step_assembler"]
+    asm = s.compile()._step_cache
     before = sj.compile_count()
     energies = [e0, total(x, v)]
     for _ in range(8):
         x, v, r = sj.step(s, x, v, 0.02)
         assert r.converged, r.summary()
         energies.append(total(x, v))
-    assert sj.compile_count() == before and s.__dict__["_step_assembler"] is asm
+    assert sj.compile_count() == before and s.compile()._step_cache is asm
     assert np.all(np.diff(energies) <= 1e-9 * abs(e0) + 1e-12)
     assert x[:, 2].min() < -0.01  # it does fall
     assert np.all(np.isfinite(x))
@@ -225,3 +225,41 @@ def test_a_failing_cholesky_falls_back_to_the_indefinite_factorisation(monkeypat
     assert r.converged, r.summary()
     assert calls[0] is True and calls.count(True) == 1  # tried once, then indefinite only
     assert {h["shift"] for h in r.history} == {1e-9}  # the shift did not have to grow
+
+
+@pytest.mark.parametrize(
+    "options, match",
+    [
+        ({"max_step": 0.0}, "max_step"),
+        ({"max_step": -1.0}, "max_step"),
+        ({"max_step": float("nan")}, "max_step"),
+        ({"stall_window": -1}, "stall_window"),
+        ({"max_iter": 1.5}, "max_iter"),
+        ({"max_iter": True}, "max_iter"),
+        ({"gtol": -1e-9}, "gtol"),
+        ({"switch_after": 0}, "switch_after"),
+        ({"linear_solver": "umfpack"}, "linear solver"),
+        ({"hessian": "newton"}, "Hessian treatment"),
+        ({"callback": 3}, "callback"),
+        ({"tolerance": 1e-3}, "unknown solver options"),
+    ],
+)
+def test_bad_solver_options_are_clear_errors(options, match):
+    with pytest.raises(ValueError, match=match):
+        sj.solve(PLAIN, **options)
+
+
+def test_wrong_state_shapes_are_clear_errors():
+    s = PLAIN.fix([0])
+    with pytest.raises(ValueError, match=r"x0 must have shape"):
+        sj.solve(s, x0=np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"NaN or Inf"):
+        sj.energy(PLAIN, np.full((PLAIN.sheet.n_nodes, 3), np.nan))
+    with pytest.raises(ValueError, match=r"must have shape"):
+        sj.gradient(PLAIN, np.zeros(3))
+
+
+def test_statuses_are_an_enum_that_compares_as_strings():
+    res = sj.solve(PLAIN, max_iter=0)
+    assert isinstance(res.status, sj.Status) and res.status == "max_iterations"
+    assert res.message == sj.Status.MAX_ITERATIONS.message

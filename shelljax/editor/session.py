@@ -26,10 +26,10 @@ from pathlib import Path
 import numpy as np
 
 from ..assembly import capacity
+from ..cut import node_path
 from ..history import History
 from ..io import SceneFileError, from_dict, load, save
 from ..mesh import MeshError
-from ..newton import newton
 from ..pins import Handle, handle_corners, locate_handle
 from ..scene import Scene, SceneError
 from .protocol import ProtocolError, validate
@@ -141,12 +141,10 @@ class Session:
     def _check_buildable(self, scene: Scene) -> None:
         """Refuse scenes whose element sets cannot be built (e.g. a pin lost by a cut)."""
         if scene.sheet is not self.scene.sheet or scene.pins != self.scene.pins:
-            scene._located_pins  # noqa: B018  (raises SceneError naming the pin)
+            scene.located_pins  # noqa: B018  (raises SceneError naming the pin)
 
     def _set_scene(self, scene: Scene) -> None:
         old = self.scene
-        # a moved drag target keeps the pattern and kernels (every mouse move of a drag)
-        scene.reuse_assembler(self._ready if self._ready is not None else old)
         self.scene = scene
         if scene.sheet is not old.sheet:
             self.x = _transfer(old, self.x, scene)
@@ -298,33 +296,10 @@ class Session:
         Raises:
             SceneError: unknown node ids, or waypoints in different pieces of the sheet.
         """
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import dijkstra
-
-        sheet = self.scene.sheet
         try:
-            nodes = [int(n) for n in sheet._check_nodes(np.asarray(waypoints, dtype=np.int64))]
+            return node_path(self.scene.sheet, waypoints)
         except MeshError as e:
             raise SceneError(str(e)) from None
-        if len(nodes) < 2:
-            return nodes
-        e = sheet.edges
-        w = np.linalg.norm(sheet.vertices[e[:, 0]] - sheet.vertices[e[:, 1]], axis=1)
-        n = sheet.n_nodes
-        G = coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
-        path = [nodes[0]]
-        for a, b in zip(nodes[:-1], nodes[1:], strict=True):
-            if a == b:
-                continue
-            _, pred = dijkstra(G, directed=False, indices=a, return_predecessors=True)
-            if pred[b] < 0:
-                raise SceneError(f"nodes {a} and {b} are not connected by the sheet")
-            seg, v = [], b
-            while v != a:
-                seg.append(int(v))
-                v = int(pred[v])
-            path.extend(reversed(seg))
-        return path
 
     # ------------------------------------------------------------------ simulation
     def step(self) -> bool:
@@ -369,8 +344,9 @@ class Session:
                 return stopping or (newer is not scene and newer.sheet is scene.sheet)
 
         try:
-            res = newton(
-                scene.assembler,
+            # the scene's model: the same physics (contact included) as sj.solve; a moved
+            # drag target reuses the pattern and kernels of the model cache
+            res = scene.compile().solve(
                 x,
                 max_iter=self.iterations,
                 max_step=self.max_step,
@@ -431,7 +407,7 @@ class Session:
                     continue
                 scene = tried = self.scene
             try:
-                self._warm_up(scene.assembler)
+                self._warm_up(scene.compile().assembler)
             except (SceneError, MeshError, ValueError):
                 continue  # step() reports it when it reaches this scene
             with self._lock:
@@ -520,30 +496,19 @@ class Session:
                 "fixed": [n for n, _ in s.fixed],
                 "material": {k: getattr(s.material, k) for k in MATERIAL_KEYS},
                 "gravity": s.gravity,
-                "bending": getattr(s, "bending", "hinge"),
+                "bending": s.bending,
                 "cut_preview": list(self.cut_preview),
                 "n_cuts": len(s.cuts),
                 "can_undo": self.history.can_undo,
                 "can_redo": self.history.can_redo,
                 "path": str(self.path) if self.path else None,
                 "error": self.last_error,
-                "features": {
-                    "cut": hasattr(Scene, "cut"),
-                    "bending": hasattr(Scene, "with_bending"),
-                    "export_template": _has_template(),
-                },
             }
             if sheet:
                 out["vertices"] = mesh.vertices.tolist()
                 out["triangles"] = mesh.triangles.tolist()
                 out["boundary"] = [loop.tolist() for loop in mesh.boundary_loops]
             return out
-
-
-def _has_template() -> bool:
-    from importlib.util import find_spec
-
-    return find_spec("shelljax.template") is not None
 
 
 def _num(v) -> float | None:

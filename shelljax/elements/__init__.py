@@ -1,7 +1,71 @@
-"""Element types: each module has a pure energy on a local stencil and a builder of
-its stencil arrays. Energies are ``energy(x_local, params) -> scalar``; gradients and
-Hessians come from JAX (see :mod:`shelljax.assembly`)."""
+"""Element types: each module has a pure energy on a local stencil and its :class:`Term`
+(stencil builder, element parameters, design-parameter defaults). Energies are
+``energy(x_local, params) -> scalar``; gradients and Hessians come from JAX (see
+:mod:`shelljax.assembly`).
 
-from . import contact, gravity, hinge, load, membrane, midedge, pin, spring
+Adding an element type: one module with its energy and ``TERM``, plus one entry in
+:data:`TERMS`. Self-contact is the one state-dependent term (its pairs follow the
+state); :class:`shelljax.model.Model` builds it, from :mod:`.contact`.
+"""
 
-__all__ = ["contact", "gravity", "hinge", "load", "membrane", "midedge", "pin", "spring"]
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..assembly import ElementSet
+from . import contact, gravity, ground, hinge, load, membrane, midedge, pin, spring
+from .base import Term, lift, tracing
+
+__all__ = [
+    "TERMS",
+    "Term",
+    "element_sets",
+    "design_defaults",
+    "lift",
+    "tracing",
+    "contact",
+    "gravity",
+    "ground",
+    "hinge",
+    "load",
+    "membrane",
+    "midedge",
+    "pin",
+    "spring",
+]
+
+#: every element type a scene can use, in assembly order
+TERMS: list[Term] = [
+    membrane.TERM,
+    hinge.TERM,
+    midedge.TERM,
+    pin.TERM,
+    spring.TERM,
+    load.TERM,
+    gravity.TERM,
+    ground.TERM,
+]
+
+
+def design_defaults(scene) -> dict[str, np.ndarray]:
+    """The scene's design parameters: ``rest`` (n, 2) and every term's defaults."""
+    out = {"rest": np.array(scene.sheet.vertices)}
+    for t in TERMS:
+        for k, v in t.defaults(scene).items():
+            out.setdefault(k, v)
+    return out
+
+
+def element_sets(scene, params: dict | None = None) -> list[ElementSet]:
+    """Element sets of ``scene`` with element parameters from design parameters ``params``.
+
+    Pure ``jax.numpy`` in ``params`` under tracing (differentiable); concrete values go
+    through NumPy and bucketed jitted maps (no eager JAX compile per new element count).
+    Missing keys take the scene's values; only the terms the scene uses are built.
+    """
+    P = design_defaults(scene)
+    if params:
+        P.update(params)
+    xp = jnp if tracing(P) else np
+    return [s for t in TERMS if (s := t.build(scene, P, xp)) is not None]

@@ -7,10 +7,12 @@ Linear in x; its Hessian is zero and is never assembled.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from . import membrane
+from .base import Term, lift
 
-__all__ = ["energy", "prepare", "stencil"]
+__all__ = ["energy", "prepare", "stencil", "TERM"]
 
 stencil = membrane.stencil
 
@@ -25,3 +27,24 @@ def prepare(rest, density, g):
 def energy(x, p):
     """Potential energy of the lumped masses; x: (3, 3)."""
     return -p["mass"] * jnp.dot(p["g"], jnp.mean(x, axis=0))
+
+
+def _params(scene, idx, P, xp):
+    rest = xp.asarray(P["rest"])
+    return lift(prepare, (0, None, None), rest[idx], P["density"], xp.asarray(P["g"]))
+
+
+def _defaults(scene):
+    m = scene.material
+    return {"density": np.float64(m.density), "g": np.array(m.g)}
+
+
+TERM = Term(
+    "gravity",
+    energy,
+    stencil=lambda scene: stencil(scene.sheet) if scene.gravity else None,
+    params=_params,
+    defaults=_defaults,
+    reads=("rest", "density", "g"),
+    linear=True,
+)

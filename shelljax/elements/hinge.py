@@ -12,7 +12,18 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["energy", "residual", "prepare", "stencil", "dihedral_angle"]
+from .base import Term, lift
+
+__all__ = [
+    "energy",
+    "residual",
+    "prepare",
+    "stencil",
+    "dihedral_angle",
+    "hinge_of_edges",
+    "bending_defaults",
+    "TERM",
+]
 
 
 def _cross(a, b):
@@ -72,3 +83,57 @@ def energy(x, p):
 def stencil(sheet) -> np.ndarray:
     """(h, 4) the sheet's hinge stencils."""
     return np.asarray(sheet.hinges)
+
+
+def hinge_of_edges(sheet, edges) -> np.ndarray:
+    """(k,) hinge id (row of ``sheet.hinges``) of each node pair (k, 2); -1 if not interior."""
+    e = np.sort(np.asarray(edges, np.int64).reshape(-1, 2), axis=1)
+    n = sheet.n_nodes
+    key = sheet.edges[sheet.hinge_edges]
+    k = key[:, 0] * n + key[:, 1]  # sorted (edges are sorted lexicographically)
+    q = e[:, 0] * n + e[:, 1]
+    if not len(k):
+        return -np.ones(len(q), np.int64)
+    i = np.minimum(np.searchsorted(k, q), len(k) - 1)
+    return np.where(k[i] == q, i, -1)
+
+
+def bending_defaults(scene) -> dict:
+    """Design parameters of bending (both models): ``kb``; per hinge ``hinge_stiffness``
+    and ``rest_angle`` (h,), from the scene's creases."""
+    h = len(scene.sheet.hinges)
+    stiff, rest_angle = np.ones(h), np.zeros(h)
+    if scene.creases:
+        ids = hinge_of_edges(scene.sheet, [c.edge for c in scene.creases])
+        for c, i in zip(scene.creases, ids, strict=True):
+            if i >= 0:
+                stiff[i], rest_angle[i] = c.stiffness, c.rest_angle
+    return {
+        "kb": np.float64(scene.material.kb),
+        "hinge_stiffness": stiff,
+        "rest_angle": rest_angle,
+    }
+
+
+def _params(scene, idx, P, xp):
+    rest = xp.asarray(P["rest"])
+    return lift(
+        prepare,
+        (0, None, 0, 0),
+        rest[idx],
+        P["kb"],
+        xp.asarray(P["hinge_stiffness"]),
+        xp.asarray(P["rest_angle"]),
+    )
+
+
+TERM = Term(
+    "hinge",
+    energy,
+    stencil=lambda scene: stencil(scene.sheet) if scene.bending == "hinge" else None,
+    params=_params,
+    defaults=bending_defaults,
+    reads=("rest", "kb", "hinge_stiffness", "rest_angle"),
+    residual=residual,
+    translation_invariant=True,
+)

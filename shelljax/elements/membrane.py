@@ -8,7 +8,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["energy", "residual", "prepare", "stencil"]
+from .base import Term, lift
+
+__all__ = ["energy", "residual", "prepare", "stencil", "TERM"]
 
 
 def prepare(rest, lam, mu):
@@ -51,3 +53,25 @@ def energy(x, p):
 def stencil(sheet) -> np.ndarray:
     """(m, 3) node ids: the sheet's triangles."""
     return np.asarray(sheet.triangles)
+
+
+def _params(scene, idx, P, xp):
+    rest = xp.asarray(P["rest"])
+    return lift(prepare, (0, None, None), rest[idx], P["lam"], P["mu"])
+
+
+def _defaults(scene):
+    m = scene.material
+    return {"lam": np.float64(m.lam), "mu": np.float64(m.mu)}
+
+
+TERM = Term(
+    "membrane",
+    energy,
+    stencil=lambda scene: stencil(scene.sheet),
+    params=_params,
+    defaults=_defaults,
+    reads=("rest", "lam", "mu"),
+    residual=residual,
+    translation_invariant=True,
+)

@@ -43,7 +43,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from .hinge import dihedral_angle
+from .base import Term, lift
+from .hinge import bending_defaults, dihedral_angle
 
 __all__ = [
     "energy",
@@ -54,6 +55,7 @@ __all__ = [
     "shape_operator",
     "curvature_map",
     "rigidity",
+    "TERM",
 ]
 
 # The hinge model bends a cylinder across a grid axis (regular and equilateral patterns)
@@ -220,3 +222,25 @@ def stencil(sheet) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         has[inner, i] = 1.0
         hid[inner, i] = hinge_of_edge[e[inner]]
     return idx, has, hid
+
+
+def _params(scene, idx, P, xp):
+    _, has, hid = stencil(scene.sheet)
+    rest = xp.asarray(P["rest"])
+    D, nu = rigidity(P["kb"], P["lam"], P["mu"])
+    h = np.maximum(hid, 0)
+    inner = hid >= 0
+    ra = xp.where(inner, xp.asarray(P["rest_angle"])[h], 0.0)
+    st = xp.where(inner, xp.asarray(P["hinge_stiffness"])[h], 1.0)
+    return lift(prepare, (0, 0, None, None, 0, 0), rest[idx], xp.asarray(has), D, nu, ra, st)
+
+
+TERM = Term(
+    "midedge",
+    energy,
+    stencil=lambda scene: stencil(scene.sheet)[0] if scene.bending == "midedge" else None,
+    params=_params,
+    defaults=bending_defaults,
+    reads=("rest", "kb", "lam", "mu", "hinge_stiffness", "rest_angle"),
+    residual=residual,
+)

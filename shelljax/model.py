@@ -1,0 +1,303 @@
+"""The compiled model of a scene: the one place where a scene's physics is built.
+
+A :class:`~shelljax.scene.Scene` is an immutable design value. :meth:`Scene.compile`
+(:func:`compile_scene`) turns it into a :class:`Model`: the element sets of every term
+it uses (:data:`shelljax.elements.TERMS`), the assembler with its fixed sparsity
+pattern and compiled kernels, the contact machinery (ground and self-contact, with
+the step bound that keeps iterates feasible) and the fixed-node elimination. Every
+entry point — :func:`~shelljax.newton.solve`, :func:`~shelljax.newton.step`,
+:func:`~shelljax.adjoint.equilibrium`, the editor — simulates a scene through its
+model, so none of them can forget a term.
+
+Models are cached in :data:`MODELS`, an explicit bounded LRU keyed by the scene's
+*content* (never by object identity): a scene equal in content to a cached one gets
+the same model, and one that differs only in continuous values (a drag target moved,
+a material constant, a pin rotated within its triangles) gets a copy of the cached
+model with new element parameters (:meth:`Model.with_params`), which reuses the
+sparsity pattern, the kernels and the linear solvers' symbolic analysis.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+from collections import OrderedDict
+
+import numpy as np
+
+from . import elements
+from .assembly import Assembler, ElementSet
+from .elements import spring
+from .elements.contact import ContactSolver
+from .newton import Result, check_options, new_factorizers, newton
+from .values import as_state
+
+__all__ = ["Model", "compile_scene", "ModelCache", "MODELS", "structure_key"]
+
+
+def _digest(h, *items) -> None:
+    for a in items:
+        if isinstance(a, np.ndarray):
+            a = np.ascontiguousarray(a)
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(a.tobytes())
+        else:
+            h.update(repr(a).encode())
+            h.update(b"\0")
+
+
+def _stencils(scene) -> list[tuple[elements.Term, np.ndarray]]:
+    out = []
+    for t in elements.TERMS:
+        idx = t.stencil(scene)
+        if idx is not None and len(idx):
+            out.append((t, np.asarray(idx, dtype=np.int64)))
+    return out
+
+
+def structure_key(scene, stencils=None) -> bytes:
+    """Digest of what fixes a model's pattern and kernels: node count, every used term's
+    stencils, the fixed mask and the contact configuration."""
+    h = hashlib.blake2b(digest_size=20)
+    _digest(h, scene.sheet.n_nodes, scene.sheet.triangles, scene.fixed_mask)
+    for t, idx in _stencils(scene) if stencils is None else stencils:
+        _digest(h, t.name, t.energy, idx)
+    _digest(h, scene.ground, scene.self_contact)
+    return h.digest()
+
+
+def _values_key(params: dict, fixed) -> bytes:
+    h = hashlib.blake2b(digest_size=20)
+    for k in sorted(params):
+        _digest(h, k, np.asarray(params[k], dtype=np.float64))
+    _digest(h, fixed)
+    return h.digest()
+
+
+class _Shared:
+    """What models of one structure share: linear-solver factorizers and their lock."""
+
+    def __init__(self):
+        self.lock = threading.RLock()  # a factorisation must not serve two solves at once
+        self.factorizers: dict[str, dict] = {}
+
+    def factorizers_for(self, linear_solver: str) -> dict:
+        f = self.factorizers.get(linear_solver)
+        if f is None:
+            f = self.factorizers[linear_solver] = new_factorizers(linear_solver)
+        return f
+
+
+class Model:
+    """A scene's simulated model (see the module docstring). Build with :meth:`Scene.compile`.
+
+    Attributes:
+        scene: the scene it simulates.
+        params: its design parameters (:meth:`Scene.default_params`), NumPy arrays.
+        sets: the element sets of its static terms.
+        assembler: their :class:`~shelljax.assembly.Assembler` (pattern, kernels,
+            fixed-node elimination).
+        contact: the :class:`~shelljax.elements.contact.ContactSolver` when the scene
+            has a ground or self-contact, else None (nothing of contact runs).
+        last_result: the :class:`~shelljax.newton.Result` of the latest solve on it.
+    """
+
+    def __init__(self, scene, params: dict | None = None, *, _base: Model | None = None):
+        self.scene = scene
+        self.params = scene.default_params() if params is None else params
+        self.last_result: Result | None = None
+        self._step_cache = None
+        self._problems: OrderedDict = OrderedDict()
+        if _base is None:
+            self.structure = structure_key(scene)
+            self.sets = scene.element_sets(self.params)
+            self.assembler = Assembler(scene.sheet.n_nodes, self.sets, fixed=scene.fixed_mask)
+            self._shared = _Shared()
+        else:
+            self.structure = _base.structure
+            self._shared = _base._shared
+            asm = _base.assembler
+            changed = {
+                k
+                for k, v in self.params.items()
+                if k not in _base.params or not np.array_equal(v, _base.params[k])
+            }
+            sets = []
+            for es in _base.sets:
+                term = next(t for t in elements.TERMS if t.name == es.name)
+                if changed & set(term.reads):
+                    new = term.build(scene, self.params, np)
+                    asm = asm.with_params(es.name, new.params)
+                    sets.append(new)
+                else:
+                    sets.append(es)
+            self.sets, self.assembler = sets, asm
+        self.contact = ContactSolver(scene, self.assembler) if scene.has_contact else None
+        self._fixed_nodes = np.array([n for n, _ in scene.fixed], dtype=np.int64)
+        self._fixed_pos = np.array([p for _, p in scene.fixed], dtype=float).reshape(-1, 3)
+
+    # ------------------------------------------------------------------ structure
+    @property
+    def n_nodes(self) -> int:
+        return self.scene.sheet.n_nodes
+
+    def with_params(self, params: dict) -> Model:
+        """A model of the same scene with some design parameters replaced (NumPy values).
+
+        Reuses the pattern, the kernels and the solvers' analysis; only the terms that
+        read a changed parameter rebuild their element parameters.
+        """
+        defaults = self.params
+        unknown = sorted(set(params) - set(defaults))
+        if unknown:
+            raise KeyError(f"unknown design parameters {unknown}; known: {sorted(defaults)}")
+        P = dict(defaults)
+        for k, v in params.items():
+            v = np.asarray(v, dtype=np.float64)
+            if v.shape != np.shape(defaults[k]):
+                raise ValueError(
+                    f"parameter {k!r} must have shape {np.shape(defaults[k])}, got {v.shape}"
+                )
+            if not np.all(np.isfinite(v)):
+                raise ValueError(f"parameter {k!r} contains NaN or Inf")
+            P[k] = v
+        return Model(self.scene, P, _base=self)
+
+    def _rebind(self, scene, params: dict) -> Model:
+        """A model of ``scene`` (same structure as this one's) with its own values."""
+        return Model(scene, params, _base=self)
+
+    # ------------------------------------------------------------------ evaluation
+    def assembler_at(self, x) -> Assembler:
+        """The assembler at state x (n, 3): the static terms plus the contact pairs active there."""
+        if self.contact is None:
+            return self.assembler
+        return self.contact.assembler(as_state(x, self.n_nodes))
+
+    def energy(self, x) -> float:
+        """Total energy at x (n, 3), contact included."""
+        x = as_state(x, self.n_nodes)
+        return self.assembler_at(x).energy(x)
+
+    def gradient(self, x, eliminate: bool = False) -> np.ndarray:
+        """(n, 3) gradient at x; fixed nodes' entries zeroed if ``eliminate``."""
+        x = as_state(x, self.n_nodes)
+        return self.assembler_at(x).energy_gradient(x, eliminate=eliminate)[1]
+
+    def hessian(self, x, mode: str = "exact", eliminate: bool = False):
+        """(3n, 3n) ``scipy.sparse.csr_matrix`` Hessian at x."""
+        x = as_state(x, self.n_nodes)
+        return self.assembler_at(x).hessian(x, mode, eliminate)
+
+    def initial_state(self) -> np.ndarray:
+        """(n, 3) the scene's default start (:meth:`Scene.initial_state`)."""
+        return self.scene.initial_state()
+
+    def place_fixed(self, x) -> np.ndarray:
+        """A copy of x (n, 3) with the fixed nodes at their positions."""
+        x = as_state(x, self.n_nodes, "x0").copy()
+        if len(self._fixed_nodes):
+            x[self._fixed_nodes] = self._fixed_pos
+        return x
+
+    # ------------------------------------------------------------------ solvers
+    def solve(self, x0=None, **options) -> Result:
+        """Static equilibrium from x0 (default :meth:`initial_state`); see :func:`newton`.
+
+        Fixed nodes are placed at their positions. With contact, every Newton step is
+        bounded so that no iterate crosses a contact; x0 must then be strictly feasible
+        (``ValueError`` otherwise).
+        """
+        x = self.place_fixed(self.initial_state() if x0 is None else x0)
+        res = self._newton(self.assembler, self.contact, x, options)
+        self.last_result = res
+        return res
+
+    def _newton(self, asm, contact, x, options) -> Result:
+        check_options(**options)
+        opts = dict(options)
+        facs = self._shared.factorizers_for(opts.get("linear_solver", "auto"))
+        with self._shared.lock:
+            return newton(asm, x, contact=contact, factorizers=facs, **opts)
+
+    def step(self, x, v, dt: float, **options) -> tuple[np.ndarray, np.ndarray, Result]:
+        """One implicit-Euler step with lumped mass (density × nodal area).
+
+        Minimises ``E(x') + 1/(2dt²) (x' - x̂)ᵀ M (x' - x̂)``, ``x̂ = x + dt v``, with
+        Newton; returns ``(x', v' = (x' - x)/dt, result)``. With contact Newton starts
+        from x (feasible) instead of x̂ and never steps through a contact.
+        """
+        if isinstance(dt, bool) or not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive finite number, got {dt!r}")
+        n = self.n_nodes
+        x = as_state(x, n)
+        v = as_state(v, n, "v")
+        xhat = x + dt * v
+        mass = self.params["density"] * self.scene.sheet.nodal_areas
+        params = {"w": np.ones((n, 1)), "target": xhat, "k": mass / dt**2}
+        if self._step_cache is None:
+            # one inertia assembler per model (pattern built once); each step swaps targets
+            inertia = ElementSet(
+                "inertia", spring.energy, np.arange(n)[:, None], params, spring.residual
+            )
+            asm = Assembler(n, self.sets + [inertia], fixed=self.scene.fixed_mask)
+            self._step_cache = asm
+        else:
+            asm = self._step_cache.with_params("inertia", params)
+        if self.contact is not None:
+            contact = ContactSolver(self.scene, asm)
+            res = self._newton(asm, contact, self.place_fixed(x), options)
+        else:
+            res = self._newton(asm, None, self.place_fixed(xhat), options)
+        self.last_result = res
+        return res.x, (res.x - x) / dt, res
+
+
+class ModelCache:
+    """Bounded LRU of compiled models keyed by scene content (structure + values)."""
+
+    def __init__(self, maxsize: int = 8):
+        self.maxsize = maxsize
+        self._models: OrderedDict[tuple[bytes, bytes], Model] = OrderedDict()
+        self._lock = threading.Lock()
+        self.builds = 0  # models built from scratch (pattern + kernels)
+        self.rebinds = 0  # models derived from a cached one of the same structure
+
+    def __len__(self) -> int:
+        return len(self._models)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._models.clear()
+
+    def get(self, scene) -> Model:
+        stencils = _stencils(scene)
+        skey = structure_key(scene, stencils)
+        params = scene.default_params()
+        vkey = _values_key(params, scene.fixed)
+        with self._lock:
+            m = self._models.get((skey, vkey))
+            if m is not None:
+                self._models.move_to_end((skey, vkey))
+                return m
+            base = next((b for (s, _), b in reversed(self._models.items()) if s == skey), None)
+        if base is not None:
+            m = base._rebind(scene, params)
+            self.rebinds += 1
+        else:
+            m = Model(scene, params)
+            self.builds += 1
+        with self._lock:
+            self._models[(skey, vkey)] = m
+            while len(self._models) > self.maxsize:
+                self._models.popitem(last=False)
+        return m
+
+
+#: the process's model cache (:meth:`Scene.compile` draws from it)
+MODELS = ModelCache()
+
+
+def compile_scene(scene) -> Model:
+    """The compiled :class:`Model` of ``scene`` (from :data:`MODELS`)."""
+    return MODELS.get(scene)
