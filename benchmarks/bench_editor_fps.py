@@ -36,10 +36,9 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-net
         "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]  # fmt: skip
 
 
-def post(url, msg):
-    req = urllib.request.Request(
-        url + "api/op", json.dumps(msg).encode(), {"Content-Type": "application/json"}
-    )
+def post(srv, msg):
+    h = {"Content-Type": "application/json", "X-Shelljax-Token": srv.token}
+    req = urllib.request.Request(srv.base_url + "api/op", json.dumps(msg).encode(), h)
     return json.loads(urllib.request.urlopen(req).read())
 
 
@@ -48,12 +47,12 @@ def warm_up(srv, node):
     s = srv.session
     p = s.x[node]
     for k in range(3):
-        post(srv.url, {"type": "drag", "node": node, "target": (p + [0, 0, 0.1 * k]).tolist()})
+        post(srv, {"type": "drag", "node": node, "target": (p + [0, 0, 0.1 * k]).tolist()})
         f = s.frame_id
         t0 = time.time()
         while s.frame_id == f and time.time() - t0 < 120:
             time.sleep(0.05)
-    post(srv.url, {"type": "release", "node": node})
+    post(srv, {"type": "release", "node": node})
 
 
 made = [float("nan")]  # frames/s the simulation produced (browser run)
@@ -103,7 +102,7 @@ def from_python(srv, node, seconds):
 
     def listen():  # count frames with new positions (a state event re-sends the last one)
         last, is_frame = None, False
-        with urllib.request.urlopen(srv.url + "api/events") as r:
+        with urllib.request.urlopen(f"{srv.base_url}api/events?token={srv.token}") as r:
             for line in r:
                 if line.startswith(b"event:"):
                     is_frame = line.startswith(b"event: frame")
@@ -120,14 +119,14 @@ def from_python(srv, node, seconds):
     f0, t0, k, ms = frames[0], time.perf_counter(), 0, []
     while time.perf_counter() - t0 < seconds:
         a = 2 * math.pi * k / 120
-        post(srv.url, {"type": "drag", "node": node,
-                       "target": (p + 0.4 * np.array([math.sin(a), 0, 1 - math.cos(a)])).tolist()})  # fmt: skip
+        post(srv, {"type": "drag", "node": node,
+                   "target": (p + 0.4 * np.array([math.sin(a), 0, 1 - math.cos(a)])).tolist()})  # fmt: skip
         time.sleep(0.016)
         ms.append(srv.session.stats.get("ms", float("nan")))
         k += 1
     dt = time.perf_counter() - t0
     stop.set()
-    post(srv.url, {"type": "release", "node": node})
+    post(srv, {"type": "release", "node": node})
     return (frames[0] - f0) / dt, k / dt, ms, "Python SSE client (frames on the stream)"
 
 

@@ -2,7 +2,8 @@
 
 Routes:
 
-* ``GET /`` and ``GET /editor.js``: the page (files in ``shelljax/editor/static``).
+* ``GET /?token=T``: the page (``static/index.html`` with the token ``T`` embedded);
+  ``GET /editor.js``: its script.
 * ``GET /api/state``: the design (:meth:`Session.state`); ``GET /api/frame``: positions.
 * ``GET /api/events``: a Server-Sent Events stream: ``state`` events when the design
   changes, ``frame`` events (positions) while the simulation runs.
@@ -10,27 +11,48 @@ Routes:
   is ``{"ok": ..., "error"?: ..., "result"?: ...}``.
 * ``GET /api/scene.json``: the current scene file (download).
 
-Safety: binds 127.0.0.1 by default; requests whose ``Host`` is not a loopback name, and
-POSTs from another ``Origin``, are refused (a web page elsewhere cannot drive the editor).
+Safety (the editor is for the user who started it, on this machine):
+
+* binds 127.0.0.1; ``Host`` must be exactly ``127.0.0.1:PORT``, ``localhost:PORT`` or
+  ``[::1]:PORT`` and an ``Origin``, when sent, exactly ``http://`` + one of those, so a
+  web page elsewhere (or a DNS-rebound name) cannot drive the editor;
+* a random token made at start (:attr:`EditorServer.token`, in :attr:`EditorServer.url`)
+  is needed for the page and every API request: ``X-Shelljax-Token`` header for
+  ``POST``, header or ``?token=`` for ``GET`` (EventSource and links cannot send
+  headers); without it: 403;
+* bodies: exactly ``Content-Length`` bytes (at most ``max_body``: 413), UTF-8 JSON; a
+  short, stalled, malformed or too deeply nested body is refused (400/408/411), never
+  applied; every connection has a socket timeout and at most ``max_connections`` are
+  served at once (503 beyond);
+* Save writes only the scene file the editor was opened with, or new ``.json`` files
+  (which it may then overwrite); see :meth:`EditorServer.save_refusal`.
 """
 
 from __future__ import annotations
 
+import hmac
 import json
+import re
+import secrets
 import threading
+import time
+import traceback
 import webbrowser
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from pathlib import Path
+from urllib.parse import parse_qs, urlsplit
 
 from ..io import load, save
 from .session import Session
 
 __all__ = ["EditorServer", "serve"]
 
-STATIC = {"/": ("index.html", "text/html"), "/editor.js": ("editor.js", "text/javascript")}
+STATIC = {"/editor.js": ("editor.js", "text/javascript")}
 MAX_BODY = 8 * 1024 * 1024
+TOKEN_HEADER = "X-Shelljax-Token"
+TOKEN_SLOT = b"{{SHELLJAX_TOKEN}}"  # in index.html; replaced by the server's token
 LOOPBACK = ("127.0.0.1", "localhost", "[::1]")
 
 
@@ -38,9 +60,21 @@ def _static(name: str) -> bytes:
     return resources.files("shelljax.editor").joinpath("static", name).read_bytes()
 
 
+class _BadRequest(Exception):
+    """A request refused before it reaches the session: (status, message)."""
+
+    def __init__(self, status: HTTPStatus, message: str):
+        super().__init__(message)
+        self.status = status
+
+
 class _Handler(BaseHTTPRequestHandler):
     server: EditorServer
     protocol_version = "HTTP/1.1"
+
+    def setup(self):
+        self.timeout = self.server.request_timeout  # StreamRequestHandler sets it on the socket
+        super().setup()
 
     def log_message(self, fmt, *args):  # quiet: the editor prints its own URL only
         if self.server.verbose:
@@ -52,6 +86,9 @@ class _Handler(BaseHTTPRequestHandler):
         self.send_header("Content-Length", str(len(body)))
         self.send_header("Cache-Control", "no-store")
         self.send_header("X-Content-Type-Options", "nosniff")
+        self.send_header("Referrer-Policy", "no-referrer")  # the page's URL holds the token
+        if self.close_connection:
+            self.send_header("Connection", "close")
         for k, v in extra:
             self.send_header(k, v)
         self.end_headers()
@@ -60,22 +97,107 @@ class _Handler(BaseHTTPRequestHandler):
     def _json(self, obj, code: int = 200):
         self._send(code, json.dumps(obj).encode())
 
-    def _host_ok(self) -> bool:
-        host = self.headers.get("Host") or ""
-        name = host.split("]")[0] + "]" if host.startswith("[") else host.rsplit(":", 1)[0]
-        if name not in LOOPBACK and name != self.server.server_address[0]:
-            self._json({"ok": False, "error": "forbidden host"}, HTTPStatus.FORBIDDEN)
+    def _error(self, code: int, message: str):
+        self._json({"ok": False, "error": message}, code)
+
+    # ------------------------------------------------------------------ checks
+    def _guard(self, query_token: bool) -> bool:
+        """Host, Origin and token checks; answers 403 and returns False on failure."""
+        srv = self.server
+        host = (self.headers.get("Host") or "").lower()
+        if host not in srv.allowed_hosts:
+            self._error(HTTPStatus.FORBIDDEN, "forbidden host")
+            return False
+        origin = self.headers.get("Origin")
+        if origin is not None and origin.lower() not in srv.allowed_origins:
+            self._error(HTTPStatus.FORBIDDEN, "forbidden origin")
+            return False
+        given = self.headers.get(TOKEN_HEADER)
+        if given is None and query_token:
+            given = parse_qs(urlsplit(self.path).query).get("token", [None])[0]
+        if not srv.check_token(given):
+            self._error(HTTPStatus.FORBIDDEN, "missing or wrong token")
             return False
         return True
 
+    def _body(self) -> bytes:
+        """Exactly Content-Length bytes, read within ``request_timeout``."""
+        if self.headers.get("Transfer-Encoding") is not None:
+            raise _BadRequest(HTTPStatus.LENGTH_REQUIRED, "send the body with a Content-Length")
+        text = (self.headers.get("Content-Length") or "").strip()
+        if not text.isdigit():
+            raise _BadRequest(HTTPStatus.LENGTH_REQUIRED, "missing or invalid Content-Length")
+        n, limit = int(text), self.server.max_body
+        if n > limit:
+            raise _BadRequest(
+                HTTPStatus.REQUEST_ENTITY_TOO_LARGE, f"body over the limit of {limit} bytes"
+            )
+        chunks, got = [], 0
+        deadline = time.monotonic() + self.server.request_timeout
+        try:
+            while got < n:  # one deadline for the whole body, not per packet
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError
+                self.connection.settimeout(left)
+                chunk = self.rfile.read1(n - got)
+                if not chunk:
+                    raise _BadRequest(
+                        HTTPStatus.BAD_REQUEST,
+                        f"body shorter than its Content-Length ({got} of {n} bytes)",
+                    )
+                chunks.append(chunk)
+                got += len(chunk)
+        except TimeoutError:
+            raise _BadRequest(
+                HTTPStatus.REQUEST_TIMEOUT, f"body not complete in time ({got} of {n} bytes)"
+            ) from None
+        finally:
+            self.connection.settimeout(self.server.request_timeout)
+        return b"".join(chunks)
+
+    # ------------------------------------------------------------------ methods
     def do_GET(self):
-        if not self._host_ok():
+        try:
+            self._get()
+        except (BrokenPipeError, ConnectionResetError, TimeoutError):
+            self.close_connection = True
+        except Exception as e:  # a bug: answer it, keep serving
+            self._internal(e)
+
+    def do_POST(self):
+        try:
+            self._post()
+        except (BrokenPipeError, ConnectionResetError, TimeoutError):
+            self.close_connection = True
+        except Exception as e:
+            self._internal(e)
+
+    def _internal(self, e: Exception):
+        traceback.print_exc()
+        self.close_connection = True
+        try:
+            self._error(HTTPStatus.INTERNAL_SERVER_ERROR, f"internal error: {type(e).__name__}")
+        except OSError:
+            pass
+
+    def _get(self):
+        path = urlsplit(self.path).path
+        if path in STATIC or path == "/favicon.ico":  # public: no design data in them
+            if not self._guard_host_only():
+                return
+            if path == "/favicon.ico":
+                self._send(204, b"", "image/x-icon")
+            else:
+                name, ctype = STATIC[path]
+                self._send(200, _static(name), ctype + "; charset=utf-8")
             return
-        path = self.path.split("?", 1)[0]
+        if not self._guard(query_token=True):
+            return
         s = self.server.session
-        if path in STATIC:
-            name, ctype = STATIC[path]
-            self._send(200, _static(name), ctype + "; charset=utf-8")
+        if path == "/":
+            page = _static("index.html").replace(TOKEN_SLOT, self.server.token.encode())
+            self._send(200, page, "text/html; charset=utf-8", [("X-Frame-Options", "DENY")])
         elif path == "/api/state":
             self._json(s.state())
         elif path == "/api/frame":
@@ -84,39 +206,36 @@ class _Handler(BaseHTTPRequestHandler):
             self._events()
         elif path == "/api/scene.json":
             self._download()
-        elif path == "/favicon.ico":
-            self._send(204, b"", "image/x-icon")
         else:
-            self._json({"ok": False, "error": "not found"}, HTTPStatus.NOT_FOUND)
+            self._error(HTTPStatus.NOT_FOUND, "not found")
 
-    def do_POST(self):
-        if not self._host_ok():
-            return
-        origin = self.headers.get("Origin")
-        if origin is not None and origin.split("//", 1)[-1] != self.headers.get("Host"):
-            self._json({"ok": False, "error": "forbidden origin"}, HTTPStatus.FORBIDDEN)
+    def _guard_host_only(self) -> bool:
+        if (self.headers.get("Host") or "").lower() not in self.server.allowed_hosts:
+            self._error(HTTPStatus.FORBIDDEN, "forbidden host")
+            return False
+        return True
+
+    def _post(self):
+        keep_open = not self.close_connection  # as the client asked
+        self.close_connection = True  # until its body is read: refusals close the stream
+        if not self._guard(query_token=False):  # a header: cross-site forms cannot set it
             return
         if self.path != "/api/op":
-            self._json({"ok": False, "error": "not found"}, HTTPStatus.NOT_FOUND)
+            self._error(HTTPStatus.NOT_FOUND, "not found")
             return
         if not (self.headers.get("Content-Type") or "").startswith("application/json"):
-            self._json(
-                {"ok": False, "error": "rejected message: Content-Type must be application/json"},
+            self._error(
                 HTTPStatus.UNSUPPORTED_MEDIA_TYPE,
+                "rejected message: Content-Type must be application/json",
             )
             return
         try:
-            n = int(self.headers.get("Content-Length") or -1)
-        except ValueError:
-            n = -1
-        if not 0 <= n <= MAX_BODY:
-            self._json(
-                {"ok": False, "error": "rejected message: missing or oversized body"},
-                HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
-            )
-            self.close_connection = True
+            msg = _parse(self._body())
+        except _BadRequest as e:
+            self._error(e.status, f"rejected message: {e}")
             return
-        reply = self.server.session.handle(self.rfile.read(n))
+        self.close_connection = not keep_open
+        reply = self.server.apply(msg)
         code = 200 if reply["ok"] or not reply["error"].startswith("rejected") else 400
         self._json(reply, code)
 
@@ -155,10 +274,27 @@ class _Handler(BaseHTTPRequestHandler):
                     frame = f
                 if not chunks:
                     chunks.append(b": keep-alive")
+                # a client that stops reading times out here (request_timeout)
                 self.wfile.write(b"\n\n".join(chunks) + b"\n\n")
                 self.wfile.flush()
-        except (BrokenPipeError, ConnectionResetError, OSError):
+        except OSError:
             return
+
+
+def _parse(body: bytes):
+    """The JSON value of a UTF-8 body, or a 400 naming what is wrong."""
+    try:
+        text = body.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise _BadRequest(HTTPStatus.BAD_REQUEST, f"body is not UTF-8 ({e.reason})") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise _BadRequest(HTTPStatus.BAD_REQUEST, f"not JSON ({e.msg})") from None
+    except RecursionError:
+        raise _BadRequest(HTTPStatus.BAD_REQUEST, "JSON nested too deeply") from None
+    except ValueError as e:  # e.g. an integer with more digits than Python converts
+        raise _BadRequest(HTTPStatus.BAD_REQUEST, f"not usable JSON ({e})") from None
 
 
 class EditorServer(ThreadingHTTPServer):
@@ -168,9 +304,15 @@ class EditorServer(ThreadingHTTPServer):
         session: the session to serve.
         host, port: where to listen (port 0 picks a free one; see :attr:`url`).
         simulate: run the continuous simulation in a background thread.
+        verbose: log every request.
+        token: the secret the page and API requests must carry (default: a random one).
+        request_timeout: seconds a connection may stay silent (and a body may take).
+        max_body: largest request body in bytes (413 beyond).
+        max_connections: connections served at once; more are answered 503.
     """
 
     daemon_threads = True
+    request_queue_size = 128  # a burst of connections is accepted (and refused 503), not dropped
     block_on_close = False  # event streams end by themselves once `stopping` is set
 
     def __init__(
@@ -180,10 +322,33 @@ class EditorServer(ThreadingHTTPServer):
         port: int = 0,
         simulate: bool = True,
         verbose: bool = False,
+        *,
+        token: str | None = None,
+        request_timeout: float = 10.0,
+        max_body: int = MAX_BODY,
+        max_connections: int = 32,
     ):
+        if token is not None and not re.fullmatch(r"[A-Za-z0-9_-]{16,}", token):
+            raise ValueError("token must be at least 16 characters of A-Z a-z 0-9 _ -")
+        if not request_timeout > 0 or max_body < 0 or max_connections < 1:
+            raise ValueError(
+                "need request_timeout > 0, max_body >= 0 and max_connections >= 1, got "
+                f"{request_timeout}, {max_body}, {max_connections}"
+            )
         super().__init__((host, port), _Handler)
         self.session = session
         self.verbose = verbose
+        self.token = token if token is not None else secrets.token_urlsafe(32)
+        self.request_timeout = float(request_timeout)
+        self.max_body = int(max_body)
+        self._slots = threading.BoundedSemaphore(max_connections)
+        bound, port = self.server_address[:2]
+        names = set(LOOPBACK) | ({bound} if bound not in ("", "0.0.0.0") else set())
+        self.allowed_hosts = frozenset(f"{n}:{port}" for n in names)
+        self.allowed_origins = frozenset("http://" + h for h in self.allowed_hosts)
+        # Save may write the file the editor was opened with and the files it created
+        self.opened = session.path
+        self.created: set[Path] = set()
         self.stopping = threading.Event()
         self._workers = [threading.Thread(target=self.serve_forever, daemon=True)]
         if simulate:
@@ -192,10 +357,92 @@ class EditorServer(ThreadingHTTPServer):
             )
 
     @property
-    def url(self) -> str:
+    def base_url(self) -> str:
         host, port = self.server_address[:2]
         return f"http://{host}:{port}/"
 
+    @property
+    def url(self) -> str:
+        """The page's address, with the token (what ``shelljax edit`` prints and opens)."""
+        return f"{self.base_url}?token={self.token}"
+
+    def check_token(self, given: str | None) -> bool:
+        return given is not None and hmac.compare_digest(given.encode(), self.token.encode())
+
+    # ------------------------------------------------------------------ connections
+    def process_request(self, request, client_address):
+        if not self._slots.acquire(blocking=False):
+            try:  # a fresh socket's send buffer takes this without blocking
+                request.setblocking(False)
+                try:  # unread input would make close() reset the connection, losing the 503
+                    request.recv(65536)
+                except OSError:
+                    pass
+                request.settimeout(1.0)
+                body = b'{"ok": false, "error": "too many connections"}'
+                request.sendall(
+                    b"HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\n"
+                    b"Content-Length: %d\r\nConnection: close\r\n\r\n%s" % (len(body), body)
+                )
+            except OSError:
+                pass
+            self.shutdown_request(request)
+            return
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._slots.release()
+            raise
+
+    def process_request_thread(self, request, client_address):
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._slots.release()
+
+    # ------------------------------------------------------------------ messages
+    def save_refusal(self, path) -> str | None:
+        """Why Save may not write ``path`` (a message's ``path`` field), or None.
+
+        Save writes the scene file the editor was opened with, a file that does not
+        exist yet and ends in ``.json``, or a file this server's Save created; so a page
+        cannot turn any other file in the editor's folder into a scene file.
+        """
+        s = self.session
+        if path is not None and not isinstance(path, str):
+            return None  # the session rejects the message
+        try:
+            p = Path(path) if path is not None else s.path
+            if p is None:
+                return None  # the session says: no file name given
+            p = (p if p.is_absolute() else s.root / p).resolve()
+            if not p.is_relative_to(s.root):
+                return None  # the session says: outside the editor's folder
+            allowed = p == self.opened or p in self.created
+            if allowed or (not p.exists() and not p.is_symlink() and p.suffix.lower() == ".json"):
+                return None
+        except (OSError, ValueError):
+            return None  # the session reports the same problem with the path
+        mine = [q.name for q in ([self.opened] if self.opened else []) + sorted(self.created)]
+        where = f"{', '.join(mine)} or " if mine else ""
+        why = "exists and is not a file this editor created" if p.exists() else "is not .json"
+        return f"not saved: {p.name} {why}; Save writes only to {where}a new .json file"
+
+    def apply(self, msg) -> dict:
+        """:meth:`Session.handle` one parsed message, with Save limited by :meth:`save_refusal`."""
+        s = self.session
+        if not (isinstance(msg, dict) and msg.get("type") == "save"):
+            return s.handle(msg)
+        with s._lock:  # no other Save between the check and the write
+            refusal = self.save_refusal(msg.get("path"))
+            if refusal is not None:
+                return {"ok": False, "error": refusal}
+            reply = s.handle(msg)
+            if reply["ok"]:
+                self.created.add(Path(reply["result"]["path"]))
+            return reply
+
+    # ------------------------------------------------------------------ life cycle
     def start(self) -> EditorServer:
         """Serve (and simulate) in background threads; returns self."""
         for t in self._workers:

@@ -22,20 +22,29 @@ const PIN_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c5
 const MATERIAL = [["lam", "λ"], ["mu", "μ"], ["kb", "kb"], ["kp", "kp"], ["density", "density"]];
 
 // ------------------------------------------------------------------ transports
-export function httpTransport(base = "") {
+// The served page carries the server's session token; the API refuses requests without it.
+export function pageToken() {
+  const m = document.querySelector('meta[name="shelljax-token"]');
+  return m ? m.content : "";
+}
+
+export function httpTransport(base = "", token = pageToken()) {
+  const q = "?token=" + encodeURIComponent(token);  // EventSource and links send no headers
   return {
     send(msg) {
       return fetch(base + "/api/op", {
-        method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(msg),
+        method: "POST",
+        headers: { "Content-Type": "application/json", "X-Shelljax-Token": token },
+        body: JSON.stringify(msg),
       }).then((r) => r.json());
     },
     subscribe(onState, onFrame) {
-      const es = new EventSource(base + "/api/events");
+      const es = new EventSource(base + "/api/events" + q);
       es.addEventListener("state", (e) => onState(JSON.parse(e.data)));
       es.addEventListener("frame", (e) => onFrame(JSON.parse(e.data)));
       return () => es.close();
     },
-    download: base + "/api/scene.json",
+    download: base + "/api/scene.json" + q,
   };
 }
 
