@@ -101,8 +101,13 @@ class _Handler(BaseHTTPRequestHandler):
         self._json({"ok": False, "error": message}, code)
 
     # ------------------------------------------------------------------ checks
-    def _guard(self, query_token: bool) -> bool:
-        """Host, Origin and token checks; answers 403 and returns False on failure."""
+    def _guard(self, query_token: bool, need_token: bool = True) -> bool:
+        """Host, Origin and token checks; answers 403 and returns False on failure.
+
+        Args:
+            query_token: a ``?token=`` may stand in for the header (GETs).
+            need_token: False for the public files (the script, the icon).
+        """
         srv = self.server
         host = (self.headers.get("Host") or "").lower()
         if host not in srv.allowed_hosts:
@@ -112,6 +117,8 @@ class _Handler(BaseHTTPRequestHandler):
         if origin is not None and origin.lower() not in srv.allowed_origins:
             self._error(HTTPStatus.FORBIDDEN, "forbidden origin")
             return False
+        if not need_token:
+            return True
         given = self.headers.get(TOKEN_HEADER)
         if given is None and query_token:
             given = parse_qs(urlsplit(self.path).query).get("token", [None])[0]
@@ -124,10 +131,11 @@ class _Handler(BaseHTTPRequestHandler):
         """Exactly Content-Length bytes, read within ``request_timeout``."""
         if self.headers.get("Transfer-Encoding") is not None:
             raise _BadRequest(HTTPStatus.LENGTH_REQUIRED, "send the body with a Content-Length")
-        text = (self.headers.get("Content-Length") or "").strip()
-        if not text.isdigit():
+        lengths = self.headers.get_all("Content-Length") or []
+        # one plain decimal: two lengths could be read differently by a proxy and by us
+        if len(lengths) != 1 or not re.fullmatch(r"[0-9]{1,15}", lengths[0].strip()):
             raise _BadRequest(HTTPStatus.LENGTH_REQUIRED, "missing or invalid Content-Length")
-        n, limit = int(text), self.server.max_body
+        n, limit = int(lengths[0]), self.server.max_body
         if n > limit:
             raise _BadRequest(
                 HTTPStatus.REQUEST_ENTITY_TOO_LARGE, f"body over the limit of {limit} bytes"
@@ -184,7 +192,7 @@ class _Handler(BaseHTTPRequestHandler):
     def _get(self):
         path = urlsplit(self.path).path
         if path in STATIC or path == "/favicon.ico":  # public: no design data in them
-            if not self._guard_host_only():
+            if not self._guard(query_token=True, need_token=False):
                 return
             if path == "/favicon.ico":
                 self._send(204, b"", "image/x-icon")
@@ -208,12 +216,6 @@ class _Handler(BaseHTTPRequestHandler):
             self._download()
         else:
             self._error(HTTPStatus.NOT_FOUND, "not found")
-
-    def _guard_host_only(self) -> bool:
-        if (self.headers.get("Host") or "").lower() not in self.server.allowed_hosts:
-            self._error(HTTPStatus.FORBIDDEN, "forbidden host")
-            return False
-        return True
 
     def _post(self):
         keep_open = not self.close_connection  # as the client asked
@@ -281,20 +283,23 @@ class _Handler(BaseHTTPRequestHandler):
             return
 
 
-def _parse(body: bytes):
-    """The JSON value of a UTF-8 body, or a 400 naming what is wrong."""
+def _parse(body: bytes) -> dict:
+    """The JSON object of a UTF-8 body, or a 400 naming what is wrong."""
     try:
         text = body.decode("utf-8")
     except UnicodeDecodeError as e:
         raise _BadRequest(HTTPStatus.BAD_REQUEST, f"body is not UTF-8 ({e.reason})") from None
     try:
-        return json.loads(text)
+        msg = json.loads(text)
     except json.JSONDecodeError as e:
         raise _BadRequest(HTTPStatus.BAD_REQUEST, f"not JSON ({e.msg})") from None
     except RecursionError:
         raise _BadRequest(HTTPStatus.BAD_REQUEST, "JSON nested too deeply") from None
     except ValueError as e:  # e.g. an integer with more digits than Python converts
         raise _BadRequest(HTTPStatus.BAD_REQUEST, f"not usable JSON ({e})") from None
+    if not isinstance(msg, dict):  # Session.handle would parse a JSON string once more
+        raise _BadRequest(HTTPStatus.BAD_REQUEST, "a message must be a JSON object")
+    return msg
 
 
 class EditorServer(ThreadingHTTPServer):

@@ -181,8 +181,9 @@ def test_bad_bodies_get_400_and_the_server_keeps_serving(server):
     for body in (b'{"type": "undo\xff\xfe"}', b"\xef\xbb\xbf" + b"\xc3(", b"[" * 100_000):
         status, r = reply(raw(server, post_head(server, len(body)) + body))
         assert status == 400 and not r["ok"] and "rejected message" in r["error"], r
-    status, r = reply(raw(server, post_head(server, 4) + b"1e99"))
-    assert status == 400 and "JSON object" in r["error"]
+    for body in (b"1e99", json.dumps(json.dumps(PIN)).encode(), json.dumps("[" * 100_000).encode()):
+        status, r = reply(raw(server, post_head(server, len(body)) + body))
+        assert status == 400 and "JSON object" in r["error"], r
     body = b'{"type": "undo", "n": ' + b"1" * 5000 + b"}"  # int too long for Python
     assert reply(raw(server, post_head(server, len(body)) + body))[0] == 400
     assert op(server, PIN)[0] == 200 and len(s.scene.pins) == 1
@@ -226,8 +227,9 @@ def test_body_size_and_length_limits(tmp_path):
         assert reply(raw(srv, head))[0] == 411
         chunked = head.replace(b"\r\n\r\n", b"\r\nTransfer-Encoding: chunked\r\n\r\n")
         assert reply(raw(srv, chunked + b"2\r\n{}\r\n0\r\n\r\n"))[0] == 411
-        bad = post_head(srv, 0).replace(b"Content-Length: 0", b"Content-Length: -5")
-        assert reply(raw(srv, bad))[0] == 411
+        for length in (b"-5", b"1e3", b"\xb2", b"9" * 5000, b"2\r\nContent-Length: 2"):
+            bad = post_head(srv, 0).replace(b"Content-Length: 0", b"Content-Length: " + length)
+            assert reply(raw(srv, bad + b"{}"))[0] == 411, length
         assert not srv.session.scene.pins
     finally:
         srv.stop()
