@@ -79,7 +79,8 @@ def _export_template(args) -> int:
             fold_hints=args.fold_hints,
             x=x,
             glue_tabs=args.glue_tabs,
-            landscape=args.landscape,
+            landscape=args.landscape or None,  # None: the orientation that fits best
+            fit=args.fit,
         )
     except ValueError as e:
         print(f"shelljax export-template: {e}", file=sys.stderr)
@@ -109,7 +110,13 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--out", required=True, type=Path, help="FILE.pdf or FILE.svg")
     t.add_argument("--unit-mm", type=float, default=100.0, help="millimetres per sheet unit")
     t.add_argument("--paper", default="A4", help="A3, A4, A5, letter, legal or WxH in mm")
-    t.add_argument("--landscape", action="store_true", help="turn the paper")
+    t.add_argument("--landscape", action="store_true", help="turn the paper (default: best fit)")
+    t.add_argument(
+        "--fit",
+        choices=("auto", "tile", "shrink"),
+        default="auto",
+        help="auto: true scale, else shrink by <= 15%%, else tile; tile: always true scale",
+    )
     t.add_argument("--fold-hints", action="store_true", help="solve the scene and mark its folds")
     t.add_argument("--glue-tabs", action="store_true", help="add glue tabs next to pins")
     r = sub.add_parser("run", help="simulate a scene file (see shelljax.save) and write its files")

@@ -19,20 +19,75 @@ def svg_page_mm(path):
 
 
 def svg_paths(path, stroke=None, dashed=None):
-    """[(points (k, 2) in mm, segments, style)] of the stroked paths of an SVG."""
+    """[(points (k, 2) in mm, segments, style)] of the stroked paths of an SVG, legend
+    samples left out."""
     out = []
-    for el in ET.parse(path).getroot().iter("{http://www.w3.org/2000/svg}path"):
-        style = el.get("style", "")
+    for kind, pts, style, in_legend, d in svg_items(path, with_d=True):
+        if kind != "path" or in_legend:
+            continue
         if stroke is not None and f"stroke: {stroke}" not in style:
             continue
         if dashed is not None and ("stroke-dasharray" in style) != dashed:
             continue
-        d = el.get("d", "")
-        if not d or "transform" in el.attrib:
-            continue
-        nums = np.array(re.findall(r"-?\d+\.?\d*(?:e-?\d+)?", d), float).reshape(-1, 2)
-        out.append((nums * PT, len(re.findall(r"[LC]", d)) + d.count("z"), style))
+        out.append((pts, len(re.findall(r"[LC]", d)) + d.count("z"), style))
     return out
+
+
+def svg_items(path, with_d=False):
+    """[(kind, points (k, 2) mm, style, in_legend)] of every path, marker and text of an
+    SVG page: kind "path" (its vertices), "use" (a marker's position), "text" (anchor);
+    with_d adds the path data (or "")."""
+    out = []
+
+    def walk(el, legend):
+        legend = legend or el.get("id", "").startswith("legend_")
+        tag = el.tag.rsplit("}", 1)[-1]
+        style = el.get("style", "")
+        if tag == "path" and el.get("d") and "transform" not in el.attrib:
+            nums = re.findall(r"-?\d+\.?\d*(?:e-?\d+)?", el.get("d"))
+            pts = np.array(nums, float).reshape(-1, 2) * PT
+            out.append(("path", pts, style, legend, el.get("d")))
+        elif tag in ("use", "text") and el.get("x") is not None:
+            xy = np.array([[float(el.get("x")), float(el.get("y"))]]) * PT
+            out.append((tag, xy, style + f"; text: {el.text}", legend, ""))
+        if tag in ("defs", "clipPath"):
+            return
+        for ch in el:
+            walk(ch, legend)
+
+    walk(ET.parse(path).getroot(), False)
+    return out if with_d else [o[:4] for o in out]
+
+
+def assert_inside_printable(path, margin=5.0):
+    """Every line, marker and text anchor lies in the paper minus the printer margin."""
+    W, H = svg_page_mm(path)
+    for kind, pts, style, _ in svg_items(path):
+        if style.startswith("fill: #ffffff") and "stroke" not in style:
+            continue  # the page's white background
+        lo, hi = pts.min(0), pts.max(0)
+        assert lo.min() >= margin - 0.05 and hi[0] <= W - margin + 0.05, (kind, style, lo, hi)
+        assert hi[1] <= H - margin + 0.05, (kind, style, lo, hi)
+
+
+def legend_and_geometry_boxes(path):
+    """(legend frame box or None, [boxes of every drawn line and mark outside the legend,
+    the tile trim frame excepted]) in page mm, each box (x0, y0, x1, y1)."""
+    legend, boxes = None, []
+    for kind, pts, style, in_legend in svg_items(path):
+        box = (*pts.min(0), *pts.max(0))
+        if in_legend:
+            if kind == "path" and "stroke: #cccccc" in style:
+                legend = box
+        elif kind == "path" and "stroke" in style and "stroke: #4c4c4c" not in style:
+            boxes.append(box)  # (a tile's trim frame surrounds whatever it holds)
+        elif kind == "use":
+            boxes.append(box)
+    return legend, boxes
+
+
+def boxes_meet(a, b):
+    return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
 
 
 def svg_texts(path):
@@ -56,20 +111,51 @@ def two_pieces():
     return sj.Scene(sheet)
 
 
-def test_default_sheet_prints_on_one_a4_page_at_true_scale(tmp_path):
-    scene = sj.Scene.rectangle(nx=6, ny=8)
-    (pdf,) = export_template(scene, tmp_path / "t.pdf")
+def test_default_sheet_fits_one_a4_page_inside_the_printer_margin(tmp_path):
+    scene = sj.Scene.rectangle(nx=6, ny=8)  # 2.1 x 3.0 = 210 x 300 mm at 100 mm per unit
+    with pytest.warns(sj.template.TemplateScaleWarning, match="94.3%"):
+        (pdf,) = export_template(scene, tmp_path / "t.pdf")
     sizes, n = pdf_pages(pdf)
     assert n == 1
     np.testing.assert_allclose(sizes[0], (210.0, 297.0), atol=1e-3)
-    (svg,) = export_template(scene, tmp_path / "t.svg")
+    with pytest.warns(sj.template.TemplateScaleWarning):
+        files = export_template(scene, tmp_path / "t.svg")
+    (svg,) = files
     np.testing.assert_allclose(svg_page_mm(svg), (210.0, 297.0), atol=1e-3)
+    assert_inside_printable(svg, margin=5.0)
     (outline,) = svg_paths(svg, stroke="#000000")
-    pts = outline[0]
-    # 2.1 units = 210 mm wide; 3.0 units = 300 mm, 3 mm more than A4: the page is centred
-    # on the sheet and the paper's edge cuts the overhang (bleed)
-    assert np.ptp(pts[:, 0]) == pytest.approx(210.0, abs=1e-3)
-    assert np.ptp(pts[:, 1]) >= 297.0 - 1e-3
+    w, h = np.ptp(outline[0], axis=0)
+    # shrunk by one factor so that 300 mm fit 297 - 2 * 5 - 4 (note strip) = 283 mm
+    assert h == pytest.approx(283.0, abs=1e-3) and w / h == pytest.approx(2.1 / 3.0)
+    assert files.scale == pytest.approx(283.0 / 300.0) and files.scale_mm == pytest.approx(
+        100 * files.scale
+    )
+    (note,) = [t for t in svg_texts(svg) if t.startswith("shelljax template")]
+    assert "scale 94.3%: 1 unit = 94.33 mm" in note and "print at 100 %" in note
+
+
+def test_true_scale_when_it_fits_and_fit_tile_never_shrinks(tmp_path):
+    scene = sj.Scene.rectangle(2.0, 2.8, nx=2, ny=2)  # 200 x 280: fits 200 x 283
+    files = export_template(scene, tmp_path / "t.svg")
+    assert files.scale == 1.0 and len(files) == 1
+    (outline,) = svg_paths(files[0], stroke="#000000")
+    np.testing.assert_allclose(np.ptp(outline[0], axis=0), (200.0, 280.0), atol=1e-3)
+    (note,) = [t for t in svg_texts(files[0]) if t.startswith("shelljax template")]
+    assert "1 unit = 100 mm: print at 100 %" in note
+    big = sj.Scene.rectangle(nx=2, ny=2)  # the 210 x 300 mm sheet at true scale
+    files = export_template(big, tmp_path / "tile.svg", fit="tile")
+    assert files.scale == 1.0 and files.landscape and len(files) == 2  # 2 rows, not 2 x 2
+    spans = []
+    for f in files:
+        np.testing.assert_allclose(svg_page_mm(f), (297.0, 210.0), atol=1e-3)
+        assert_inside_printable(f)
+        pts = np.vstack([p for p, _, _ in svg_paths(f, stroke="#000000")])
+        spans.append(np.ptp(pts, axis=0))
+    # each tile shows the full 210 mm width; the 300 mm height shared with a 10 mm overlap
+    np.testing.assert_allclose([s[0] for s in spans], 210.0, atol=1e-3)
+    assert sum(s[1] for s in spans) == pytest.approx(310.0, abs=1e-3)
+    with pytest.raises(ValueError, match="fit"):
+        export_template(big, tmp_path / "x.svg", fit="poster")
 
 
 def test_known_edge_lengths_and_no_mesh_edges(tmp_path):
@@ -131,10 +217,12 @@ def test_large_piece_is_tiled_with_alignment_marks(tmp_path):
     for f in files:
         texts = svg_texts(f)
         assert any(t.startswith("tile 1.") for t in texts)  # neighbour labels
-        frame = svg_paths(f, stroke="#4c4c4c", dashed=True)
-        assert len(frame) == 1
-        spans = np.maximum(spans, np.ptp(frame[0][0], axis=0))
-    assert spans == pytest.approx([190.0, 277.0], abs=1e-3)
+        frame = [p for p, _, _ in svg_paths(f, stroke="#4c4c4c", dashed=True)]
+        frame = max(frame, key=lambda p: np.ptp(p[:, 0]))  # the trim frame, not the legend's
+        spans = np.maximum(spans, np.ptp(frame, axis=0))
+        assert_inside_printable(f)
+    # A4 less 5 mm printer margins, the 4 mm note strip and a 7 mm ring for the marks
+    assert spans == pytest.approx([210 - 10 - 14, 297 - 10 - 4 - 14], abs=1e-3)
     (pdf,) = export_template(scene, tmp_path / "big.pdf")
     sizes, n = pdf_pages(pdf)
     assert n == 4 and len(sizes) == 4
@@ -155,7 +243,7 @@ def test_fold_hints_and_glue_tabs(tmp_path):
     assert len(long) == 1 and np.ptp(long[0][:, 0]) < 1e-6  # one straight line x = 0.5
     assert np.ptp(long[0][:, 1]) == pytest.approx(100.0, abs=1e-3)
     texts = svg_texts(svg)
-    assert "valley fold" in texts and "mountain fold" in texts
+    assert "valley fold" in texts and "mountain fold" not in texts  # only what is drawn
     (outline,) = svg_paths(svg, stroke="#000000", dashed=False)[:1]
     pts = outline[0]
     assert np.ptp(pts[:, 0]) == pytest.approx(106.0, abs=1e-3)  # 6 mm tab on the left
@@ -185,6 +273,11 @@ def test_cli_export_template(tmp_path, capsys):
     assert main(["export-template", str(f), "--out", str(out), "--paper", "120x150"]) == 0
     np.testing.assert_allclose(svg_page_mm(out), (120.0, 150.0), atol=1e-3)
     assert svg_texts(out).count("1") == 2
+    big = sj.save(sj.Scene.rectangle(nx=2, ny=2), tmp_path / "a4.json")  # 210 x 300 mm
+    tiles = tmp_path / "tiles.svg"
+    assert main(["export-template", str(big), "--out", str(tiles), "--fit", "tile"]) == 0
+    pages = sorted(tmp_path.glob("tiles-*.svg"))  # true scale: two landscape tiles
+    assert len(pages) == 2 and svg_page_mm(pages[0]) == pytest.approx((297.0, 210.0))
     assert main(["export-template", str(tmp_path / "nope.json"), "--out", str(out)]) == 2
     assert main(["export-template", str(f), "--out", str(tmp_path / "t.txt")]) == 2
     err = capsys.readouterr().err
@@ -227,3 +320,114 @@ def test_crease_rest_angle_gives_a_hint_without_a_state_and_inner_pins_get_no_ta
     ]
     (outline,) = svg_paths(svg, stroke="#000000", dashed=False)[:1]
     assert outline[1] == 4  # no tab
+
+
+def page_has_template(path):
+    """Pin marks or glue tabs on the page (what sets the crown apart from its offcut)."""
+    return bool(svg_paths(path, stroke="#b03a2e") or svg_paths(path, stroke="#737373"))
+
+
+def test_crown_with_tabs_prints_no_offcut_page(tmp_path):
+    from shelljax.designs import design
+
+    scene, _ = design("crown")  # a strip cut off the sheet; the rest stays on the table
+    for fit in ("auto", "tile"):
+        files = export_template(scene, tmp_path / f"{fit}.svg", glue_tabs=True, fit=fit)
+        assert files.offcuts == (1,)
+        for f in files:
+            assert page_has_template(f), f.name
+            assert_inside_printable(f)
+            # the offcut (1.5 units wide) is not drawn: only the 0.9-wide strip
+            for pts, _, _ in svg_paths(f, stroke="#000000"):
+                assert np.ptp(pts[:, 0]) <= 0.9 * files.scale_mm + 1e-3
+        assert len(files) == (1 if fit == "auto" else 2)
+    files = export_template(scene, tmp_path / "all.svg", glue_tabs=True, offcuts=True)
+    assert files.offcuts == () and len(files) == 2
+    widths = [np.ptp(p[:, 0]) for f in files for p, _, _ in svg_paths(f, stroke="#000000")]
+    assert max(widths) == pytest.approx(1.5 * files.scale_mm, abs=1e-3)
+
+
+def test_tube_with_tabs_does_not_spill_onto_near_empty_pages(tmp_path):
+    from shelljax.demos import tube
+
+    scene, _ = tube()  # 2.1 x 3.0 with tabs on the left: 216 x 300 mm
+    with pytest.warns(sj.template.TemplateScaleWarning):
+        files = export_template(scene, tmp_path / "t.svg", glue_tabs=True)
+    assert len(files) == 1 and files.scale >= 0.85
+    assert_inside_printable(files[0])
+    assert svg_texts(files[0]).count("3") == 2  # all three pins on the one page
+    # at true scale: two landscape tiles (portrait would take 2 x 2), each well filled
+    files = export_template(scene, tmp_path / "tile.svg", glue_tabs=True, fit="tile")
+    assert len(files) == 2 and files.scale == 1.0
+    for f in files:
+        np.testing.assert_allclose(svg_page_mm(f), (297.0, 210.0), atol=1e-3)
+        assert_inside_printable(f)
+        assert page_has_template(f)
+        pts = np.vstack([p for p, _, _ in svg_paths(f, stroke="#000000")])
+        w, h = np.ptp(pts, axis=0)
+        assert w == pytest.approx(216.0, abs=1e-3) and h > 120.0
+    # the paper's orientation can still be forced: portrait needs 2 x 2 tiles
+    files = export_template(scene, tmp_path / "p.svg", glue_tabs=True, fit="tile", landscape=False)
+    assert len(files) == 4 and all(page_has_template(f) for f in files)
+
+
+def _legend_cases():
+    from shelljax.demos import tube
+    from shelljax.designs import design
+
+    folded = sj.Scene.rectangle(1.0, 1.0, nx=2, ny=2).crease((1, 4), rest_angle=0.8)
+    folded = folded.add_pin(sj.Handle((0.1, 0.5)), sj.Handle((0.9, 0.5), flip=True))
+    packed = two_pieces().add_pin(sj.Handle((0.1, 0.4)), sj.Handle((1.6, 0.4)))
+    return {
+        "crown": (design("crown")[0], {}),
+        "tube": (tube()[0], {}),
+        "tube-tiles": (tube()[0], {"fit": "tile"}),
+        "folded": (folded, {"fold_hints": True}),
+        "packed": (packed, {}),
+    }
+
+
+@pytest.mark.parametrize("case", ["crown", "tube", "tube-tiles", "folded", "packed"])
+def test_legend_never_covers_the_template(tmp_path, case):
+    scene, kw = _legend_cases()[case]
+    files = export_template(scene, tmp_path / "t.svg", glue_tabs=True, **kw)
+    legends = 0
+    for f in files:
+        legend, boxes = legend_and_geometry_boxes(f)
+        if legend is None:
+            continue
+        legends += 1
+        assert_inside_printable(f)
+        hits = [b for b in boxes if boxes_meet(legend, b)]
+        assert not hits, (f.name, legend, hits)
+    assert legends == 1
+
+
+def test_legend_gets_its_own_page_rather_than_shrinking_a_true_scale_template(tmp_path):
+    scene = sj.Scene.rectangle(2.0, 2.8, nx=2, ny=2)  # fits 200 x 283 mm with no room left
+    scene = scene.add_pin(sj.Handle((0.1, 1.4)), sj.Handle((1.9, 1.4)))
+    files = export_template(scene, tmp_path / "t.svg")
+    assert files.scale == 1.0 and len(files) == 2
+    first, second = (legend_and_geometry_boxes(f) for f in files)
+    assert first[0] is None and svg_texts(files[0]).count("1") == 2
+    assert second[0] is not None and not second[1]  # the legend alone
+    assert not export_template(scene, tmp_path / "n.svg", legend=False)[1:]
+
+
+def test_small_paper_and_deprecated_bleed_give_clear_messages(tmp_path):
+    scene = sj.Scene.rectangle(1.0, 1.0, nx=2, ny=2)
+    with pytest.raises(ValueError, match="too small for overlap_mm"):
+        export_template(scene, tmp_path / "t.svg", paper=(35.0, 35.0), fit="tile")
+    pinned = scene.add_pin(sj.Handle((0.1, 0.5)), sj.Handle((0.9, 0.5)))
+    with pytest.raises(ValueError, match="legend=False"):
+        export_template(pinned, tmp_path / "t.svg", paper=(40.0, 40.0), fit="shrink")
+    with pytest.raises(ValueError, match="overlap_mm"):
+        export_template(scene, tmp_path / "t.svg", overlap_mm=-1.0)
+    assert list(tmp_path.iterdir()) == []
+    files = export_template(
+        pinned, tmp_path / "s.svg", paper=(40.0, 40.0), fit="shrink", legend=False
+    )
+    assert len(files) == 1 and files.scale == pytest.approx(26.0 / 100.0)  # 40 - 10 - 4 mm
+    assert_inside_printable(files[0])
+    with pytest.warns(DeprecationWarning, match="bleed_mm"):
+        export_template(scene, tmp_path / "b.svg", bleed_mm=3.0)
