@@ -1,5 +1,5 @@
-"""Printable templates: the cut-out sheet at true scale as PDF or SVG (the thesis' missing
-"export to print").
+"""Printable templates: the cut-out sheet at true (or a stated) scale as PDF or SVG (the
+thesis' missing "export to print").
 
 What is drawn (all in millimetres on the paper, ``unit_mm`` millimetres per sheet unit):
 
@@ -18,13 +18,17 @@ What is drawn (all in millimetres on the paper, ``unit_mm`` millimetres per shee
   pin that lies near an edge; fold it along its dotted base and glue it under the
   matching handle ``b``.
 
-Layout: pieces (connected components of the sheet) keep their orientation and scale.
-Pieces that fit inside the margins are shelf-packed onto as few pages as possible; a
-piece that fits the paper only without margins, or overhangs it by at most ``bleed_mm``
-(the default 2.1 x 3.0 sheet, 210 x 300 mm, on A4, 210 x 297 mm), gets a page of its
-own, centred, and the paper's edge is its cut line there; larger pieces are tiled over several pages: each tile shows
-a window of the piece framed by a dotted trim line with alignment crosses at its
-corners and labels naming the neighbouring tiles.
+Layout (see docs/export.md for the reasons): nothing is drawn within the printer's
+margin (``margin_mm``); a 4 mm strip at the top of every page says the page number and
+the scale. Pieces (connected components of the sheet) keep their orientation; all share
+one scale. ``fit="auto"`` prints true scale when every piece fits a page, else shrinks
+all of them by one factor down to ``min_scale`` (the 210 x 300 mm design sheet on A4 at
+94.3 %), else tiles true scale. Pieces that fit are shelf-packed onto as few pages as
+possible; larger ones are tiled over their bounding box: each tile shows a window framed
+by a dotted trim line, repeats ``overlap_mm`` of its neighbours' content, and carries
+crosses that fall on the neighbour's crosses and labels naming the neighbouring tiles.
+Offcuts (pieces without pins, creases or folds in a pinned scene) are left out. The
+legend lists what is drawn and goes into free space, never over the template.
 
 Output: PDF writes one multi-page file (matplotlib's ``PdfPages``). SVG writes one
 file per page: ``path`` itself when there is a single page, else ``stem-1.svg``,
@@ -246,6 +250,7 @@ Rect = tuple[float, float, float, float]  # (x0, y0, x1, y1) in page mm
 _HEADER_MM = 4.0  # strip at the top of the printable area for the page's note
 _TILE_RING_MM = 7.0  # around a tile's window: trim frame, crosses, neighbour labels
 _CROSS_MM = 4.0  # arm of an alignment cross
+_RULER_MM = 20.0  # check ruler in the note strip
 
 
 @dataclass
@@ -665,7 +670,21 @@ def _page_figure(pg: _Page, pieces, scale, W, H, margin, info, handles):
             f"piece {pl.piece + 1}, tile {pl.piece + 1}.{r + 1}.{c + 1} of {rows} x {cols} | "
             + info
         )
-    _fit_text(over, W / 2, H - margin - _HEADER_MM / 2, info, W - 2 * margin)
+    # a ruler of known length in the note strip: measure it to check the print is 100 %
+    # (on paper too narrow for both, the note gets the whole strip)
+    yb, x1 = H - margin - _HEADER_MM / 2, W - margin
+    room = W - 2 * margin - _RULER_MM - 12.0
+    if room >= 40.0:
+        x0 = x1 - _RULER_MM
+        grey = dict(color="0.35", lw=0.5, solid_capstyle="butt")
+        over.plot([x0, x1], [yb, yb], **grey)
+        for xt in (x0, x1):
+            over.plot([xt, xt], [yb - 1.0, yb + 1.0], **grey)
+        label = f"{_RULER_MM:g} mm"
+        over.text(x0 - 1.0, yb, label, fontsize=5, ha="right", va="center", color="0.35")
+    else:
+        room = W - 2 * margin
+    _fit_text(over, margin + room / 2, yb, info, room)
     if pg.legend is not None and handles:
         lx, ly, ncol = pg.legend
         over.legend(
@@ -818,7 +837,7 @@ def export_template(
         dpi: resolution of ``.png`` output (a raster preview).
         fit: ``"auto"``: true scale if every piece fits a page, else shrink everything
             by the same factor down to ``min_scale`` so that it does (the 210 x 300 mm
-            design sheet on A4 prints at about 93 %), else true scale with large pieces
+            design sheet on A4 prints at 94.3 %), else true scale with large pieces
             tiled. ``"tile"``: always true scale, large pieces tiled. ``"shrink"``: shrink
             as far as needed for every piece to fit one page.
         min_scale: the smallest factor ``"auto"`` shrinks by before it tiles instead.

@@ -72,7 +72,7 @@ def assert_inside_printable(path, margin=5.0):
 
 def legend_and_geometry_boxes(path):
     """(legend frame box or None, [boxes of every drawn line and mark outside the legend,
-    the tile trim frame excepted]) in page mm, each box (x0, y0, x1, y1)."""
+    the tile trim frame and the check ruler excepted]) in page mm, each (x0, y0, x1, y1)."""
     legend, boxes = None, []
     for kind, pts, style, in_legend in svg_items(path):
         box = (*pts.min(0), *pts.max(0))
@@ -80,7 +80,8 @@ def legend_and_geometry_boxes(path):
             if kind == "path" and "stroke: #cccccc" in style:
                 legend = box
         elif kind == "path" and "stroke" in style and "stroke: #4c4c4c" not in style:
-            boxes.append(box)  # (a tile's trim frame surrounds whatever it holds)
+            if "stroke: #595959" not in style:  # the check ruler, in the note strip
+                boxes.append(box)  # (a tile's trim frame surrounds whatever it holds)
         elif kind == "use":
             boxes.append(box)
     return legend, boxes
@@ -431,3 +432,19 @@ def test_small_paper_and_deprecated_bleed_give_clear_messages(tmp_path):
     assert_inside_printable(files[0])
     with pytest.warns(DeprecationWarning, match="bleed_mm"):
         export_template(scene, tmp_path / "b.svg", bleed_mm=3.0)
+
+
+def test_every_page_has_a_check_ruler_and_its_note_inside_the_printable_area(tmp_path):
+    scene = sj.Scene.rectangle(3.0, 3.5, nx=3, ny=3)
+    for paper in ("A4", "A5"):
+        for f in export_template(scene, tmp_path / f"{paper}.svg", paper=paper):
+            W, H = svg_page_mm(f)
+            ruler = [
+                p
+                for p, _, st in svg_paths(f, stroke="#595959")
+                if np.ptp(p[:, 1]) < 1e-6 and p[:, 1].max() < 5.0 + 4.0  # SVG y: from the top
+            ]
+            (bar,) = ruler
+            assert np.ptp(bar[:, 0]) == pytest.approx(20.0, abs=1e-3)
+            assert "20 mm" in svg_texts(f)
+            assert_inside_printable(f)
