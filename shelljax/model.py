@@ -66,11 +66,16 @@ def structure_key(scene, stencils=None) -> bytes:
     return h.digest()
 
 
-def _values_key(params: dict, fixed) -> bytes:
+#: scene fields that hold values a model depends on (beyond the design parameters)
+VALUE_FIELDS = ("material", "pins", "drags", "loads", "creases", "fixed", "extras")
+
+
+def _values_key(scene, params: dict) -> bytes:
     h = hashlib.blake2b(digest_size=20)
     for k in sorted(params):
         _digest(h, k, np.asarray(params[k], dtype=np.float64))
-    _digest(h, fixed)
+    for f in VALUE_FIELDS:
+        _digest(h, f, getattr(scene, f))
     return h.digest()
 
 
@@ -125,7 +130,9 @@ class Model:
             sets = []
             for es in _base.sets:
                 term = next(t for t in elements.TERMS if t.name == es.name)
-                if changed & set(term.reads):
+                if changed & set(term.reads) or any(
+                    getattr(scene, f) != getattr(_base.scene, f) for f in term.fields
+                ):
                     new = term.build(scene, self.params, np)
                     asm = asm.with_params(es.name, new.params)
                     sets.append(new)
@@ -274,7 +281,7 @@ class ModelCache:
         stencils = _stencils(scene)
         skey = structure_key(scene, stencils)
         params = scene.default_params()
-        vkey = _values_key(params, scene.fixed)
+        vkey = _values_key(scene, params)
         with self._lock:
             m = self._models.get((skey, vkey))
             if m is not None:

@@ -305,8 +305,14 @@ def newton(
         # A predicted decrease below the energy's round-off makes Armijo's test noise (it
         # then accepts or rejects tiny steps at random and the tail crawls): judge the
         # full step by the gradient norm instead
-        at_roundoff = -slope <= 64 * np.finfo(float).eps * max(abs(e), 1.0)
-        if not at_roundoff:
+        pre = None  # an evaluation at the accepted point, reused by the next iteration
+        if -slope <= 64 * np.finfo(float).eps * max(abs(e), 1.0):
+            pre = (asm, mode, *asm.evaluate(x + d, mode))
+            if np.isfinite(pre[2]) and np.abs(pre[3]).max() < gn:
+                xn, en, accepted = x + d, pre[2], True
+            else:
+                pre = None
+        if not accepted:
             for _ in range(40):
                 xn = x + alpha * d
                 en = asm.energy(xn)
@@ -351,7 +357,10 @@ def newton(
                 mode = "exact"
         if contact is not None:
             asm = contact.assembler(x)  # contact pairs re-detected at the new iterate
-        e, g, H = asm.evaluate(x, mode)
+        if pre is not None and pre[0] is asm and pre[1] == mode:
+            e, g, H = pre[2:]
+        else:
+            e, g, H = asm.evaluate(x, mode)
         rec = {
             "iteration": it + 1,
             "energy": float(e),

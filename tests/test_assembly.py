@@ -253,14 +253,13 @@ def test_moving_a_drag_target_reuses_the_assembler():
     s = sj.Scene.rectangle(1.0, 1.0, 3, 3).drag(0, (0.1, 0.1, 0.3)).drag(15, (0.9, 0.9, 0.2))
     asm = s.assembler
     moved = s.drag(15, (0.8, 0.7, 0.5))  # replaces the temporary drag of node 15
-    assert "assembler" in moved.__dict__ and moved.assembler.indices is asm.indices
+    assert moved.assembler.indices is asm.indices  # the model cache shares the pattern
     x = s.initial_state() + 0.01
-    fresh = sj.Scene(moved.sheet, drags=moved.drags).assembler
+    fresh = sj.Model(sj.Scene(moved.sheet, drags=moved.drags)).assembler
     e1, g1, H1 = moved.assembler.evaluate(x, "exact")
     e2, g2, H2 = fresh.evaluate(x, "exact")
     assert np.isclose(e1, e2, rtol=1e-14) and np.allclose(g1, g2, atol=1e-13)
     assert abs(H1 - H2).max() < 1e-10
-    # a different drag structure (a new point) builds its own
+    # a different drag structure (a new point) builds its own pattern
     other = s.drag(5, (0.5, 0.5, 0.5))
-    assert "assembler" not in other.__dict__
-    assert other.reuse_assembler(s) is False
+    assert other.assembler.indices is not asm.indices

@@ -15,6 +15,8 @@ from scipy.spatial import cKDTree
 
 import shelljax as sj
 from shelljax.cut import cut_sheet, remap_edge, replay_cuts, snap_polyline, transfer_state
+from shelljax.elements.hinge import hinge_of_edges
+from shelljax.elements.spring import drag_stencil
 from shelljax.mesh import MeshError, Sheet
 
 
@@ -407,14 +409,14 @@ def test_scene_cut_keeps_state_on_originals_and_remaps_creases():
     (c,) = cut.creases
     assert c.rest_angle == 0.5
     assert c.edge == remap_edge(scene.sheet, cut.sheet, (N(2, 2), N(2, 3)))
-    assert cut._hinge_of_edge(*c.edge) is not None
+    assert hinge_of_edges(cut.sheet, [c.edge])[0] >= 0
     # the crease sits on the upper piece, whichever of the two copies of (2, 2) it uses
     lab = cut.sheet.components()
     upper = lab[np.argmax(cut.sheet.vertices[cut.sheet.triangles].mean(1)[:, 1])]
     nodes_up = set(cut.sheet.triangles[lab == upper].ravel().tolist())
     assert set(c.edge) <= nodes_up
     # the surface-point drag follows its triangle onto the upper piece
-    tri = cut._drag_stencil[0][1]
+    tri = drag_stencil(cut)[0][1]
     assert set(tri.tolist()) <= nodes_up
     x = cut.initial_state()
     assert np.isfinite(sj.energy(cut, x))

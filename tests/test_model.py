@@ -20,18 +20,21 @@ def with_toy(monkeypatch):
 
 
 def test_a_new_element_type_is_one_file_plus_one_list_entry(with_toy):
-    scene = sj.Scene.rectangle(1.0, 1.0, 4, 4).fix([0, 1, 2, 3, 4])
+    scene = sj.Scene.rectangle(1.0, 1.0, 4, 4).with_material(kb=0.5).fix(range(10))  # clamped
     far = [20, 21, 22, 23, 24]  # the opposite edge, pulled to the plane z = 0.3
-    toy = scene.with_extra("plane_spring", {"nodes": far, "normal": (0, 0, 1), "offset": 0.3, "k": 50.0})
+    toy = scene.with_extra(
+        "plane_spring", {"nodes": far, "normal": (0, 0, 1), "offset": 0.3, "k": 5.0}
+    )
     assert [s.name for s in toy.element_sets()][-1] == "plane_spring"
     assert "plane_spring" not in [s.name for s in scene.element_sets()]  # only where used
     res = sj.solve(toy)
     assert res.converged, res.summary()
     z = res.x[far, 2]
-    assert np.all(z > 0.1) and np.all(z < 0.3)  # pulled up, held back by bending
+    assert np.all(z > 0.05) and np.all(z < 0.295)  # pulled up, held back by bending
     # balance: the spring force equals the elastic resistance, both from the model
     g = sj.gradient(toy, res.x)
     assert np.abs(g[~toy.fixed_mask]).max() < 1e-7
+
     # and it is a design parameter like any other: differentiable through equilibrium
     def lift(c):
         return sj.equilibrium(toy, {"plane_offset": c}, x0=res.x)[far, 2].mean()
@@ -44,13 +47,14 @@ def test_a_new_element_type_is_one_file_plus_one_list_entry(with_toy):
 
 def test_models_are_cached_by_content_and_rebound_for_new_values():
     MODELS.clear()
+    builds, rebinds = MODELS.builds, MODELS.rebinds
     a = sj.Scene.rectangle(nx=4, ny=5).drag(3, (0.5, 0.0, 0.3))
     b = sj.Scene.rectangle(nx=4, ny=5).drag(3, (0.5, 0.0, 0.3))  # equal content, new object
     ma = a.compile()
-    assert b.compile() is ma and MODELS.builds == 1
+    assert b.compile() is ma and MODELS.builds == builds + 1
     c = a.drag(3, (0.5, 0.0, 0.4))  # a moved drag target: same structure
     mc = c.compile()
-    assert mc is not ma and MODELS.builds == 1 and MODELS.rebinds == 1
+    assert mc is not ma and MODELS.builds == builds + 1 and MODELS.rebinds == rebinds + 1
     assert mc.assembler.indices is ma.assembler.indices  # the pattern is shared
     assert mc.scene is c
     # the rebound model is exactly the model a fresh build would give
@@ -85,6 +89,16 @@ def test_the_cache_is_bounded_and_holds_no_scene_by_identity():
     assert len(MODELS) == MODELS.maxsize
 
 
+def test_a_flipped_handle_is_a_new_model_even_when_its_triangles_are_the_same():
+    s = sj.Scene.rectangle(1.0, 1.0, 2, 2).add_pin(
+        sj.Handle((0.3, 0.3), size=0.02), sj.Handle((0.7, 0.7), size=0.02)
+    )
+    x = s.initial_state() + 0.05 * np.random.default_rng(1).normal(size=(9, 3))
+    f = s.flip_pin(0, "a")
+    assert not np.isclose(sj.energy(s, x), sj.energy(f, x), rtol=1e-9)
+    assert np.isclose(sj.energy(f, x), Model(f).energy(x), rtol=1e-13)
+
+
 def test_scene_values_are_not_written_into():
     scene = sj.Scene.rectangle(nx=4, ny=5).drag(3, (0.5, 0.0, 0.3))
     before = dict(vars(scene))
@@ -99,8 +113,9 @@ def test_scene_values_are_not_written_into():
 
 def test_every_entry_point_solves_the_same_model():
     scene = sj.Scene.rectangle(nx=5, ny=6).drag(0, (0.2, 0.1, 0.4)).with_gravity()
-    scene = scene.fix([28, 29])
-    res = sj.solve(scene, gtol=1e-10, rtol=0)
+    scene = scene.with_material(density=0.01).fix([34, 35])
+    res = sj.solve(scene, gtol=1e-10, rtol=0, max_step=0.1)
+    assert res.converged, res.summary()
     x_eq = np.asarray(sj.equilibrium(scene, x0=res.x))
     assert np.abs(x_eq - res.x).max() < 1e-8
     # a long implicit-Euler step from the equilibrium stays there

@@ -52,5 +52,6 @@ TERM = Term(
     params=_params,
     defaults=_defaults,
     reads=("plane_offset",),
+    fields=("extras",),
     residual=residual,
 )

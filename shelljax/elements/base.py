@@ -39,6 +39,8 @@ class Term:
             reads, with the scene's values (see :meth:`Scene.default_params`).
         reads: the design-parameter keys ``params`` reads (a parameter change that
             touches none of them keeps the term's element parameters).
+        fields: the scene fields ``params`` reads besides them (e.g. ``"pins"`` for
+            the handles' sizes and flips); a scene differing there rebuilds the term.
         residual, linear, translation_invariant: as in :class:`ElementSet`.
     """
 
@@ -48,6 +50,7 @@ class Term:
     params: Callable
     defaults: Callable = lambda scene: {}
     reads: tuple[str, ...] = ()
+    fields: tuple[str, ...] = ()
     residual: Callable | None = None
     linear: bool = False
     translation_invariant: bool = False

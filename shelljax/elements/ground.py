@@ -31,4 +31,4 @@ def _params(scene, idx, P, xp):
     }
 
 
-TERM = Term("ground", energy, stencil=_stencil, params=_params)
+TERM = Term("ground", energy, stencil=_stencil, params=_params, fields=("ground", "fixed"))

@@ -36,5 +36,6 @@ TERM = Term(
     params=lambda scene, idx, P, xp: {"w": xp.ones((len(idx), 1)), "f": xp.asarray(P["forces"])},
     defaults=lambda scene: {"forces": _forces(scene)},
     reads=("forces",),
+    fields=("loads",),
     linear=True,
 )

@@ -73,5 +73,6 @@ TERM = Term(
     params=_params,
     defaults=_defaults,
     reads=("rest", "kp", "pin_centers", "pin_angles"),
+    fields=("pins",),
     residual=residual,
 )

@@ -59,5 +59,6 @@ TERM = Term(
     params=_params,
     defaults=_defaults,
     reads=("kd", "drag_targets"),
+    fields=("drags",),
     residual=residual,
 )
