@@ -15,11 +15,11 @@ Spec: https://github.com/edemaine/fold/blob/main/doc/spec.md
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .fileio import atomic_write
 
 __all__ = ["FOLD_THRESHOLD", "edge_fold_angles", "edge_assignments", "to_fold", "write_fold"]
 
@@ -176,14 +176,4 @@ def to_fold(
 def write_fold(scene, path, x: np.ndarray | None = None, threshold: float = FOLD_THRESHOLD) -> Path:
     """Write :func:`to_fold` as JSON to ``path`` (``.fold``), atomically; returns the path."""
     data = to_fold(scene, x, threshold)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, json.dumps(data, indent=1))

@@ -35,14 +35,13 @@ PDF). Files are written atomically.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .export import check_state
+from .fileio import atomic_write
 from .fold import FOLD_THRESHOLD, edge_assignments
 from .pins import handle_corners, locate_handle
 
@@ -470,26 +469,6 @@ def _page_figure(placements, pieces, unit_mm, W, H, margin, info, legend_args):
     return fig
 
 
-def _atomic(path: Path, write) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def _umask() -> int:
-    m = os.umask(0)
-    os.umask(m)
-    return m
-
-
 def export_template(
     scene,
     path,
@@ -603,7 +582,7 @@ def export_template(
                     for f in figs:
                         pdf.savefig(f)
 
-            written.append(_atomic(path, write_pdf))
+            written.append(atomic_write(path, write_pdf))
         else:
             names = (
                 [path]
@@ -613,6 +592,8 @@ def export_template(
             meta = {"Date": None} if fmt == "svg" else {}
             for f, p in zip(figs, names, strict=True):
                 written.append(
-                    _atomic(p, lambda tmp, f=f: f.savefig(tmp, format=fmt, dpi=dpi, metadata=meta))
+                    atomic_write(
+                        p, lambda tmp, f=f: f.savefig(tmp, format=fmt, dpi=dpi, metadata=meta)
+                    )
                 )
     return written
