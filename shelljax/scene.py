@@ -113,6 +113,12 @@ class Crease:
     rest_angle: float = 0.0
     stiffness: float = 1.0
 
+    def __post_init__(self):
+        if not (
+            np.isfinite(self.rest_angle) and np.isfinite(self.stiffness) and self.stiffness >= 0
+        ):
+            raise SceneError("crease rest angle must be finite and stiffness >= 0")
+
 
 def _finite(v, what: str) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
@@ -388,6 +394,8 @@ class Scene:
             nodes = self.sheet._check_nodes(np.atleast_1d(nodes))
         except MeshError as e:
             raise SceneError(str(e)) from None
+        if len(nodes) == 0:
+            raise SceneError("a load needs at least one node")
         ld = Load(tuple(int(n) for n in nodes), _vec3(vector, "force"))
         return self._with(loads=self.loads + (ld,))
 
@@ -396,8 +404,6 @@ class Scene:
         a, b = sorted(int(v) for v in edge)
         if self._hinge_of_edge(a, b) is None:
             raise SceneError(f"({a}, {b}) is not an interior edge of the sheet")
-        if not (np.isfinite(rest_angle) and np.isfinite(stiffness) and stiffness >= 0):
-            raise SceneError("crease rest angle must be finite and stiffness >= 0")
         cs = tuple(c for c in self.creases if c.edge != (a, b)) + (
             Crease((a, b), float(rest_angle), float(stiffness)),
         )
