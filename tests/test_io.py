@@ -128,7 +128,7 @@ def test_truncated_and_garbage_files(tmp_path):
         ),
         (
             lambda d: d["drags"][0].update(point=10_000),
-            r"drags\[0\]\.point: node 10000 does not exist",
+            r"drags\[0\]\.point: unknown node ids 10000",
         ),
         (lambda d: d["drags"][0].update(point="3"), r"drags\[0\]\.point: expected"),
         (lambda d: d["fixed"][0].__setitem__(1, [0, 0]), r"fixed\[0\]\[1\]: expected 3 numbers"),
@@ -177,3 +177,218 @@ def test_bad_cut_history_is_named(tmp_path):
     d["sheet_check"] = None
     msg = _bad(tmp_path, d)
     assert msg.startswith("cuts[0]: "), msg
+
+
+# ------------------------------------------------------------------ hostile files
+def _text(d) -> str:
+    return json.dumps(d)
+
+
+def _refused(tmp_path, text, pattern):
+    """The file is refused with a SceneFileError whose message matches ``pattern``."""
+    import re
+
+    msg = _bad(tmp_path, text)
+    assert re.search(pattern, msg), msg
+    return msg
+
+
+def test_overflowing_numbers_are_refused_naming_the_field(tmp_path):
+    good = _text(to_dict(_full_scene()))
+    assert '"mu": 750.0' in good
+    _refused(
+        tmp_path, good.replace('"mu": 750.0', '"mu": 1e400'), r"^material\.mu: .*1e400.*finite"
+    )
+    _refused(tmp_path, good.replace('"mu": 750.0', '"mu": -1e999'), r"^material\.mu: ")
+    d = to_dict(_full_scene())
+    d["drags"][0]["target"] = "T"
+    _refused(tmp_path, _text(d).replace('"T"', "[0, 1e309, 0]"), r"^drags\[0\]\.target\[1\]: ")
+
+
+@pytest.mark.parametrize(
+    "edit, pattern",
+    [
+        (
+            lambda d: d["drags"][1]["point"].update(weights=[0, 0, 0]),
+            r"drags\[1\]\.point\.weights: ",
+        ),
+        (
+            lambda d: d["drags"][1]["point"].update(weights=[0.5, 0.5, 0.5]),
+            r"drags\[1\]\.point\.weights: .*summing to 1",
+        ),
+        (lambda d: d["drags"][1]["point"].update(triangle=999), r"drags\[1\]\.point\.triangle: "),
+        (lambda d: d["creases"][0].update(stiffness=-1.0), r"creases\[0\]: .*stiffness >= 0"),
+        (lambda d: d["fixed"].append(d["fixed"][0]), r"fixed\[2\]\[0\]: node 0 is fixed twice"),
+        (lambda d: d["creases"].append(d["creases"][0]), r"creases\[1\]\.edge: .*two creases"),
+        (lambda d: d.update(bending="plate"), r"^bending: unknown bending model 'plate'"),
+        (lambda d: d["solve"].update(hessian="newton"), r"^solve\.hessian: unknown Hessian"),
+        (lambda d: d["solve"].update(max_iter=-1), r"^solve\.max_iter: must be >= 0"),
+        (lambda d: d["solve"].update(gtol=-1e-9), r"^solve\.gtol: must be >= 0"),
+        (lambda d: d["solve"].update(max_step=0), r"^solve\.max_step: must be > 0"),
+        (lambda d: d["solve"].update(linear_solver="magic"), r"^solve\.linear_solver: unknown"),
+        (lambda d: d["solve"].update(switch_patience=True), r"^solve\.switch_patience: expected"),
+        (
+            lambda d: d["loads"][0].update(nodes=[]),
+            r"^loads\[0\]\.nodes: a load needs at least one",
+        ),
+        (lambda d: d["pins"][0]["b"].update(size=0.06), r"^pins\[0\]\.b\.size: .*equal size"),
+        (lambda d: d["pins"][0]["a"].update(center=[5.0, 0.4]), r"^pins\[0\]\.a\.center: "),
+        (lambda d: d["pins"][0]["a"].update(size=0.5), r"^pins\[0\]\.a: .*runs off the sheet"),
+        (lambda d: d.update(ground={"height": 0.0, "dhat": -1.0}), r"^ground: ground dhat must"),
+        (
+            lambda d: d["drags"].append(dict(d["drags"][0], permanent=True)),
+            r"^drags\[2\]\.point: drags\[0\] is a temporary drag of the same point",
+        ),
+        (lambda d: d["template"].update(width=1e300), r"^template\.width: .*MAX_COORD"),
+        (lambda d: d["pins"][0]["a"].update(center=[1e300, 0]), r"^pins\[0\]\.a\.center\[0\]: "),
+        (lambda d: d["fixed"][0].__setitem__(1, [0, -1e300, 0]), r"^fixed\[0\]\[1\]\[1\]: "),
+        (lambda d: d["template"].update(nx=2**63), r"^template\.nx: .*out of range"),
+        (lambda d: d["template"].update(nx=10**400), r"^template\.nx: .*401 digits.*out of range"),
+        (lambda d: d["drags"][0].update(point=-(2**63) - 1), r"^drags\[0\]\.point: .*out of range"),
+        (lambda d: d.update(sheet_check=[[[[1]]]]), r"^sheet_check: expected"),
+        (lambda d: d["template"].update(cuts_applied="yes"), r"^template\.cuts_applied: expected"),
+        (lambda d: d.update(solve=[]), r"^solve: expected an object"),
+    ],
+)
+def test_api_rules_and_ranges_are_checked_on_load(tmp_path, edit, pattern):
+    d = to_dict(_full_scene(), solve={"max_step": 0.1})
+    edit(d)
+    _refused(tmp_path, d, pattern)
+
+
+def test_huge_mesh_coordinates_are_refused(tmp_path):
+    v = [[0.0, 0.0], [1e300, 0.0], [0.0, 1e300]]
+    d = {"format": "shelljax-scene", "version": 1}
+    d["template"] = {"kind": "mesh", "vertices": v, "triangles": [[0, 1, 2]]}
+    _refused(tmp_path, d, r"^template\.vertices\[1\]\[0\]: .*MAX_COORD")
+    d["template"]["triangles"] = [[0, 1, 2**64]]
+    _refused(tmp_path, d, r"^template\.triangles\[0\]\[2\]: .*out of range")
+    with pytest.raises(sj.SceneFileError, match=r"^template\.triangles\[0\]: expected"):
+        from_dict(d)  # Python ints, not parsed from text
+
+
+def test_deep_nesting_and_repeated_keys_are_named(tmp_path):
+    good = _text(to_dict(_full_scene()))
+    deep = good.replace('"gravity": true', '"gravity": ' + "[" * 100_000 + "]" * 100_000)
+    _refused(tmp_path, deep, r"^gravity(\[0\])+: nested more than MAX_DEPTH")
+    # brackets inside strings are not nesting
+    s = to_dict(sj.Scene.rectangle(nx=2, ny=2))
+    s["template"]["pattern"] = "[" * 100 + '\\"{'
+    _refused(tmp_path, s, r"^template: unknown pattern")
+    twice = good.replace('"gravity": true', '"gravity": true, "gravity": false')
+    _refused(tmp_path, twice, r"^gravity: this key appears twice")
+    nested = good.replace('"kb": 0.001', '"kb": 0.001, "kb": 0.002')
+    _refused(tmp_path, nested, r"^material\.kb: this key appears twice")
+
+
+def test_crease_edges_are_kept_as_scene_crease_keeps_them(tmp_path):
+    s = _full_scene()
+    d = to_dict(s)
+    d["creases"][0]["edge"] = d["creases"][0]["edge"][::-1]  # (b, a): Scene.crease sorts
+    p = tmp_path / "c.json"
+    p.write_text(json.dumps(d))
+    back = sj.load(p)
+    assert back.creases == s.creases
+    x = _x(s)
+    assert sj.energy(back, x) == sj.energy(s, x)
+
+
+def test_null_solver_option_means_the_default(tmp_path):
+    d = to_dict(_full_scene(), solve={"max_step": 0.1})
+    d["solve"]["max_iter"] = None
+    p = tmp_path / "n.json"
+    p.write_text(json.dumps(d))
+    assert load_with_options(p)[1] == {"max_step": 0.1}
+
+
+def _peak_mib(fn):
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        fn()
+    finally:
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    return peak / 2**20
+
+
+def test_size_limits_are_checked_before_building(tmp_path):
+    import time
+
+    from shelljax import io
+
+    d = to_dict(sj.Scene.rectangle(nx=2, ny=2))
+    d["template"].update(nx=1000, ny=1000)  # a 1 MB-node sheet from a 400-byte file
+    p = tmp_path / "big.json"
+    p.write_text(json.dumps(d))
+    t0 = time.perf_counter()
+    with pytest.raises(sj.SceneFileError, match=r"^template: nx=1000, ny=1000 gives 1002001 nodes"):
+        sj.load(p)
+    assert time.perf_counter() - t0 < 1.0  # was 27 s and 1.5 GB
+    peak = _peak_mib(lambda: pytest.raises(sj.SceneFileError, sj.load, p))
+    assert peak < 2, f"{peak:.1f} MiB allocated before refusing"
+    d["template"].update(nx=10, ny=10, pattern="equilateral")
+    p.write_text(json.dumps(d))
+    with pytest.raises(sj.SceneFileError, match="sheet_check"):  # under the limit: built
+        sj.load(p)
+    assert io._rectangle_counts(10, 10, "equilateral") == (
+        sj.Sheet.rectangle(1, 1, 10, 10, "equilateral").n_nodes,
+        sj.Sheet.rectangle(1, 1, 10, 10, "equilateral").n_triangles,
+    )
+
+
+def test_record_and_file_limits(tmp_path, monkeypatch):
+    from shelljax import io
+
+    s = _full_scene()
+    d = to_dict(s)
+    d["drags"] = d["drags"] * 3
+    monkeypatch.setattr(io, "MAX_RECORDS", 5)
+    _refused(tmp_path, d, r"^drags: 6 items, more than the limit of 5")
+    d = to_dict(s)
+    d["loads"][0]["nodes"] = list(range(6))
+    _refused(tmp_path, d, r"^loads\[0\]\.nodes: 6 items")
+    monkeypatch.setattr(io, "MAX_PINS", 0)
+    _refused(tmp_path, to_dict(s), r"^pins: 1 items, more than the limit of 0")
+    monkeypatch.setattr(io, "MAX_PINS", 10)
+    monkeypatch.setattr(io, "MAX_CUT_WORK", 34)
+    cut = to_dict(sj.Scene.rectangle(nx=4, ny=6).cut([2, 7, 12]))
+    _refused(tmp_path, cut, r"^cuts: 1 cuts of a 35-node sheet: .*MAX_CUT_WORK=34")
+    monkeypatch.setattr(io, "MAX_CUT_WORK", 35)
+    p = tmp_path / "cut.json"
+    p.write_text(json.dumps(cut))
+    assert sj.load(p).cuts == ((2, 7, 12),)
+    monkeypatch.setattr(io, "MAX_FILE_BYTES", p.stat().st_size - 1)
+    with pytest.raises(sj.SceneFileError, match="MAX_FILE_BYTES"):
+        sj.load(p)
+    monkeypatch.setattr(io, "MAX_NODES", 34)
+    monkeypatch.setattr(io, "MAX_FILE_BYTES", 2**20)
+    _refused(tmp_path, cut, r"^template: nx=4, ny=6 gives 35 nodes, more than MAX_NODES=34")
+    mesh = to_dict(sj.Scene(sj.Sheet.rectangle(nx=4, ny=6)))
+    _refused(tmp_path, mesh, r"^template: the mesh has 35 nodes")
+
+
+def test_many_drags_load_fast(tmp_path):
+    import time
+
+    s = sj.Scene.rectangle(2.1, 3.0, 14, 20, pattern="alternating")
+    d = to_dict(s)
+    n = s.sheet.n_nodes
+    d["drags"] = [
+        {"point": i % n, "target": [0.0, 0.0, float(i)], "permanent": True}
+        if i % 2
+        else {
+            "point": {"triangle": i % s.sheet.n_triangles, "weights": [0.2, 0.3, 0.5]},
+            "target": [0.0, 1.0, float(i)],
+            "permanent": True,
+        }
+        for i in range(10_000)
+    ]
+    p = tmp_path / "drags.json"
+    p.write_text(json.dumps(d))
+    t0 = time.process_time()
+    back = sj.load(p)
+    cpu = time.process_time() - t0
+    assert len(back.drags) == 10_000 and back.drags[1].point == 1
+    assert cpu < 0.6, f"{cpu:.2f} s CPU for 10k drags"  # was 1.0 s before the rewrite
