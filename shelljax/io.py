@@ -229,6 +229,9 @@ def _find_marker(data) -> _Bad | None:
     return None
 
 
+# a literal that may overflow a float (3-digit exponent, or 19+ digits) or an int64:
+# only then are numbers parsed by (slower) Python hooks
+_LONG_NUMBER = re.compile(rb"\d{19}|[eE][+-]?\d{3}")
 _ESCAPE = re.compile(rb"\\.", re.DOTALL)
 _STRING = re.compile(rb'"[^"]*"')
 _NOT_BRACKETS = bytes(b for b in range(256) if b not in b"[]{}")
@@ -287,13 +290,12 @@ def _parse(raw: bytes, path: Path):
     except _Bad as e:
         raise e.error() from None
     hooks = _Parser()
+    numbers = {}
+    if _LONG_NUMBER.search(raw):  # else every literal is finite and |int| < 10**18: no hooks
+        numbers = {"parse_float": hooks.float, "parse_int": hooks.int}
     try:
         data = json.loads(
-            text,
-            parse_float=hooks.float,
-            parse_int=hooks.int,
-            parse_constant=hooks.constant,
-            object_pairs_hook=hooks.pairs,
+            text, parse_constant=hooks.constant, object_pairs_hook=hooks.pairs, **numbers
         )
     except json.JSONDecodeError as e:
         raise SceneFileError(
