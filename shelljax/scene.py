@@ -243,6 +243,8 @@ class Scene:
             nodes = self.sheet._check_nodes(np.atleast_1d(nodes))
         except MeshError as e:
             raise SceneError(str(e)) from None
+        if len(nodes) == 0:
+            raise SceneError("a load needs at least one node")
         ld = Load(tuple(int(n) for n in nodes), vec3(vector, "force"))
         return self._with(loads=self.loads + (ld,))
 
@@ -251,8 +253,6 @@ class Scene:
         a, b = sorted(int(v) for v in edge)
         if elements.hinge.hinge_of_edges(self.sheet, [(a, b)])[0] < 0:
             raise SceneError(f"({a}, {b}) is not an interior edge of the sheet")
-        if not (np.isfinite(rest_angle) and np.isfinite(stiffness) and stiffness >= 0):
-            raise SceneError("crease rest angle must be finite and stiffness >= 0")
         cs = tuple(c for c in self.creases if c.edge != (a, b)) + (
             Crease((a, b), float(rest_angle), float(stiffness)),
         )

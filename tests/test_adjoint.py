@@ -169,6 +169,7 @@ def test_singular_hessian_in_a_non_rigid_direction_raises():
         jax.grad(lambda mu: equilibrium(sc, {"mu": mu}, x0, hessian="exact")[7, 2])(750.0)
 
 
+@pytest.mark.filterwarnings("ignore::shelljax.adjoint.GradientAccuracyWarning")
 @pytest.mark.parametrize("max_iter", [1, 5, 10])
 def test_max_iter_bounds_every_forward_iteration(max_iter):
     from shelljax.adjoint import last_result
