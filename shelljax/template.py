@@ -39,14 +39,13 @@ PDF). Files are written atomically.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .export import check_state
+from .fileio import atomic_write
 from .fold import FOLD_THRESHOLD, edge_assignments
 from .pins import handle_corners, locate_handle
 
@@ -698,26 +697,6 @@ def _page_figure(pg: _Page, pieces, scale, W, H, margin, info, handles):
     return fig
 
 
-def _atomic(path: Path, write) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def _umask() -> int:
-    m = os.umask(0)
-    os.umask(m)
-    return m
-
-
 class TemplateScaleWarning(UserWarning):
     """The template was shrunk to fit the paper (see :class:`TemplateFiles`)."""
 
@@ -1001,7 +980,7 @@ def export_template(
                     for f in figs:
                         pdf.savefig(f)
 
-            written.append(_atomic(path, write_pdf))
+            written.append(atomic_write(path, write_pdf))
         else:
             names = (
                 [path]
@@ -1011,6 +990,8 @@ def export_template(
             meta = {"Date": None} if fmt == "svg" else {}
             for f, p in zip(figs, names, strict=True):
                 written.append(
-                    _atomic(p, lambda tmp, f=f: f.savefig(tmp, format=fmt, dpi=dpi, metadata=meta))
+                    atomic_write(
+                        p, lambda tmp, f=f: f.savefig(tmp, format=fmt, dpi=dpi, metadata=meta)
+                    )
                 )
     return written

@@ -11,6 +11,7 @@ from enum import StrEnum
 import numpy as np
 
 from .errors import SceneError
+from .mesh import SurfacePoint
 
 __all__ = [
     "Drag",
@@ -104,7 +105,7 @@ class Drag:
     ``permanent`` marks the thesis' CTRL-drag (kept after release).
     """
 
-    point: object  # int | SurfacePoint
+    point: int | SurfacePoint
     target: tuple[float, float, float]
     permanent: bool = False
 
@@ -124,6 +125,12 @@ class Crease:
     edge: tuple[int, int]
     rest_angle: float = 0.0
     stiffness: float = 1.0
+
+    def __post_init__(self):
+        if not (
+            np.isfinite(self.rest_angle) and np.isfinite(self.stiffness) and self.stiffness >= 0
+        ):
+            raise SceneError("crease rest angle must be finite and stiffness >= 0")
 
 
 @dataclass(frozen=True)
