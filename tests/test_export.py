@@ -132,6 +132,6 @@ def test_multiview_and_bad_options(tmp_path):
         export.multiview(scene, x, tmp_path / "b.png", views=0)
     with pytest.raises(ValueError, match="shape"):
         export.multiview(scene, x[:-1], tmp_path / "b.png")
-    with pytest.raises(ValueError, match="non-finite"):
+    with pytest.raises(ValueError, match="NaN or Inf"):
         export.write_state(scene, np.full_like(x, np.nan), tmp_path / "b.vtu")
     assert not list(tmp_path.glob("b.*"))

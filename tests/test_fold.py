@@ -93,7 +93,7 @@ def test_bad_state_is_refused_and_nothing_is_written(tmp_path):
         write_fold(scene, tmp_path / "a.fold", x[:-1])
     bad = x.copy()
     bad[0, 0] = np.nan
-    with pytest.raises(ValueError, match="non-finite"):
+    with pytest.raises(ValueError, match="NaN or Inf"):
         write_fold(scene, tmp_path / "a.fold", bad)
     with pytest.raises(ValueError, match="threshold"):
         edge_assignments(scene, x, threshold=-1.0)

@@ -143,7 +143,7 @@ def _check_valid(scene) -> None:
     assert to_dict(again) == d
     for k, v in scene.default_params().items():
         assert np.all(np.isfinite(v)), k
-    scene._located_pins  # noqa: B018  (every pin handle locates)
+    scene.located_pins  # noqa: B018  (every pin handle locates)
 
 
 @pytest.mark.parametrize("name", list(N_MUTANTS))
