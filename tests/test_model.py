@@ -121,3 +121,13 @@ def test_every_entry_point_solves_the_same_model():
     # a long implicit-Euler step from the equilibrium stays there
     x1, _, r = sj.step(scene, res.x, np.zeros_like(res.x), 10.0, gtol=1e-10, rtol=0)
     assert r.converged and np.abs(x1 - res.x).max() < 1e-6
+
+
+def test_a_scene_file_refuses_extras_it_cannot_store(with_toy, tmp_path):
+    toy = sj.Scene.rectangle(1.0, 1.0, 2, 2).with_extra(
+        "plane_spring", {"nodes": [0], "normal": (0, 0, 1), "offset": 0.0, "k": 1.0}
+    )
+    with pytest.raises(sj.SceneFileError, match="extras"):
+        sj.save(toy, tmp_path / "toy.json")
+    assert not (tmp_path / "toy.json").exists()
+    assert toy.with_extra("plane_spring", None).extras == ()
