@@ -26,6 +26,64 @@ def test_pin_prepare_signs_and_weights():
     p, w0, w1, _ = _pins(0)
     np.testing.assert_array_equal(np.asarray(p["w"]), np.concatenate([w0, -w1], axis=1))
     assert np.all(np.asarray(p["target"]) == 0) and np.all(np.asarray(p["k"]) == KP)
+    assert np.all(np.asarray(p["rest"]) == 0)
+
+
+_pin_e = jax.jit(jax.vmap(pin.energy))
+_pin_g = jax.jit(jax.vmap(jax.grad(pin.energy)))
+_pin_h = jax.jit(jax.vmap(jax.hessian(pin.energy)))
+
+
+def test_pin_rest_zero_is_the_zero_length_spring_exactly():
+    # the closing continuation's parameter must cost nothing when unused: same bits
+    p, _, _, x = _pins(7, b=8)
+    x[0, 3:] = x[0, :3]  # a spring whose corners coincide (d = 0)
+    p["w"] = p["w"].at[0].set(jnp.asarray([1.0, 0, 0, -1.0, 0, 0]))
+    # the same arithmetic (rest·unit is an exact zero); XLA may fuse it differently: 1 ulp
+    for f, g in ((_pin_e, _energy), (_pin_g, _grad), (_pin_h, _hess)):
+        a, b = np.asarray(f(x, p)), np.asarray(g(x, p))
+        np.testing.assert_allclose(a, b, rtol=3e-16, atol=3e-16 * np.abs(b).max())
+    r = np.asarray(jax.vmap(pin.residual)(x, p))
+    np.testing.assert_allclose(r, np.asarray(jax.vmap(spring.residual)(x, p)), rtol=3e-16)
+
+
+def test_pin_rest_length():
+    p, w0, w1, x = _pins(8, b=6)
+    rest = np.linspace(0.1, 2.0, 6)
+    p = {**p, "rest": jnp.asarray(rest)}
+    E = np.asarray(_pin_e(x, p))
+    res = np.asarray(jax.vmap(pin.residual)(x, p))
+    for i in range(len(x)):
+        gap = np.linalg.norm(w0[i] @ x[i, :3] - w1[i] @ x[i, 3:])
+        np.testing.assert_allclose(E[i], 0.5 * KP * (gap - rest[i]) ** 2, rtol=1e-12)
+    np.testing.assert_allclose((res * res).sum(1), E, rtol=1e-12)
+    # at the rest length: no force; invariant under rotations (a length, not a vector)
+    q = {
+        **p,
+        "rest": jnp.asarray(np.linalg.norm(np.einsum("bk,bkc->bc", np.asarray(p["w"]), x), axis=1)),
+    }
+    assert np.abs(np.asarray(_pin_g(x, q))).max() < 1e-10
+    R = o.random_rotation(np.random.default_rng(1))
+    np.testing.assert_allclose(np.asarray(_pin_e(x @ R.T, p)), E, rtol=1e-11)
+    # corners coinciding with rest > 0: the right energy, finite derivatives
+    y = x.copy()
+    y[:, 3:] = y[:, :3]
+    q = {**p, "w": jnp.tile(jnp.asarray([1.0, 0, 0, -1.0, 0, 0]), (6, 1))}
+    np.testing.assert_allclose(np.asarray(_pin_e(y, q)), 0.5 * KP * rest**2, rtol=1e-12)
+    assert np.all(np.isfinite(np.asarray(_pin_g(y, q))))
+    assert np.all(np.isfinite(np.asarray(_pin_h(y, q))))
+
+
+def test_pin_rest_length_central_differences():
+    p, _, _, x = _pins(9, b=1)
+    p = {**p, "rest": jnp.asarray([0.7])}
+    f = lambda y: float(_pin_e(y[None], p)[0])
+    grad = lambda y: np.asarray(_pin_g(y[None], p)[0]).ravel()
+    g, H = grad(x[0]), np.asarray(_pin_h(x[:1], p)[0]).reshape(18, 18)
+    errs = [o.central_difference_gradient(f, x[0], h).ravel() for h in FD_STEPS]
+    assert o.best_relative_error(g, errs) < 1e-8
+    hs = [o.central_difference_hessian(grad, x[0], h) for h in FD_STEPS]
+    assert o.best_relative_error(H, hs) < 1e-8
 
 
 def test_pin_matches_thesis_formulas():

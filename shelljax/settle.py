@@ -1,0 +1,443 @@
+"""Reaching the natural shape from the flat sheet: closing pins, stability, intersections.
+
+A plain Newton solve from the flat sheet lets the zero-length pin springs pull glued
+points together at once (the tube's two edges start 1.94 apart: a force of ~190 per
+spring on a sheet whose bending stiffness is 8e-4). The sheet then crumples into
+whatever minimum the capped steps reach first; the tube lands in a figure-eight whose
+cross-section passes through itself (energy 0.365 against 0.1385 for the round tube).
+
+:func:`close_pins` closes pins the way hands close paper: each pin spring gets a rest
+length equal to its gap at the start (:mod:`shelljax.elements.pin`, ``rest``) scaled by
+s = 1 → 0 over a few stages, one Newton solve per stage from the previous stage's
+shape; the last stage (s = 0) is the design itself, so the result is an equilibrium of
+the unchanged scene. A sheet compressed a little at a time buckles into its lowest
+mode (an arc) and rolls up, instead of into the mode the first huge step happens to hit.
+
+:func:`stability` is the smallest eigenvalue of the exact Hessian on the free degrees
+of freedom with the scene's exact rigid zero modes projected out: negative at a saddle
+(a compressed strip solved from exactly flat stays flat), positive at a minimum.
+
+:func:`self_intersections` lists pairs of triangles that cross (a check for results).
+
+:func:`settle` is the recommended entry point: pins closed in stages, then the result
+checked (stability and intersections), reported in a :class:`Settled`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.spatial import cKDTree
+
+from .newton import Result, newton
+
+__all__ = [
+    "Settled",
+    "Stability",
+    "close_pins",
+    "pin_gaps",
+    "rigid_modes",
+    "self_intersections",
+    "settle",
+    "stability",
+]
+
+
+# ---------------------------------------------------------------------------- pins
+
+
+def _pin_set(asm):
+    return next((s for s in asm.sets if s.name == "pin"), None)
+
+
+def pin_gaps(asm, x: np.ndarray) -> np.ndarray:
+    """(3P,) distance between the two corners of each pin spring at x (n, 3)."""
+    ps = _pin_set(asm)
+    if ps is None:
+        return np.zeros(0)
+    x = np.asarray(x, float)
+    d = np.einsum("ek,ekc->ec", np.asarray(ps.params["w"]), x[np.asarray(ps.idx)])
+    return np.linalg.norm(d - np.asarray(ps.params["target"]), axis=1)
+
+
+def _with_rest(asm, rest: np.ndarray):
+    ps = _pin_set(asm)
+    return asm.with_params("pin", {**ps.params, "rest": np.asarray(rest, float)})
+
+
+def close_pins(
+    scene,
+    x0: np.ndarray | None = None,
+    *,
+    stages: int = 5,
+    stage_gtol: float = 1e-5,
+    asm=None,
+    **options,
+) -> tuple[Result, list[Result]]:
+    """Solve ``scene`` closing its pins in ``stages`` steps (rest length s·gap, s → 0).
+
+    Args:
+        scene: a :class:`~shelljax.scene.Scene` (with contact: solved contact-aware).
+        x0: (n, 3) start (default: ``scene.initial_state()``), fixed nodes placed.
+        stages: number of solves; stage k has rest lengths ``(1 - k/stages)·gap(x0)``.
+            ``stages=1`` is the plain solve.
+        stage_gtol: absolute gradient tolerance of the intermediate stages (the
+            intermediate shapes only need to be near their equilibria).
+        asm: the assembler to use (default ``scene.assembler``; it must have the pin set).
+        options: :func:`~shelljax.newton.newton` options for every stage (the final
+            stage uses them unchanged).
+
+    Returns:
+        (final result, every stage's result). The final result is an equilibrium of
+        the scene itself (all rest lengths 0).
+    """
+    if stages < 1:
+        raise ValueError(f"stages must be >= 1, got {stages}")
+    base = scene.assembler if asm is None else asm
+    x = scene.initial_state() if x0 is None else np.array(x0, dtype=float)
+    for n, p in scene.fixed:
+        x[n] = p
+    gap = pin_gaps(base, x)
+    if _pin_set(base) is None:
+        stages = 1
+    contact_cls = None
+    if scene.has_contact:
+        from .elements.contact import ContactSolver as contact_cls
+    results = []
+    for k in range(1, stages + 1):
+        s = 1.0 - k / stages
+        a = _with_rest(base, s * gap) if len(gap) else base
+        o = dict(options)
+        if contact_cls is not None:
+            o["contact"] = contact_cls(scene, a)
+        if k < stages:
+            o.update(gtol=stage_gtol, rtol=0.0)
+        r = newton(a, x, **o)
+        results.append(r)
+        if r.status == "non_finite":
+            break
+        x = r.x
+    return results[-1], results
+
+
+# ---------------------------------------------------------------------------- stability
+
+
+def rigid_modes(x: np.ndarray) -> np.ndarray:
+    """(3n, 6) orthonormal infinitesimal rigid motions at x (n, 3): 3 translations, 3 rotations."""
+    x = np.asarray(x, float)
+    n = len(x)
+    c = x - x.mean(0)
+    R = np.zeros((n, 3, 6))
+    for i in range(3):
+        R[:, i, i] = 1.0
+        e = np.zeros(3)
+        e[i] = 1.0
+        R[:, :, 3 + i] = np.cross(e, c)
+    q, s, _ = np.linalg.svd(R.reshape(3 * n, 6), full_matrices=False)
+    return q[:, s > 1e-12 * s[0]]
+
+
+@dataclass
+class Stability:
+    """Result of :func:`stability`.
+
+    Attributes:
+        min_eigenvalue: smallest eigenvalue of the free Hessian, rigid zero modes removed.
+        eigenvalues: (k,) the lowest eigenvalues found (ascending).
+        n_rigid: number of rigid zero modes removed.
+        scale: mean |diagonal| of the free Hessian (eigenvalues are relative to it).
+        stable: ``min_eigenvalue > -tol·scale``.
+        mode: (n, 3) eigenvector of ``min_eigenvalue`` (zero on fixed nodes).
+        time: seconds.
+    """
+
+    min_eigenvalue: float
+    eigenvalues: np.ndarray
+    n_rigid: int
+    scale: float
+    stable: bool
+    mode: np.ndarray = field(repr=False)
+    time: float = 0.0
+
+
+def stability(
+    asm_or_hessian,
+    x: np.ndarray,
+    fixed: np.ndarray | None = None,
+    *,
+    k: int = 6,
+    tol: float = 1e-9,
+) -> Stability:
+    """Smallest eigenvalue of the Hessian at x on the free DOFs, rigid zero modes removed.
+
+    Args:
+        asm_or_hessian: an :class:`~shelljax.assembly.Assembler` (its exact Hessian at
+            x and its fixed nodes are used) or a (3n, 3n) sparse Hessian.
+        x: (n, 3) state.
+        fixed: (n,) bool mask of fixed nodes (default: the assembler's; none for a matrix).
+        k: how many of the eigenvalues nearest zero to compute (shift-invert Lanczos).
+        tol: ``stable`` is ``min_eigenvalue > -tol·scale``.
+
+    Rigid modes are decided from the matrix: the rigid motions that keep the fixed
+    nodes in place and that the Hessian maps to (numerically) zero are removed by
+    projection (a free sheet: all 6; drags, a ground or fixed nodes break some or all).
+    Eigenvalues come from ARPACK in shift-invert mode about a small negative shift (a
+    SuperLU factorisation of H + δI), then a Rayleigh–Ritz step on the complement of
+    the rigid modes. A negative eigenvalue is reported when it is among the ``k`` nearest
+    zero (increase ``k`` if a solve's energy says otherwise).
+    """
+    t0 = time.perf_counter()
+    x = np.asarray(x, float)
+    n = len(x)
+    if sp.issparse(asm_or_hessian):
+        H = sp.csr_matrix(asm_or_hessian, dtype=float)
+        fixed = np.zeros(n, bool) if fixed is None else np.asarray(fixed, bool)
+    else:
+        H = asm_or_hessian.hessian(x, "exact", eliminate=False)
+        if fixed is None:
+            fixed = np.asarray(asm_or_hessian.fixed_dof).reshape(n, 3).all(1)
+    if H.shape != (3 * n, 3 * n):
+        raise ValueError(f"Hessian must be ({3 * n}, {3 * n}), got {H.shape}")
+    free = np.repeat(~np.asarray(fixed, bool), 3)
+    Hf = H[free][:, free].tocsc()
+    m = Hf.shape[0]
+    if m == 0:
+        raise ValueError("no free degrees of freedom")
+    diag = np.abs(Hf.diagonal())
+    scale = float(diag.mean()) if diag.mean() > 0 else 1.0
+    # admissible rigid motions: those vanishing on the fixed DOFs
+    R = rigid_modes(x)
+    if (~free).any():
+        _, s, vt = np.linalg.svd(R[~free], full_matrices=True)
+        rank = int((s > 1e-10 * max(s.max(), 1.0)).sum()) if len(s) else 0
+        R = R @ vt[rank:].T
+    Q = R[free]
+    if Q.shape[1]:
+        Q, _ = np.linalg.qr(Q)
+        M = Q.T @ (Hf @ Q)
+        mu, V = np.linalg.eigh(0.5 * (M + M.T))
+        Q = Q @ V
+        res = np.linalg.norm(Hf @ Q - Q * mu, axis=0)
+        null = (np.abs(mu) <= 1e-7 * scale) & (res <= 1e-6 * scale)
+        Q = Q[:, null]
+    nr = Q.shape[1]
+    kk = min(k + nr, m - 1)
+    if kk < 1 or m <= 3:
+        w, U = np.linalg.eigh(Hf.toarray())
+        vals, vecs = w[: kk + 1], U[:, : kk + 1]
+    else:
+        sigma = -1e-8 * scale
+        vals, vecs = spla.eigsh(Hf, k=kk, sigma=sigma, which="LM")
+    # Rayleigh-Ritz on the part of the found space orthogonal to the rigid zero modes
+    if nr:
+        vecs = vecs - Q @ (Q.T @ vecs)
+    W, s, _ = np.linalg.svd(vecs, full_matrices=False)
+    W = W[:, s > 1e-6 * s.max()][:, : max(kk - nr, 1)]
+    theta, Y = np.linalg.eigh(W.T @ (Hf @ W))
+    mode = np.zeros(3 * n)
+    mode[free] = W @ Y[:, 0]
+    lam = float(theta[0])
+    return Stability(
+        min_eigenvalue=lam,
+        eigenvalues=np.asarray(theta),
+        n_rigid=nr,
+        scale=scale,
+        stable=bool(lam > -tol * scale),
+        mode=mode.reshape(n, 3),
+        time=time.perf_counter() - t0,
+    )
+
+
+# ---------------------------------------------------------------------------- intersections
+
+
+def _orient(a, b, c, d):
+    return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
+
+
+def _segment_crosses(p, q, a, b, c):
+    """(m,) whether segment pq crosses triangle abc properly (general position)."""
+    o1, o2 = _orient(a, b, c, p), _orient(a, b, c, q)
+    s1, s2, s3 = _orient(p, q, a, b), _orient(p, q, b, c), _orient(p, q, c, a)
+    same = ((s1 > 0) & (s2 > 0) & (s3 > 0)) | ((s1 < 0) & (s2 < 0) & (s3 < 0))
+    return (o1 * o2 < 0) & same
+
+
+def self_intersections(
+    scene, x: np.ndarray, *, glued: bool = False, min_angle: float = 0.0
+) -> np.ndarray:
+    """(k, 2) pairs of triangles (sharing no node) that cross each other at x (n, 3).
+
+    ``min_angle`` (degrees): leave out crossings of triangles whose planes are less
+    than this apart, i.e. layers lying on each other (glued overlaps without contact
+    coincide and cross at round-off level), keeping transversal penetrations.
+
+    Pairs of triangles around the two handles of one pin (within the handle size plus
+    1.5 mean edge lengths) are glued layers, pulled together at a point; their crossing
+    at round-off level is not a penetration and is left out unless ``glued``.
+    """
+    T = np.asarray(scene.sheet.triangles)
+    P = np.asarray(x, float)[T]
+    cen = P.mean(1)
+    rad = np.linalg.norm(P - cen[:, None], axis=2).max(1)
+    pairs = cKDTree(cen).query_pairs(2.0 * float(rad.max()), output_type="ndarray")
+    if not len(pairs):
+        return np.zeros((0, 2), np.int64)
+    i, j = pairs.T
+    near = np.linalg.norm(cen[i] - cen[j], axis=1) <= rad[i] + rad[j]
+    share = (T[i][:, :, None] == T[j][:, None, :]).any((1, 2))
+    pairs = pairs[near & ~share]
+    i, j = pairs.T
+    hit = np.zeros(len(pairs), bool)
+    for a, b in ((i, j), (j, i)):
+        for e in range(3):
+            hit |= _segment_crosses(P[a, e], P[a, (e + 1) % 3], P[b, 0], P[b, 1], P[b, 2])
+    pairs = pairs[hit]
+    if min_angle > 0 and len(pairs):
+        nrm = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+        nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+        c = np.abs(np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]]))
+        pairs = pairs[c < np.cos(np.radians(min_angle))]
+    if scene.pins and len(pairs) and not glued:
+        v = scene.sheet.vertices
+        tc = v[T].mean(1)
+        h = float(np.linalg.norm(np.diff(v[scene.sheet.edges], axis=1)[:, 0], axis=1).mean())
+        at_pin = np.zeros(len(pairs), bool)
+        for pin in scene.pins:
+            r = pin.a.size + 1.5 * h
+            na = np.linalg.norm(tc - pin.a.center, axis=1) < r
+            nb = np.linalg.norm(tc - pin.b.center, axis=1) < r
+            at_pin |= (na[pairs[:, 0]] & nb[pairs[:, 1]]) | (nb[pairs[:, 0]] & na[pairs[:, 1]])
+        pairs = pairs[~at_pin]
+    return np.asarray(pairs, np.int64).reshape(-1, 2)
+
+
+# ---------------------------------------------------------------------------- settle
+
+
+@dataclass
+class Settled:
+    """Result of :func:`settle`.
+
+    Attributes:
+        x: (n, 3) final state (an equilibrium of the scene itself).
+        result: the final Newton :class:`~shelljax.newton.Result`.
+        stages: every stage's result of the chosen start.
+        energy: final energy.
+        iterations: Newton iterations over all stages (of all starts).
+        time: seconds over everything, checks included.
+        stability: :class:`Stability` at x, or None when not checked.
+        intersections: (k, 2) transversally crossing triangle pairs at x (None: not checked).
+        start: which start won (0: the given or default start).
+    """
+
+    x: np.ndarray
+    result: Result
+    stages: list[Result]
+    energy: float
+    iterations: int
+    time: float
+    stability: Stability | None = None
+    intersections: np.ndarray | None = None
+    start: int = 0
+
+    @property
+    def converged(self) -> bool:
+        return self.result.converged
+
+    @property
+    def ok(self) -> bool:
+        """Converged, and (where checked) stable and free of self-intersections."""
+        return (
+            self.converged
+            and (self.stability is None or self.stability.stable)
+            and (self.intersections is None or len(self.intersections) == 0)
+        )
+
+    def summary(self) -> str:
+        parts = [
+            f"{'converged' if self.converged else 'NOT converged'} ({self.result.status})",
+            f"energy {self.energy:.6g}",
+            f"{self.iterations} iterations in {len(self.stages)} stages",
+        ]
+        if self.stability is not None:
+            parts.append(
+                f"min eigenvalue {self.stability.min_eigenvalue:.3g} "
+                f"({'stable' if self.stability.stable else 'SADDLE'})"
+            )
+        if self.intersections is not None:
+            parts.append(f"{len(self.intersections)} self-intersections")
+        return ", ".join(parts) + f", {self.time:.2f} s"
+
+
+def perturbed_start(scene, seed: int, amplitude: float = 0.05) -> np.ndarray:
+    """(n, 3) ``scene.initial_state()`` plus a random smooth quadratic height field.
+
+    The height is ``amplitude/2·(a x'² + b y'² + c x'y')/L`` with ``(a, b, c)`` standard
+    normal (x', y' centred template coordinates, L the sheet size): the default bowl's
+    size, in a random mix of bowl, cylinder and saddle, which picks a different buckling
+    direction per seed.
+    """
+    x = scene.initial_state()
+    v = scene.sheet.vertices
+    c = v - 0.5 * (v.min(0) + v.max(0))
+    L = float(np.ptp(v, axis=0).max())
+    a, b, k = np.random.default_rng(seed).normal(size=3)
+    x[:, 2] += 0.5 * amplitude * (a * c[:, 0] ** 2 + b * c[:, 1] ** 2 + k * c[:, 0] * c[:, 1]) / L
+    for n, p in scene.fixed:
+        x[n] = p
+    return x
+
+
+def settle(
+    scene,
+    x0: np.ndarray | None = None,
+    *,
+    stages: int = 5,
+    starts: int = 1,
+    check: bool = True,
+    min_angle: float = 30.0,
+    **options,
+) -> Settled:
+    """Equilibrium of ``scene`` reached by closing its pins in stages, then checked.
+
+    Args:
+        scene: the design (with contact: contact-aware, and intersections counted at
+            any angle since layers cannot lie on each other).
+        x0: (n, 3) start (default ``scene.initial_state()``).
+        stages: closing stages (:func:`close_pins`; 1 is the plain solve).
+        starts: number of starts: the given one and ``starts - 1`` perturbed ones
+            (:func:`perturbed_start`, seeds 1, 2, …); the lowest-energy result that is
+            converged, stable and intersection-free wins (else the lowest-energy one).
+        check: compute :func:`stability` and :func:`self_intersections` at the result
+            (needed to choose among several starts).
+        min_angle: intersections between nearly parallel glued layers (planes less than
+            this many degrees apart) are left out when the scene has no self-contact.
+        options: :func:`~shelljax.newton.newton` options (e.g. ``max_step``).
+    """
+    t0 = time.perf_counter()
+    if starts < 1:
+        raise ValueError(f"starts must be >= 1, got {starts}")
+    angle = 0.0 if scene.self_contact is not None else min_angle
+    best, total = None, 0
+    for k in range(starts):
+        xs = x0 if k == 0 else perturbed_start(scene, k)
+        if k and x0 is not None:
+            xs = np.asarray(x0, float) + (xs - scene.initial_state())
+        res, sts = close_pins(scene, xs, stages=stages, **options)
+        total += sum(r.iterations for r in sts)
+        stab = inter = None
+        if check and res.status != "non_finite":
+            stab = stability(scene.contact_assembler(res.x), res.x, scene.fixed_mask)
+            inter = self_intersections(scene, res.x, min_angle=angle)
+        cand = Settled(res.x, res, sts, res.energy, 0, 0.0, stab, inter, k)
+        if best is None or (cand.ok, -cand.energy) > (best.ok, -best.energy):
+            best = cand
+    best.iterations = total
+    best.time = time.perf_counter() - t0
+    return best

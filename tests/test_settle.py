@@ -1,0 +1,134 @@
+"""Closing pins in stages, the stability check and the self-intersection check."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import shelljax as sj
+from shelljax.demos import tube
+from shelljax.settle import (
+    close_pins,
+    pin_gaps,
+    rigid_modes,
+    self_intersections,
+    settle,
+    stability,
+)
+
+
+def _cylinder(scene):
+    """The tube's sheet rolled onto the circle its pins close (edges at 0.08 and 2.02)."""
+    v = scene.sheet.vertices
+    th = (v[:, 0] - 0.08) / 1.94 * 2 * np.pi
+    R = 1.94 / (2 * np.pi)
+    return np.column_stack([R * np.sin(th), v[:, 1], R * (1 - np.cos(th))])
+
+
+@pytest.fixture(scope="module")
+def tube_scene():
+    return tube(nx=8, ny=10)
+
+
+def test_pin_rest_default_gives_the_scene_energy(tube_scene):
+    # rest lengths of zero are the design itself; a rest length at the current gap
+    # leaves no pin energy at all
+    scene, _ = tube_scene
+    x = scene.initial_state()
+    asm = scene.assembler
+    ps = next(s for s in asm.sets if s.name == "pin")
+    zero = asm.with_params("pin", {**ps.params, "rest": np.zeros(len(ps.idx))})
+    assert zero.energy(x) == asm.energy(x)
+    gap = pin_gaps(asm, x)
+    d = np.einsum("ek,ekc->ec", ps.params["w"], x[ps.idx])
+    np.testing.assert_allclose(
+        asm.energy_terms(x)["pin"], 0.5 * scene.material.kp * (d * d).sum(), rtol=1e-14
+    )
+    at_gap = asm.with_params("pin", {**ps.params, "rest": gap})
+    assert abs(at_gap.energy_terms(x)["pin"]) < 1e-20
+
+
+def test_tube_from_flat_is_round_and_intersection_free(tube_scene):
+    scene, opts = tube_scene
+    plain = sj.solve(scene, **opts)
+    cyl = sj.solve(scene, x0=_cylinder(scene), **opts)
+    assert cyl.converged and len(self_intersections(scene, cyl.x, min_angle=30)) == 0
+    out = settle(scene, **opts)
+    assert out.converged and out.ok, out.summary()
+    assert abs(out.energy - cyl.energy) <= 0.05 * cyl.energy
+    assert len(out.stages) == 5 and out.stability.n_rigid == 6
+    # the plain solve from flat is the self-crossing figure-eight this module avoids
+    assert plain.energy > 1.5 * cyl.energy
+    assert len(self_intersections(scene, plain.x, min_angle=30)) > 0
+
+
+def test_close_pins_one_stage_is_the_plain_solve(tube_scene):
+    scene, opts = tube_scene
+    res, stages = close_pins(scene, stages=1, **opts)
+    plain = sj.solve(scene, **opts)
+    assert len(stages) == 1 and res.iterations == plain.iterations
+    np.testing.assert_allclose(res.x, plain.x, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="stages"):
+        close_pins(scene, stages=0)
+
+
+def _strip():
+    """A 2 x 0.4 strip whose ends are held 0.1 closer than its length (it must buckle)."""
+    s = sj.Scene.rectangle(nx=20, ny=4, width=2.0, height=0.4)
+    v = s.sheet.vertices
+    L, R = np.flatnonzero(v[:, 0] < 1e-9), np.flatnonzero(v[:, 0] > 2 - 1e-9)
+    z = np.zeros(len(L))
+    s = s.fix(L, np.column_stack([v[L, 0] + 0.05, v[L, 1], z]))
+    return s.fix(R, np.column_stack([v[R, 0] - 0.05, v[R, 1], z]))
+
+
+def test_stability_flags_the_flat_saddle_of_a_compressed_strip():
+    s = _strip()
+    flat = sj.solve(s, x0=np.column_stack([s.sheet.vertices, np.zeros(s.sheet.n_nodes)]))
+    assert flat.converged and np.abs(flat.x[:, 2]).max() == 0.0  # Newton stays on the saddle
+    st = stability(s.assembler, flat.x)
+    assert not st.stable and st.min_eigenvalue < 0 and st.n_rigid == 0
+    # the unstable mode is out of plane: the buckling direction
+    assert np.abs(st.mode[:, 2]).sum() > 10 * np.abs(st.mode[:, :2]).sum()
+    bent = sj.solve(s)  # from the bowl: buckled
+    st2 = stability(s.assembler, bent.x)
+    assert bent.converged and st2.stable and st2.min_eigenvalue > 0
+    assert bent.energy < 1e-2 * flat.energy
+
+
+def test_stability_removes_exactly_the_rigid_zero_modes():
+    s = sj.Scene.rectangle(1.0, 1.0, 4, 4)
+    x = s.initial_state(0.0)
+    st = stability(s.assembler, x)
+    assert st.n_rigid == 6 and st.stable and st.min_eigenvalue > 1e-6 * st.scale
+    # without removal the smallest eigenvalues are the rigid zeros
+    H = s.assembler.hessian(x, "exact").toarray()
+    w = np.linalg.eigvalsh(H)
+    assert np.abs(w[:6]).max() < 1e-8 * st.scale
+    np.testing.assert_allclose(st.min_eigenvalue, w[6], rtol=1e-8)
+    # one fixed node leaves three rotations; a drag spring breaks the translations only
+    st1 = stability(s.fix([0]).assembler, x)
+    assert st1.n_rigid == 3
+    # a plain matrix with a mask gives the same as the assembler
+    st3 = stability(sp.csr_matrix(H), x)
+    np.testing.assert_allclose(st3.min_eigenvalue, st.min_eigenvalue, rtol=1e-8)
+    Q = rigid_modes(x)
+    np.testing.assert_allclose(Q.T @ Q, np.eye(6), atol=1e-12)
+
+
+def test_self_intersections_finds_a_crossing_and_ignores_separate_layers():
+    s = sj.Scene.rectangle(1.0, 1.0, 4, 4)
+    x = s.initial_state(0.0)
+    assert len(self_intersections(s, x)) == 0
+    # fold the last column of cells back over the first one, its edge through it
+    y = x.copy()
+    right = np.flatnonzero(s.sheet.vertices[:, 0] > 0.99)
+    y[right, 0] = 0.1
+    y[right, 2] = np.where(s.sheet.vertices[right, 1] > 0.6, 0.3, -0.3)
+    hit = self_intersections(s, y)
+    assert len(hit) > 0
+    assert (
+        np.isin(s.sheet.triangles[hit], right).any(axis=(1, 2)).all()
+    )  # one side is the folded column
+    # folded back above the sheet instead: no crossing
+    y[right, 2] = 0.2
+    assert len(self_intersections(s, y)) == 0
