@@ -9,9 +9,15 @@ cross-section passes through itself (energy 0.365 against 0.1385 for the round t
 :func:`close_pins` closes pins the way hands close paper: each pin spring gets a rest
 length equal to its gap at the start (:mod:`shelljax.elements.pin`, ``rest``) scaled by
 s = 1 → 0 over a few stages, one Newton solve per stage from the previous stage's
-shape; the last stage (s = 0) is the design itself, so the result is an equilibrium of
-the unchanged scene. A sheet compressed a little at a time buckles into its lowest
-mode (an arc) and rolls up, instead of into the mode the first huge step happens to hit.
+shape; drag targets move along from the dragged points to their targets. The last
+stage (s = 0) is the design itself, so the result is an equilibrium of the unchanged
+scene. A sheet compressed a little at a time buckles into its lowest mode (an arc) and
+rolls up, instead of into the mode the first huge step happens to hit. Measured from
+the flat start (5 stages against the plain solve): the tube 0.1385 (round, the
+cylinder start's energy) against 0.365 (figure-eight); a tube glued along its short
+edges 0.0682 (= cylinder start) against 0.184 (self-crossing); the animal head 1.721
+against 1.742 (no crossing left); a Möbius strip 0.0461 against 0.0565; crown, boat and
+a cone the same minimum.
 
 :func:`stability` is the smallest eigenvalue of the exact Hessian on the free degrees
 of freedom with the scene's exact rigid zero modes projected out: negative at a saddle
@@ -75,10 +81,11 @@ def close_pins(
     *,
     stages: int = 5,
     stage_gtol: float = 1e-5,
+    drags: bool = True,
     asm=None,
     **options,
 ) -> tuple[Result, list[Result]]:
-    """Solve ``scene`` closing its pins in ``stages`` steps (rest length s·gap, s → 0).
+    """Solve ``scene`` closing its pins (and drags) in ``stages`` steps (rest length s·gap).
 
     Args:
         scene: a :class:`~shelljax.scene.Scene` (with contact: solved contact-aware).
@@ -87,6 +94,10 @@ def close_pins(
             ``stages=1`` is the plain solve.
         stage_gtol: absolute gradient tolerance of the intermediate stages (the
             intermediate shapes only need to be near their equilibria).
+        drags: also move drag targets gradually, from the dragged points' start
+            positions (s = 1) to the targets (s = 0). Needed where drags shape the
+            design: the crown with its pins closed but its ring drags at full
+            strength from the start ends at energy 0.365 instead of 0.0233.
         asm: the assembler to use (default ``scene.assembler``; it must have the pin set).
         options: :func:`~shelljax.newton.newton` options for every stage (the final
             stage uses them unchanged).
@@ -102,7 +113,11 @@ def close_pins(
     for n, p in scene.fixed:
         x[n] = p
     gap = pin_gaps(base, x)
-    if _pin_set(base) is None:
+    ds = next((s for s in base.sets if s.name == "drag"), None) if drags else None
+    if ds is not None:
+        start = np.einsum("ek,ekc->ec", np.asarray(ds.params["w"]), x[np.asarray(ds.idx)])
+        goal = np.asarray(ds.params["target"])
+    if _pin_set(base) is None and ds is None:
         stages = 1
     contact_cls = None
     if scene.has_contact:
@@ -111,6 +126,8 @@ def close_pins(
     for k in range(1, stages + 1):
         s = 1.0 - k / stages
         a = _with_rest(base, s * gap) if len(gap) else base
+        if ds is not None:
+            a = a.with_params("drag", {**ds.params, "target": goal + s * (start - goal)})
         o = dict(options)
         if contact_cls is not None:
             o["contact"] = contact_cls(scene, a)

@@ -132,3 +132,18 @@ def test_self_intersections_finds_a_crossing_and_ignores_separate_layers():
     # folded back above the sheet instead: no crossing
     y[right, 2] = 0.2
     assert len(self_intersections(s, y)) == 0
+
+
+def test_close_pins_moves_drags_gradually_to_the_design_targets():
+    s = sj.Scene.rectangle(1.0, 1.0, 4, 4).fix([0, 1, 2, 3, 4]).drag(24, (1.0, 0.8, 0.4))
+    res, stages = close_pins(s, stages=3, drags=True)
+    plain = sj.solve(s)
+    assert len(stages) == 3 and res.converged
+    # the last stage is the design itself: same equilibrium as the plain solve
+    np.testing.assert_allclose(res.energy, plain.energy, rtol=1e-7)
+    np.testing.assert_allclose(res.x, plain.x, atol=1e-6)
+    # the first stage's target is a third of the way from the start
+    first = stages[0].x[24]
+    assert np.linalg.norm(first - s.initial_state()[24]) < np.linalg.norm(
+        plain.x[24] - s.initial_state()[24]
+    )
