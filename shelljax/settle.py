@@ -17,11 +17,16 @@ the flat start (5 stages against the plain solve): the tube 0.1385 (round, the
 cylinder start's energy) against 0.365 (figure-eight); a tube glued along its short
 edges 0.0682 (= cylinder start) against 0.184 (self-crossing); the animal head 1.721
 against 1.742 (no crossing left); a Möbius strip 0.0461 against 0.0565; crown, boat and
-a cone the same minimum.
+a cone the same minimum. What did not help (tube): starts perturbed from the flat
+sheet (all figure-eights, 0.365-0.373), a damped implicit-Euler settling phase before
+Newton (1.29-2.18, crumpled), and self-contact without closing (a crawl: 200
+iterations, energy 11.4).
 
 :func:`stability` is the smallest eigenvalue of the exact Hessian on the free degrees
 of freedom with the scene's exact rigid zero modes projected out: negative at a saddle
-(a compressed strip solved from exactly flat stays flat), positive at a minimum.
+(a compressed strip solved from exactly flat stays flat), positive at a minimum. The
+tube's figure-eight is a stable minimum (0.0055): only the intersection check tells it
+from the round tube.
 
 :func:`self_intersections` lists pairs of triangles that cross (a check for results).
 
@@ -80,7 +85,8 @@ def close_pins(
     x0: np.ndarray | None = None,
     *,
     stages: int = 5,
-    stage_gtol: float = 1e-5,
+    stage_gtol: float = 1e-3,
+    stage_max_iter: int | None = None,
     drags: bool = True,
     asm=None,
     **options,
@@ -93,7 +99,12 @@ def close_pins(
         stages: number of solves; stage k has rest lengths ``(1 - k/stages)·gap(x0)``.
             ``stages=1`` is the plain solve.
         stage_gtol: absolute gradient tolerance of the intermediate stages (the
-            intermediate shapes only need to be near their equilibria).
+            intermediate shapes only need to be near their equilibria). 1e-3 reached
+            the same minima as 1e-5 on every design measured, in fewer iterations
+            (the boat: 69 instead of 389, the tube 58 instead of 65).
+        stage_max_iter: iteration limit of the intermediate stages (default: the
+            ``max_iter`` option's); an intermediate stage that stops early is only a
+            start for the next.
         drags: also move drag targets gradually, from the dragged points' start
             positions (s = 1) to the targets (s = 0). Needed where drags shape the
             design: the crown with its pins closed but its ring drags at full
@@ -133,6 +144,8 @@ def close_pins(
             o["contact"] = contact_cls(scene, a)
         if k < stages:
             o.update(gtol=stage_gtol, rtol=0.0)
+            if stage_max_iter is not None:
+                o["max_iter"] = stage_max_iter
         r = newton(a, x, **o)
         results.append(r)
         if r.status == "non_finite":
