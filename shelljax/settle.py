@@ -50,6 +50,7 @@ __all__ = [
     "Settled",
     "Stability",
     "close_pins",
+    "perturbed_start",
     "pin_gaps",
     "rigid_modes",
     "self_intersections",

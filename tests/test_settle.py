@@ -8,6 +8,7 @@ import shelljax as sj
 from shelljax.demos import tube
 from shelljax.settle import (
     close_pins,
+    perturbed_start,
     pin_gaps,
     rigid_modes,
     self_intersections,
@@ -147,3 +148,17 @@ def test_close_pins_moves_drags_gradually_to_the_design_targets():
     assert np.linalg.norm(first - s.initial_state()[24]) < np.linalg.norm(
         plain.x[24] - s.initial_state()[24]
     )
+
+
+def test_settle_with_several_starts_keeps_an_admissible_lowest(tube_scene):
+    scene, opts = tube_scene
+    one = settle(scene, **opts)
+    two = settle(scene, starts=2, **opts)
+    assert two.ok and two.start in (0, 1)
+    assert two.energy <= one.energy * (1 + 1e-9)
+    assert two.iterations > one.iterations  # both starts were solved
+    a, b = perturbed_start(scene, 1), perturbed_start(scene, 2)
+    np.testing.assert_array_equal(a, perturbed_start(scene, 1))
+    assert np.abs(a - b).max() > 1e-3 and np.array_equal(a[:, :2], b[:, :2])
+    with pytest.raises(ValueError, match="starts"):
+        settle(scene, starts=0)
