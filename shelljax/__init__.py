@@ -22,30 +22,95 @@ Public API (explicit re-exports; submodules hold the rest):
 
 from __future__ import annotations
 
-import jax as _jax
+from importlib import import_module as _import_module
+from importlib.util import find_spec as _find_spec
+from typing import TYPE_CHECKING
 
-_jax.config.update("jax_enable_x64", True)
+from . import _config
 
-import numpy as _np  # noqa: E402
+# float64 and the compilation cache, applied when JAX is imported (not here: importing
+# shelljax, e.g. for ``shelljax --help``, does not import JAX; see shelljax._config)
+_config.configure()
 
-from .adjoint import EquilibriumError, default_params, equilibrium  # noqa: E402
-from .assembly import Assembler, ElementSet, compile_count  # noqa: E402
-from .cut import CutInfo, cut_sheet, snap_polyline, transfer_state  # noqa: E402
-from .export import (  # noqa: E402
-    StateRecorder,
-    multiview,
-    side_by_side,
-    write_series,
-    write_state,
-)
-from .fold import to_fold, write_fold  # noqa: E402
-from .history import History  # noqa: E402
-from .io import SceneFileError, load, save  # noqa: E402
-from .mesh import MeshError, Sheet, SurfacePoint  # noqa: E402
-from .newton import Result, solve, step  # noqa: E402
-from .pins import Handle, Pin  # noqa: E402
-from .scene import BENDING_MODELS, Crease, Drag, Load, Material, Scene, SceneError  # noqa: E402
-from .template import export_template  # noqa: E402
+# public name -> submodule defining it; imported on first access (PEP 562)
+_EXPORTS = {
+    "EquilibriumError": "adjoint",
+    "default_params": "adjoint",
+    "equilibrium": "adjoint",
+    "Assembler": "assembly",
+    "ElementSet": "assembly",
+    "compile_count": "assembly",
+    "CutInfo": "cut",
+    "cut_sheet": "cut",
+    "snap_polyline": "cut",
+    "transfer_state": "cut",
+    "StateRecorder": "export",
+    "multiview": "export",
+    "side_by_side": "export",
+    "write_series": "export",
+    "write_state": "export",
+    "to_fold": "fold",
+    "write_fold": "fold",
+    "History": "history",
+    "SceneFileError": "io",
+    "load": "io",
+    "save": "io",
+    "MeshError": "mesh",
+    "Sheet": "mesh",
+    "SurfacePoint": "mesh",
+    "Result": "newton",
+    "solve": "newton",
+    "step": "newton",
+    "Handle": "pins",
+    "Pin": "pins",
+    "BENDING_MODELS": "scene",
+    "Crease": "scene",
+    "Drag": "scene",
+    "Load": "scene",
+    "Material": "scene",
+    "Scene": "scene",
+    "SceneError": "scene",
+    "export_template": "template",
+}
+
+if TYPE_CHECKING:  # the same names, eagerly, for type checkers and IDEs
+    import numpy as np
+
+    from .adjoint import EquilibriumError, default_params, equilibrium
+    from .assembly import Assembler, ElementSet, compile_count
+    from .cut import CutInfo, cut_sheet, snap_polyline, transfer_state
+    from .export import StateRecorder, multiview, side_by_side, write_series, write_state
+    from .fold import to_fold, write_fold
+    from .history import History
+    from .io import SceneFileError, load, save
+    from .mesh import MeshError, Sheet, SurfacePoint
+    from .newton import Result, solve, step
+    from .pins import Handle, Pin
+    from .scene import BENDING_MODELS, Crease, Drag, Load, Material, Scene, SceneError
+    from .template import export_template
+
+
+def __getattr__(name: str):
+    """Public names and submodules (``sj.Scene``, ``sj.newton``), imported on first use."""
+    module = _EXPORTS.get(name)
+    if module is None:
+        if (
+            not name.isidentifier()
+            or name.startswith("__")
+            or _find_spec(f"{__name__}.{name}") is None
+        ):
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+        value = _import_module(f".{name}", __name__)
+    else:
+        value = getattr(_import_module(f".{module}", __name__), name)
+    _config.configure()  # a no-op when the import hook already ran
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __version__ = "0.1.0"
 
@@ -55,7 +120,7 @@ def energy(scene: Scene, x) -> float:
     return scene.assembler.energy(x)
 
 
-def gradient(scene: Scene, x) -> _np.ndarray:
+def gradient(scene: Scene, x) -> np.ndarray:
     """(n, 3) gradient of the total energy at x (fixed nodes included, not zeroed)."""
     return scene.assembler.energy_gradient(x, eliminate=False)[1]
 

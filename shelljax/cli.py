@@ -7,7 +7,12 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["main"]
+__all__ = ["main", "DEMO_NAMES"]
+
+# The names of shelljax.demos.DEMOS, spelled out so that building the parser (and
+# ``shelljax --help``) imports neither the demos nor JAX; tests/test_startup.py checks
+# that the two agree.
+DEMO_NAMES = ("animal", "boat", "boat_gravity", "crown", "tube")
 
 
 def _simulate(scene, options: dict, out: Path, name: str, report=None) -> int:
@@ -90,12 +95,10 @@ def _export_template(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .demos import DEMOS, REPORTS
-
     ap = argparse.ArgumentParser(prog="shelljax", description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
     d = sub.add_parser("demo", help="simulate a built-in design and write its files")
-    d.add_argument("name", choices=sorted(DEMOS))
+    d.add_argument("name", choices=DEMO_NAMES)
     d.add_argument("--out", default="out", type=Path)
     d.add_argument(
         "--gravity",
@@ -133,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"shelljax edit: {err}", file=sys.stderr)
             return 2
     if args.cmd == "demo":
-        from .demos import with_gravity
+        from .demos import DEMOS, REPORTS, with_gravity
         from .io import SOLVE_OPTIONS, save
 
         name = "boat" if args.name == "boat_gravity" else args.name

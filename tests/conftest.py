@@ -2,12 +2,27 @@
 
 Oracles and finite-difference helpers live in :mod:`oracles` (NumPy only); pytest's
 default import mode puts this directory on ``sys.path``, so tests ``import oracles``.
+
+JAX's compilation cache goes to a temporary directory (removed at exit), never the
+user's cache, for this process and the subprocesses tests start; set
+``SHELLJAX_TEST_CACHE_DIR`` to keep one across runs instead.
 """
 
-import numpy as np
-import pytest
+import atexit
+import os
+import shutil
+import tempfile
 
-import shelljax  # noqa: F401  (enables jax_enable_x64 before any test builds arrays)
+if os.environ.get("SHELLJAX_TEST_CACHE_DIR"):
+    os.environ["SHELLJAX_CACHE_DIR"] = os.environ["SHELLJAX_TEST_CACHE_DIR"]
+else:
+    os.environ["SHELLJAX_CACHE_DIR"] = tempfile.mkdtemp(prefix="shelljax-test-cache-")
+    atexit.register(shutil.rmtree, os.environ["SHELLJAX_CACHE_DIR"], ignore_errors=True)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import shelljax  # noqa: E402, F401  (enables jax_enable_x64 before any test builds arrays)
 
 FD_STEPS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
 
