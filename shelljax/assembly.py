@@ -25,7 +25,7 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import partial
+from functools import cache, partial
 
 import jax
 import jax.numpy as jnp
@@ -152,6 +152,22 @@ def _element_egh(energy, residual, mode, xl, p, translation_invariant=False):
 _KERNELS: dict = {}
 
 
+def _value_and_grad(energy, xl, p):
+    return jax.value_and_grad(energy)(xl, p)
+
+
+@cache
+def _jitted(f, *args, **kw):
+    """``jax.jit(partial(f, *args, **kw))``, one per argument set (per-element functions).
+
+    Inside the fused kernels this is a nested jit: its trace depends on one element's
+    shapes only, so JAX reuses it for every element count (a new capacity bucket then
+    re-traces only the batched outer kernel); XLA inlines it, so the compiled code is
+    the same.
+    """
+    return jax.jit(partial(f, *args, **kw)) if args or kw else jax.jit(f)
+
+
 def _fused(sets: tuple[ElementSet, ...]):
     """Jitted (energy, energy+gradient, energy+gradient+Hessian) kernels of a set list.
 
@@ -170,7 +186,7 @@ def _fused(sets: tuple[ElementSet, ...]):
     def total(x, arrays):
         e = 0.0
         for (energy, *_), (idx, params, mask) in zip(funcs, arrays, strict=True):
-            e = e + jnp.sum(mask * jax.vmap(energy)(x[idx], params))
+            e = e + jnp.sum(mask * jax.vmap(_jitted(energy))(x[idx], params))
         return e
 
     @jax.jit
@@ -193,11 +209,11 @@ def _fused(sets: tuple[ElementSet, ...]):
             funcs, arrays, slots, strict=True
         ):
             if linear:  # zero Hessian: energy and gradient only
-                e, ge = jax.vmap(jax.value_and_grad(energy))(x[idx], params)
+                e, ge = jax.vmap(_jitted(_value_and_grad, energy))(x[idx], params)
                 E = E + jnp.sum(mask * e)
                 g = g.at[idx].add(mask[:, None, None] * ge)
                 continue
-            egh = partial(_element_egh, energy, residual, mode, translation_invariant=invariant)
+            egh = _jitted(_element_egh, energy, residual, mode, translation_invariant=invariant)
             e, ge, He = jax.vmap(egh)(x[idx], params)
             E = E + jnp.sum(mask * e)
             g = g.at[idx].add(mask[:, None, None] * ge)
@@ -259,10 +275,12 @@ class Assembler:
         self.fixed = fixed
         self._build_pattern()
         self._padded = []
+        # Host arrays go to the device with jax.device_put: jnp.asarray of a NumPy array
+        # compiles an identity kernel per new shape (~10 ms each, ~15 per assembler)
         for s in self.sets:
             cap = capacity(len(s))
             params = jax.tree_util.tree_map(
-                lambda a, cap=cap: jnp.asarray(
+                lambda a, cap=cap: jax.device_put(
                     _pad(
                         np.asarray(a, dtype=self.dtype)
                         if np.issubdtype(np.asarray(a).dtype, np.floating)
@@ -280,9 +298,9 @@ class Assembler:
             self._padded.append(
                 _Padded(
                     s,
-                    jnp.asarray(_pad(s.idx, cap).astype(np.int32)),
+                    jax.device_put(_pad(s.idx, cap).astype(np.int32)),
                     params,
-                    jnp.asarray(mask),
+                    jax.device_put(mask),
                     slots,
                 )
             )
@@ -344,7 +362,7 @@ class Assembler:
         # recompilation trigger of its own
         self.nnz_upper_cap = (self.nnz_cap + 3 * self.n_cap) // 2
         self._row_of = row_of
-        self._full_of_upper_j = jnp.asarray(_pad(self.full_of_upper, self.nnz_cap))
+        self._full_of_upper_j = jax.device_put(_pad(self.full_of_upper, self.nnz_cap))
 
     def _slot_of(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
         n = self.n_nodes
@@ -370,10 +388,10 @@ class Assembler:
         dup = (la != lb)[None, :] & (self._row_of[full] == self.indices[full])
         weight = None
         if dup.any():
-            weight = jnp.asarray(_pad(np.where(dup, 2.0, 1.0).astype(self.dtype), cap))
+            weight = jax.device_put(_pad(np.where(dup, 2.0, 1.0).astype(self.dtype), cap))
         return (
-            jnp.asarray(local.astype(np.int32)),
-            jnp.asarray(_pad(up, cap).astype(np.int32)),
+            jax.device_put(local.astype(np.int32)),
+            jax.device_put(_pad(up, cap).astype(np.int32)),
             weight,
         )
 
@@ -398,7 +416,7 @@ class Assembler:
                 )
         cap = len(old.mask)
         padded = jax.tree_util.tree_map(
-            lambda a: jnp.asarray(_pad(np.asarray(a, dtype=self.dtype), cap)), params
+            lambda a: jax.device_put(_pad(np.asarray(a, dtype=self.dtype), cap)), params
         )
         es = ElementSet(
             old.es.name,
@@ -422,7 +440,7 @@ class Assembler:
             raise ValueError(f"x must have shape ({self.n_nodes}, 3), got {x.shape}")
         xp = np.zeros((self.n_cap, 3), dtype=self.dtype)
         xp[: self.n_nodes] = x
-        return jnp.asarray(xp)
+        return jax.device_put(xp)
 
     def energy(self, x) -> float:
         """Total energy at x (n, 3)."""

@@ -7,6 +7,7 @@ missing matplotlib raises an ImportError that says how to install it.
 
 from __future__ import annotations
 
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +37,15 @@ def require_matplotlib():
     return matplotlib
 
 
+@cache
+def _batched(f):
+    """``jax.jit(jax.vmap(f))``, one per function: eagerly, a vmap compiles each of its
+    ~40 operations separately (a third of a second for the tube's files)."""
+    import jax
+
+    return jax.jit(jax.vmap(f))
+
+
 def element_fields(scene, x: np.ndarray) -> tuple[dict, dict]:
     """Per-triangle strain measures and per-node max |hinge angle| at x (n, 3).
 
@@ -45,19 +55,17 @@ def element_fields(scene, x: np.ndarray) -> tuple[dict, dict]:
         principal stretch, 1 = unstretched paper), ``{"hinge_angle": (n,)}`` (radians,
         max over the node's hinges).
     """
-    import jax
-
     from .elements import hinge, membrane
 
     x = np.asarray(x, dtype=float)
     sets = {s.name: s for s in scene.element_sets()}
     mem = sets["membrane"]
-    e = np.asarray(jax.vmap(membrane.energy)(x[mem.idx], mem.params))
+    e = np.asarray(_batched(membrane.energy)(x[mem.idx], mem.params))
     lo, hi = principal_stretches(scene, x)
     cell = {"strain_energy_density": e / scene.sheet.areas, "stretch_max": hi, "stretch_min": lo}
     ang = np.zeros(scene.sheet.n_nodes)
     if "hinge" in sets:
-        th = np.abs(np.asarray(jax.vmap(hinge.dihedral_angle)(x[scene.sheet.hinges])))
+        th = np.abs(np.asarray(_batched(hinge.dihedral_angle)(x[scene.sheet.hinges])))
         for k in range(2):
             np.maximum.at(ang, scene.sheet.hinges[:, k], th)
     return cell, {"hinge_angle": ang}
