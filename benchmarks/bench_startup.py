@@ -91,8 +91,8 @@ def _run(args: list[str], tree: Path, cache: Path | None, timeout: float = 600) 
         env["SHELLJAX_CACHE_DIR"] = str(cache)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    out = subprocess.run(
-        [sys.executable, *args], env=env, capture_output=True, text=True, timeout=timeout
+    out = subprocess.run(  # cwd: sys.path[0] of `python -m`/`-c` must not shadow the tree
+        [sys.executable, *args], env=env, cwd=tree, capture_output=True, text=True, timeout=timeout
     )
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
