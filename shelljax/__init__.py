@@ -78,6 +78,7 @@ _EXPORTS = {
     "Scene": "scene",
     "SceneError": "scene",
     "export_template": "template",
+    "read_svg": "svg",
 }
 
 if TYPE_CHECKING:  # the same names, eagerly, for type checkers and IDEs
@@ -95,6 +96,7 @@ if TYPE_CHECKING:  # the same names, eagerly, for type checkers and IDEs
     from .newton import Result, Status, solve, step
     from .pins import Handle, Pin
     from .scene import BENDING_MODELS, Crease, Drag, Load, Material, Scene, SceneError
+    from .svg import read_svg
     from .template import export_template
 
 
@@ -173,6 +175,7 @@ __all__ = [
     "load",
     "multiview",
     "read_fold",
+    "read_svg",
     "save",
     "side_by_side",
     "snap_polyline",

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .fileio import atomic_write
+from .freecut import apply_cut_edges
 
 __all__ = [
     "FOLD_THRESHOLD",
@@ -331,68 +332,6 @@ def _loops_of(edges: np.ndarray) -> list[list[int]]:
     return loops
 
 
-def _chains(edges: np.ndarray) -> list[list[int]]:
-    """Split an edge set into node paths: open chains between branch/end nodes, then loops."""
-    nb: dict[int, set[int]] = {}
-    for a, b in edges.tolist():
-        nb.setdefault(a, set()).add(b)
-        nb.setdefault(b, set()).add(a)
-    used: set[tuple[int, int]] = set()
-    out = []
-
-    def walk(s, t):
-        path = [s, t]
-        used.add((min(s, t), max(s, t)))
-        while len(nb[path[-1]]) == 2 and path[-1] != s:
-            v = path[-1]
-            nxt = [w for w in nb[v] if (min(v, w), max(v, w)) not in used]
-            if not nxt:
-                break
-            used.add((min(v, nxt[0]), max(v, nxt[0])))
-            path.append(nxt[0])
-        return path
-
-    for s in sorted(v for v in nb if len(nb[v]) != 2):
-        for t in sorted(nb[s]):
-            if (min(s, t), max(s, t)) not in used:
-                out.append(walk(s, t))
-    for s in sorted(nb):  # what is left are closed loops
-        for t in sorted(nb[s]):
-            if (min(s, t), max(s, t)) not in used:
-                out.append(walk(s, t))
-    return out
-
-
-def _apply_cuts(scene, edges: np.ndarray, pins: str = "raise"):
-    """Cut ``scene`` along the node pairs ``edges`` (k, 2), chained into paths.
-
-    Paths are kept as rest positions and re-found after each cut (an earlier cut
-    renames nodes where paths meet).
-    """
-    if not len(edges):
-        return scene
-    pos = scene.sheet.vertices
-    for chain in _chains(np.asarray(edges)):
-        pts = pos[chain]
-        sheet = scene.sheet
-        at = [np.flatnonzero((sheet.vertices == q).all(1)) for q in pts]
-        path = None
-        for start in at[0]:
-            cur = [int(start)]
-            for cand in at[1:]:
-                nxt = [int(c) for c in cand if c in sheet.adjacency(cur[-1])]
-                if not nxt:
-                    break
-                cur.append(nxt[0])
-            if len(cur) == len(at):
-                path = cur
-                break
-        if path is None:
-            raise FoldError(f"cut line through {pts[:2].tolist()}... is no path of mesh edges")
-        scene = scene.cut(path, pins=pins)
-    return scene
-
-
 def scene_from_pattern(
     loops,
     lines,
@@ -452,7 +391,7 @@ def scene_from_pattern(
             rest = -float(angles[i]) * float(fold_fraction)  # hinge sign: see edge_fold_angles
             creases.append(Crease(tuple(e), rest, float(crease_stiffness)))
     scene = Scene(sheet, creases=tuple(creases))
-    return _apply_cuts(scene, np.array(cuts, dtype=np.int64).reshape(-1, 2))
+    return apply_cut_edges(scene, np.array(cuts, dtype=np.int64).reshape(-1, 2))
 
 
 def _fold_angles(data: dict, kinds: list[str]) -> np.ndarray:
@@ -572,7 +511,7 @@ def read_fold(
                     st = float(stiff_raw[k])
                 rest = -float(ang[k]) * float(fold_fraction) if kinds[k] != "U" else 0.0
                 creases.append(Crease((a, b), rest, float(st)))
-            scene = _apply_cuts(
+            scene = apply_cut_edges(
                 Scene(sheet, creases=tuple(creases)), np.array(cuts, np.int64).reshape(-1, 2)
             )
             coarse = sheet

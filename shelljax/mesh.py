@@ -173,13 +173,6 @@ class Sheet:
         m = mesh_outline([outer, *holes], lines, edge_length, min_angle)
         return cls(m.vertices, m.triangles)
 
-    @classmethod
-    def from_svg(cls, source, **kw) -> Sheet:
-        """The meshed sheet of an SVG crease pattern; see :func:`shelljax.svg.read_svg`."""
-        from .svg import read_svg
-
-        return read_svg(source, **kw).sheet
-
     # ------------------------------------------------------------------ validation
     def _check_rest_shape(self) -> None:
         v, t = self.vertices, self.triangles

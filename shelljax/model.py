@@ -208,16 +208,129 @@ class Model:
         return x
 
     # ------------------------------------------------------------------ solvers
-    def solve(self, x0=None, **options) -> Result:
+    def solve(
+        self,
+        x0=None,
+        *,
+        close: bool | None = None,
+        stages: int = 5,
+        stage_gtol: float = 1e-3,
+        check: bool = True,
+        **options,
+    ) -> Result:
         """Static equilibrium from x0 (default :meth:`initial_state`); see :func:`newton`.
 
-        Fixed nodes are placed at their positions. With contact, every Newton step is
-        bounded so that no iterate crosses a contact; x0 must then be strictly feasible
-        (``ValueError`` otherwise).
+        Args:
+            x0: (n, 3) start; fixed nodes are placed at their positions. With contact,
+                every Newton step is bounded so that no iterate crosses a contact; x0
+                must then be strictly feasible (``ValueError`` otherwise).
+            close: close pins and drags in stages (:meth:`close`), the way hands close
+                paper. Default (None): when starting from the flat sheet (x0 None) and
+                the scene has pins or drags. From the flat sheet a plain solve lets the
+                pins pull glued points together at once and lands in whatever minimum
+                its first steps reach (the tube: a self-crossing figure-eight at 2.6x
+                the round tube's energy); closing reaches the natural shape.
+            stages, stage_gtol: of :meth:`close`.
+            check: report on the result whether it is intersection-free
+                (``Result.intersection_free``) and a stable minimum
+                (``Result.min_eigenvalue``, ``Result.stable``); see :meth:`check`.
+            options: of :func:`~shelljax.newton.newton`; ``max_iter`` bounds each stage.
         """
+        if close is None:
+            close = x0 is None and bool(self.scene.pins or self.scene.drags)
         x = self.place_fixed(self.initial_state() if x0 is None else x0)
-        res = self._newton(self.assembler, self.contact, x, options)
+        if close:
+            res = self.close(x, stages=stages, stage_gtol=stage_gtol, **options)[0]
+        else:
+            res = self._newton(self.assembler, self.contact, x, options)
+        if check and res.status != "non_finite":
+            self.check(res)
         self.last_result = res
+        return res
+
+    def close(
+        self, x0, *, stages: int = 5, stage_gtol: float = 1e-3, **options
+    ) -> tuple[Result, list[Result]]:
+        """Solve closing the pins (and drags) in ``stages`` solves.
+
+        Stage k gives every pin spring the rest length ``s·gap(x0)`` and every drag the
+        target ``goal + s·(start - goal)``, ``s = 1 - k/stages``, and starts from the
+        previous stage's shape; stages before the last stop at ``|g| <= stage_gtol``.
+        The last stage (s = 0) is the scene itself. Measured from the flat sheet
+        (``benchmarks/RESULTS.md``): the tube round (0.1385, the cylinder start's
+        energy) instead of the figure-eight (0.365), the animal head 1.721 instead of
+        1.742, a tube glued along its short edges 0.068 instead of 0.184 (self-crossing);
+        the boat, the crown and a cone reach the same minimum either way.
+
+        Returns:
+            (the final result, with the iterations and history of every stage; every
+            stage's own result).
+        """
+        if isinstance(stages, bool) or not isinstance(stages, int) or stages < 1:
+            raise ValueError(f"stages must be an integer >= 1, got {stages!r}")
+        x = self.place_fixed(x0)
+        P = self.params
+        pins = next((s for s in self.sets if s.name == "pin"), None)
+        drags = next((s for s in self.sets if s.name == "drag"), None)
+        gap = np.zeros(0)
+        if pins is not None:
+            d = np.einsum("ek,ekc->ec", np.asarray(pins.params["w"]), x[pins.idx])
+            gap = np.linalg.norm(d, axis=1)
+        if drags is not None:
+            start = np.einsum("ek,ekc->ec", np.asarray(drags.params["w"]), x[drags.idx])
+            goal = np.asarray(P["drag_targets"])
+        if pins is None and drags is None:
+            stages = 1
+        results: list[Result] = []
+        for k in range(1, stages + 1):
+            s = 1.0 - k / stages
+            change = {}
+            if pins is not None:
+                change["pin_rest"] = s * gap
+            if drags is not None:
+                change["drag_targets"] = goal + s * (start - goal)
+            m = self.with_params(change) if s > 0 else self
+            opts = dict(options)
+            if k < stages:
+                opts.update(gtol=stage_gtol, rtol=0.0)
+            r = m._newton(m.assembler, m.contact, x, opts)
+            results.append(r)
+            if r.status == "non_finite":
+                break
+            x = r.x
+        final = results[-1]
+        if len(results) > 1:
+            t = 0.0
+            history = []
+            for k, r in enumerate(results):
+                for rec in r.history:
+                    history.append({**rec, "stage": k, "time": rec["time"] + t})
+                t += r.time
+            final.history, final.time = history, t
+            final.iterations = sum(r.iterations for r in results)
+        return final, results
+
+    def check(self, res: Result) -> Result:
+        """Fill in ``res.intersection_free``, ``res.min_eigenvalue`` and ``res.stable``.
+
+        Intersections: an independent triangle–triangle test on the state (not the
+        contact barrier's bookkeeping); glued layers at a pin's handles, which its
+        springs pull onto each other, are not counted, and without self-contact
+        neither are layers lying on each other (planes less than 30° apart). Stability: the smallest
+        eigenvalue of the exact Hessian on the free degrees of freedom with the exact
+        rigid zero modes removed (:func:`shelljax.settle.stability`), relative to the
+        Hessian's scale; ``stable`` unless it is below ``-1e-9``.
+        """
+        from .settle import self_intersections, stability
+
+        x = res.x
+        # without self-contact glued layers coincide (cross at round-off level): only
+        # transversal crossings (planes > 30° apart) count there
+        angle = 0.0 if self.scene.self_contact is not None else 30.0
+        res.intersection_free = not len(self_intersections(self.scene, x, min_angle=angle))
+        st = stability(self.assembler_at(x), x, self.scene.fixed_mask)
+        res.min_eigenvalue = st.min_eigenvalue / st.scale
+        res.stable = st.stable
         return res
 
     def _newton(self, asm, contact, x, options) -> Result:

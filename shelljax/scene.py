@@ -19,6 +19,7 @@ import numpy as np
 
 from . import cut as _cut
 from . import elements
+from . import freecut as _freecut
 from . import pins as _pins
 from .errors import MeshError, SceneError
 from .materials import Material
@@ -100,20 +101,6 @@ class Scene:
             "pattern": pattern,
         }
         return cls(sheet, template=tpl, **kw)
-
-    @classmethod
-    def from_fold(cls, source, **kw) -> Scene:
-        """A scene from a FOLD crease pattern; see :func:`shelljax.fold.read_fold`."""
-        from .fold import read_fold
-
-        return read_fold(source, **kw).scene
-
-    @classmethod
-    def from_svg(cls, source, **kw) -> Scene:
-        """A scene from an SVG crease pattern; see :func:`shelljax.svg.read_svg`."""
-        from .svg import read_svg
-
-        return read_svg(source, **kw)
 
     def _with(self, **kw) -> Scene:
         return replace(self, **kw)
@@ -413,11 +400,9 @@ class Scene:
 
         The snapped node path is what :attr:`cuts` records (see
         :func:`shelljax.cut.snap_polyline` for the rule). ``snap=False`` remeshes
-        around the polyline so the cut follows it exactly (:func:`shelljax.outline.free_cut`).
+        around the polyline so the cut follows it exactly (:func:`shelljax.freecut.free_cut`).
         """
         if not snap:
-            from .outline import free_cut
-
-            return free_cut(self, points, pins=pins)
+            return _freecut.free_cut(self, points, pins=pins)
 
         return _cut.cut_scene(self, polyline=points, pins=pins)

@@ -44,7 +44,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
 
-from .newton import Result, newton
+from .newton import Result
 
 __all__ = [
     "Settled",
@@ -62,13 +62,9 @@ __all__ = [
 # ---------------------------------------------------------------------------- pins
 
 
-def _pin_set(asm):
-    return next((s for s in asm.sets if s.name == "pin"), None)
-
-
 def pin_gaps(asm, x: np.ndarray) -> np.ndarray:
     """(3P,) distance between the two corners of each pin spring at x (n, 3)."""
-    ps = _pin_set(asm)
+    ps = next((s for s in asm.sets if s.name == "pin"), None)
     if ps is None:
         return np.zeros(0)
     x = np.asarray(x, float)
@@ -76,83 +72,16 @@ def pin_gaps(asm, x: np.ndarray) -> np.ndarray:
     return np.linalg.norm(d - np.asarray(ps.params["target"]), axis=1)
 
 
-def _with_rest(asm, rest: np.ndarray):
-    ps = _pin_set(asm)
-    return asm.with_params("pin", {**ps.params, "rest": np.asarray(rest, float)})
-
-
 def close_pins(
-    scene,
-    x0: np.ndarray | None = None,
-    *,
-    stages: int = 5,
-    stage_gtol: float = 1e-3,
-    stage_max_iter: int | None = None,
-    drags: bool = True,
-    asm=None,
-    **options,
+    scene, x0: np.ndarray | None = None, *, stages: int = 5, stage_gtol: float = 1e-3, **options
 ) -> tuple[Result, list[Result]]:
-    """Solve ``scene`` closing its pins (and drags) in ``stages`` steps (rest length s·gap).
-
-    Args:
-        scene: a :class:`~shelljax.scene.Scene` (with contact: solved contact-aware).
-        x0: (n, 3) start (default: ``scene.initial_state()``), fixed nodes placed.
-        stages: number of solves; stage k has rest lengths ``(1 - k/stages)·gap(x0)``.
-            ``stages=1`` is the plain solve.
-        stage_gtol: absolute gradient tolerance of the intermediate stages (the
-            intermediate shapes only need to be near their equilibria). 1e-3 reached
-            the same minima as 1e-5 on every design measured, in fewer iterations
-            (the boat: 69 instead of 389, the tube 58 instead of 65).
-        stage_max_iter: iteration limit of the intermediate stages (default: the
-            ``max_iter`` option's); an intermediate stage that stops early is only a
-            start for the next.
-        drags: also move drag targets gradually, from the dragged points' start
-            positions (s = 1) to the targets (s = 0). Needed where drags shape the
-            design: the crown with its pins closed but its ring drags at full
-            strength from the start ends at energy 0.365 instead of 0.0233.
-        asm: the assembler to use (default ``scene.assembler``; it must have the pin set).
-        options: :func:`~shelljax.newton.newton` options for every stage (the final
-            stage uses them unchanged).
-
-    Returns:
-        (final result, every stage's result). The final result is an equilibrium of
-        the scene itself (all rest lengths 0).
-    """
-    if stages < 1:
-        raise ValueError(f"stages must be >= 1, got {stages}")
-    base = scene.assembler if asm is None else asm
-    x = scene.initial_state() if x0 is None else np.array(x0, dtype=float)
-    for n, p in scene.fixed:
-        x[n] = p
-    gap = pin_gaps(base, x)
-    ds = next((s for s in base.sets if s.name == "drag"), None) if drags else None
-    if ds is not None:
-        start = np.einsum("ek,ekc->ec", np.asarray(ds.params["w"]), x[np.asarray(ds.idx)])
-        goal = np.asarray(ds.params["target"])
-    if _pin_set(base) is None and ds is None:
-        stages = 1
-    contact_cls = None
-    if scene.has_contact:
-        from .elements.contact import ContactSolver as contact_cls
-    results = []
-    for k in range(1, stages + 1):
-        s = 1.0 - k / stages
-        a = _with_rest(base, s * gap) if len(gap) else base
-        if ds is not None:
-            a = a.with_params("drag", {**ds.params, "target": goal + s * (start - goal)})
-        o = dict(options)
-        if contact_cls is not None:
-            o["contact"] = contact_cls(scene, a)
-        if k < stages:
-            o.update(gtol=stage_gtol, rtol=0.0)
-            if stage_max_iter is not None:
-                o["max_iter"] = stage_max_iter
-        r = newton(a, x, **o)
-        results.append(r)
-        if r.status == "non_finite":
-            break
-        x = r.x
-    return results[-1], results
+    """Solve ``scene`` closing its pins and drags in ``stages`` solves (rest length s·gap,
+    drag targets moved from the dragged points' start positions); the scene's model's
+    :meth:`~shelljax.model.Model.close`, which a plain ``solve(scene)`` from the flat
+    sheet uses. Returns (final result, every stage's result)."""
+    m = scene.compile()
+    x = m.initial_state() if x0 is None else x0
+    return m.close(x, stages=stages, stage_gtol=stage_gtol, **options)
 
 
 # ---------------------------------------------------------------------------- stability

@@ -271,7 +271,7 @@ def test_fold_fraction_scales_rest_angles_and_is_differentiable():
 
 
 def test_valley_diagonal_folds_flat_onto_itself():
-    scene = sj.Scene.from_fold(DATA / "diagonal.fold", edge_length=0.2)
+    scene = sj.read_fold(DATA / "diagonal.fold", edge_length=0.2).scene
     res = sj.solve(scene, max_step=0.1)
     assert res.converged
     ang = edge_fold_angles(scene, res.x)

@@ -222,7 +222,10 @@ def test_overflowing_numbers_are_refused_naming_the_field(tmp_path):
         (lambda d: d["creases"].append(d["creases"][0]), r"creases\[1\]\.edge: .*two creases"),
         (lambda d: d.update(bending="plate"), r"^bending: unknown bending model 'plate'"),
         (lambda d: d["solve"].update(hessian="newton"), r"^solve\.hessian: unknown Hessian"),
-        (lambda d: d["solve"].update(max_iter=-1), r"^solve\.max_iter: max_iter must be an integer >= 0"),
+        (
+            lambda d: d["solve"].update(max_iter=-1),
+            r"^solve\.max_iter: max_iter must be an integer >= 0",
+        ),
         (lambda d: d["solve"].update(gtol=-1e-9), r"^solve\.gtol: gtol must be >= 0"),
         (lambda d: d["solve"].update(max_step=0), r"^solve\.max_step: max_step must be > 0"),
         (lambda d: d["solve"].update(linear_solver="magic"), r"^solve\.linear_solver: unknown"),

@@ -50,7 +50,7 @@ def test_pin_rest_default_gives_the_scene_energy(tube_scene):
 
 def test_tube_from_flat_is_round_and_intersection_free(tube_scene):
     scene, opts = tube_scene
-    plain = sj.solve(scene, **opts)
+    plain = sj.solve(scene, close=False, **opts)
     cyl = sj.solve(scene, x0=_cylinder(scene), **opts)
     assert cyl.converged and len(self_intersections(scene, cyl.x, min_angle=30)) == 0
     out = settle(scene, **opts)
@@ -65,7 +65,7 @@ def test_tube_from_flat_is_round_and_intersection_free(tube_scene):
 def test_close_pins_one_stage_is_the_plain_solve(tube_scene):
     scene, opts = tube_scene
     res, stages = close_pins(scene, stages=1, **opts)
-    plain = sj.solve(scene, **opts)
+    plain = sj.solve(scene, close=False, **opts)
     assert len(stages) == 1 and res.iterations == plain.iterations
     np.testing.assert_allclose(res.x, plain.x, rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="stages"):
@@ -137,8 +137,8 @@ def test_self_intersections_finds_a_crossing_and_ignores_separate_layers():
 
 def test_close_pins_moves_drags_gradually_to_the_design_targets():
     s = sj.Scene.rectangle(1.0, 1.0, 4, 4).fix([0, 1, 2, 3, 4]).drag(24, (1.0, 0.8, 0.4))
-    res, stages = close_pins(s, stages=3, drags=True)
-    plain = sj.solve(s)
+    res, stages = close_pins(s, stages=3)
+    plain = sj.solve(s, close=False)
     assert len(stages) == 3 and res.converged
     # the last stage is the design itself: same equilibrium as the plain solve
     np.testing.assert_allclose(res.energy, plain.energy, rtol=1e-7)
@@ -177,7 +177,7 @@ def test_held_out_designs_from_flat():
     cyl = sj.solve(s, x0=np.column_stack([v[:, 0], R * np.sin(th), R * (1 - np.cos(th))]))
     out = settle(s, max_step=0.1)
     assert out.ok and abs(out.energy - cyl.energy) <= 0.01 * cyl.energy, out.summary()
-    plain = sj.solve(s, max_step=0.1)
+    plain = sj.solve(s, close=False, max_step=0.1)
     assert plain.energy > 2 * cyl.energy  # the plain solve crosses itself
     # Möbius: the ends glued with the paper turned over (the map reverses orientation)
     m = sj.Scene.rectangle(3.0, 0.4, 40, 6)
@@ -188,4 +188,16 @@ def test_held_out_designs_from_flat():
     assert out.ok, out.summary()
     assert len(self_intersections(m, out.x)) == 0  # at any angle, away from the pins
     assert pin_gaps(m.assembler, out.x).max() < 5e-3
-    assert out.energy <= sj.solve(m, max_step=0.1).energy
+    assert out.energy <= sj.solve(m, close=False, max_step=0.1).energy
+
+
+def test_a_plain_solve_from_flat_is_the_round_tube_and_says_so(tube_scene):
+    """The default solve closes the pins (from the flat sheet) and checks its result."""
+    scene, opts = tube_scene
+    res = sj.solve(scene, **opts)
+    cyl = sj.solve(scene, x0=_cylinder(scene), **opts)
+    assert res.converged and abs(res.energy - cyl.energy) <= 0.05 * cyl.energy
+    assert res.intersection_free and res.stable and res.min_eigenvalue > 0
+    assert {h["stage"] for h in res.history} == set(range(5))
+    plain = sj.solve(scene, close=False, **opts)
+    assert not plain.intersection_free  # the figure-eight, flagged

@@ -29,8 +29,8 @@ def crease_set(scene):
     ],
 )
 def test_svg_and_fold_give_the_same_sheet_and_creases(name, unit_mm, h, kinds):
-    a = sj.Scene.from_svg(DATA / f"{name}.svg", unit_mm=unit_mm, edge_length=h)
-    b = sj.Scene.from_fold(DATA / f"{name}.fold", edge_length=h)
+    a = sj.read_svg(DATA / f"{name}.svg", unit_mm=unit_mm, edge_length=h)
+    b = sj.read_fold(DATA / f"{name}.fold", edge_length=h).scene
     np.testing.assert_array_equal(a.sheet.vertices, b.sheet.vertices)
     np.testing.assert_array_equal(a.sheet.triangles, b.sheet.triangles)
     assert crease_set(a) == crease_set(b) and len(a.creases) > 0
@@ -44,7 +44,7 @@ def test_svg_and_fold_give_the_same_sheet_and_creases(name, unit_mm, h, kinds):
             np.linalg.norm(np.subtract(*fold.sheet.vertices[list(c.edge)])) for c in fold.creases
         )
         assert L == pytest.approx(Lf, rel=1e-12)
-    assert sj.Sheet.from_svg(DATA / f"{name}.svg", unit_mm=unit_mm, edge_length=h).n_nodes == (
+    assert sj.read_svg(DATA / f"{name}.svg", unit_mm=unit_mm, edge_length=h).sheet.n_nodes == (
         a.sheet.n_nodes
     )
 

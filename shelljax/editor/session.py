@@ -348,6 +348,7 @@ class Session:
             # drag target reuses the pattern and kernels of the model cache
             res = scene.compile().solve(
                 x,
+                check=False,  # frames: the checks run once settled (not per burst)
                 max_iter=self.iterations,
                 max_step=self.max_step,
                 hessian=HESSIAN,
