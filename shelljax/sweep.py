@@ -493,21 +493,29 @@ def _run_processes(specs, done, workers, retries):
 
 
 def _run_dask(specs, done, client, retries):
+    import uuid
+
     from dask.distributed import as_completed
 
+    # keys unique to this sweep: a key re-used right after an earlier sweep released
+    # it can meet that release on the scheduler (its data dropped: "lost dependencies")
+    run = uuid.uuid4().hex[:8]
     scenes = {}
     for spec in specs.values():
         if spec["scene"] is not None and spec["scene"][0] not in scenes:
-            # sent once to the cluster, not with every task
-            scenes[spec["scene"][0]] = client.scatter([spec["scene"]], broadcast=True)[0]
+            # sent once to every worker, not with every task
+            scenes[spec["scene"][0]] = client.scatter([spec["scene"]], broadcast=True, hash=False)[
+                0
+            ]
     futures = {}
     for k, spec in specs.items():
         s = dict(spec)
         if s["scene"] is not None:
             s["scene"] = scenes[s["scene"][0]]
-        futures[
-            client.submit(_run_task, s, key=f"shelljax-sweep-{k}", retries=retries, pure=False)
-        ] = k
+        f = client.submit(
+            _run_task, s, key=f"shelljax-sweep-{k}-{run}", retries=retries, pure=False
+        )
+        futures[f] = k
     try:
         for f in as_completed(futures):
             k = futures[f]
@@ -516,8 +524,8 @@ def _run_dask(specs, done, client, retries):
             except Exception as e:  # noqa: BLE001  (KilledWorker and such: infrastructure)
                 done(k, _lost(type(e).__name__, str(e)))
     finally:
-        for f in futures:
-            f.cancel()
+        # on an interrupt, pending tasks stop; either way the cluster forgets this sweep
+        client.cancel(list(futures) + list(scenes.values()))
 
 
 class _Progress:

@@ -123,17 +123,23 @@ def test_dask_cluster_by_address_gives_the_serial_records(serial):
             progress=False,
         )
         with distributed.Client(cluster) as client:  # and through a Client the caller holds
-            again = sweep(
-                SCENE,
-                PARAMS[:2],
-                measure=width,
-                solve_options=OPTS,
-                executor=client,
-                progress=False,
-            )
+            # twice on one client: the second sweep's tasks and scene are its own (the
+            # first one's release must not drop them)
+            again = [
+                sweep(
+                    SCENE,
+                    PARAMS[:2],
+                    measure=width,
+                    solve_options=OPTS,
+                    executor=client,
+                    progress=False,
+                )
+                for _ in range(2)
+            ]
             assert client.status == "running"  # the sweep did not close the caller's client
     _same(serial[1], res)
-    _same(Results(serial[1][:2]), again)
+    for a in again:
+        _same(Results(serial[1][:2]), a)
 
 
 def test_records_on_disk_are_reused_bit_for_bit(serial):
