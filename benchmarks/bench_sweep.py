@@ -4,9 +4,10 @@ Designs: the demo tube (``shelljax.demos.tube``, default 8x12 cells) with its mi
 second handle moved along y (one topology: one compile per worker). Each executor runs
 the same ``--tasks`` variants from a fresh start (worker start-up and compilation
 included, as a user sees it); Dask is then run again on the same, now warm, cluster.
-Reported: wall time, designs per minute, the mean time a task ran on its worker, and
-the per-task overhead ``wall * workers / tasks - mean task time`` (start-up, dispatch
-and idle workers, spread over the tasks). Load averages are printed beside each row:
+Reported: wall time, designs per minute, the median and slowest time a task ran on its
+worker (the slowest is a worker's first task: it compiles), the steady rate ``60 * workers
+/ median``, and the per-task overhead ``(wall * workers - sum of task times) / tasks``
+(process or cluster start-up, dispatch and idle workers, spread over the tasks). Load averages are printed beside each row:
 on a shared machine other processes take cores from the workers.
 
 ``--vmap``: for equal-topology variants (B values of kb), the fused Gauss–Newton kernel
@@ -53,7 +54,8 @@ def run(label: str, scene, opts, params, executor, workers: int) -> dict:
                 progress=False, keep_x=False)  # fmt: skip
     wall = time.perf_counter() - t0
     assert not res.errors, res.errors
-    task = float(np.mean([r["time"] for r in res]))
+    times = np.array([r["time"] for r in res])
+    task = float(np.mean(times))
     w = 1 if executor == "serial" else workers
     row = {
         "executor": label,
@@ -62,6 +64,9 @@ def run(label: str, scene, opts, params, executor, workers: int) -> dict:
         "wall_s": wall,
         "designs_per_min": 60 * len(res) / wall,
         "task_s": task,
+        "median_task_s": float(np.median(times)),
+        "slowest_task_s": float(times.max()),  # a worker's first: its compile
+        "steady_designs_per_min": 60 * w / float(np.median(times)),
         "overhead_s": wall * w / len(res) - task,
         "iterations": float(np.mean([r["iterations"] for r in res])),
         "energies": [r["energy"] for r in res],
@@ -70,7 +75,7 @@ def run(label: str, scene, opts, params, executor, workers: int) -> dict:
     }
     print(
         f"{label:28s} wall {wall:6.1f} s  {row['designs_per_min']:6.1f} designs/min  "
-        f"task {task:.2f} s  overhead {row['overhead_s']:.2f} s/task  load {la0} -> {row['load_after']}",
+        f"task median {row['median_task_s']:.2f} s, slowest {row['slowest_task_s']:.1f} s  overhead {row['overhead_s']:.2f} s/task  load {la0} -> {row['load_after']}",
         flush=True,
     )
     return row
@@ -181,13 +186,14 @@ def main():
     lines = [
         head,
         "",
-        "| executor | workers | wall (s) | designs/min | task on worker (s) | overhead per task (s) | load before -> after |",
-        "|---|---|---|---|---|---|---|",
+        "| executor | workers | wall (s) | designs/min | task on worker: median / slowest (s) | steady designs/min | overhead per task (s) | load before -> after |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['executor']} | {r['workers']} | {r['wall_s']:.1f} | {r['designs_per_min']:.1f} | "
-            f"{r['task_s']:.2f} | {r['overhead_s']:.2f} | {r['load_before']} -> {r['load_after']} |"
+            f"{r['median_task_s']:.2f} / {r['slowest_task_s']:.1f} | {r['steady_designs_per_min']:.0f} | "
+            f"{r['overhead_s']:.2f} | {r['load_before']} -> {r['load_after']} |"
         )
     data = {
         "header": head,

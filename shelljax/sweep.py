@@ -305,9 +305,16 @@ def _run_task(spec: dict) -> dict:
     return rec
 
 
-def _worker_init() -> None:
-    """Process-pool initializer: import shelljax (and JAX) before the first task arrives."""
+def _worker_init(started=None) -> None:
+    """Process-pool initializer: import shelljax (and JAX) before the first task arrives.
+
+    ``started``: a shared counter of workers that got this far (past the spawn bootstrap).
+    """
     import shelljax  # noqa: F401
+
+    if started is not None:
+        with started.get_lock():
+            started.value += 1
 
 
 # ------------------------------------------------------------------ results
@@ -454,7 +461,10 @@ def _run_processes(specs, done, workers, retries):
     todo = list(specs)
     deaths = dict.fromkeys(todo, 0)
     while todo:
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+        started = ctx.Value("i", 0)
+        pool = ProcessPoolExecutor(
+            max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(started,)
+        )
         broken = False
         try:
             running: dict = {}
@@ -474,6 +484,14 @@ def _run_processes(specs, done, workers, retries):
                         running[f] = k  # handled with the others below
             if broken:
                 wait(running)
+                if started.value == 0:
+                    # not a task's fault: charging the tasks would restart pools in vain
+                    raise RuntimeError(
+                        "executor='processes': the worker processes died while starting, "
+                        "before running a task (see their messages above). Under the spawn "
+                        "start method each worker imports the main script: guard its sweep "
+                        "with `if __name__ == '__main__':`."
+                    )
                 for f, k in running.items():
                     if f.done() and f.exception() is None:
                         done(k, f.result())
