@@ -8,7 +8,10 @@ measured: its **twist** (how far the glued edge turns about the tube's axis betw
 outer pins, degrees) and its **width** (the widest distance across the middle row).
 The response is not odd in the shear: the ``"regular"`` mesh's diagonals all lean one
 way, so shearing along them is cheaper than against them (energies differ by 2x at
-±0.3), and some variants settle in a neighbouring equilibrium (scatter in the plot).
+±0.3), and some variants settle in a neighbouring equilibrium: near zero shear the width
+jumps between a round branch (~0.86) and a flattened one (~0.72). The full run
+(``--all``, 2 processes) converged 199 of 200 (one at the iteration limit) in 3 minutes
+on a shared 2-core machine; ``docs/images/sweep_pins.png`` is its plot.
 The records are written to ``OUT/records`` as they finish, so an interrupted run picks
 up where it stopped; the table goes to ``OUT/sweep_pins.csv`` and the plot to
 ``OUT/sweep_pins.png``.

@@ -529,6 +529,94 @@ def _editor_widget():
     ]
 
 
+@notebook("07_sweeps")
+def _sweeps():
+    return [
+        (
+            "md",
+            "# Design studies: sweeps\n\nOne solve per parameter set with `shelljax.sweep.sweep`: here, where "
+            "to put the three pins that glue a paper tube, and what that does to its shape. The same call runs "
+            "serially (below), on local processes (`executor='processes'`) or on a Dask cluster "
+            "(`executor='dask'` or a scheduler address); records come back in input order, a task that raises "
+            "is recorded and the others go on, and with `out=` an interrupted sweep resumes where it stopped "
+            "([docs/sweep.md](../docs/sweep.md), `examples/sweep_pins.py` runs 200 variants).",
+        ),
+        (
+            "code",
+            "import numpy as np\nimport shelljax as sj\nfrom shelljax.demos import tube\n"
+            "from shelljax.sweep import grid, sweep\n\n"
+            "scene, opts = tube(8, 12)            # three pins glue the long edges (at y = 0.4, 1.5, 2.6)\n"
+            "W = scene.sheet.vertices[:, 0].max()\n\n"
+            "def place_pins(scene, shear, spread):\n"
+            "    # pins at 1.5 - spread, 1.5, 1.5 + spread; every second handle shifted along the edge by shear\n"
+            "    for i, y in enumerate((1.5 - spread, 1.5, 1.5 + spread)):\n"
+            "        scene = scene.move_pin(i, 'a', (0.08, y)).move_pin(i, 'b', (W - 0.08, y + shear))\n"
+            "    return scene",
+        ),
+        (
+            "md",
+            "A **measure** turns each equilibrium into numbers for the table: the tube's twist (rotation of the "
+            "glued edge about the tube's axis between the outer pins) and its width across the middle row.",
+        ),
+        (
+            "code",
+            "def shape(scene, x):\n"
+            "    v = scene.sheet.vertices\n"
+            "    ys = np.unique(v[:, 1])\n"
+            "    row = lambda y: v[:, 1] == ys[np.argmin(abs(ys - y))]      # the node row nearest y\n"
+            "    lo, hi = row(scene.pins[0].a.center[1]), row(scene.pins[-1].a.center[1])\n"
+            "    c_lo, c_hi = x[lo].mean(0), x[hi].mean(0)\n"
+            "    axis = (c_hi - c_lo) / np.linalg.norm(c_hi - c_lo)\n"
+            "    def radial(mask, c):                                       # the glued edge's node (x = 0)\n"
+            "        r = x[np.flatnonzero(mask)[np.argmin(v[mask, 0])]] - c\n"
+            "        return r - (r @ axis) * axis\n"
+            "    a, b = radial(lo, c_lo), radial(hi, c_hi)\n"
+            "    mid = x[row(1.5)]\n"
+            "    return {'twist_deg': float(np.degrees(np.arctan2(np.cross(a, b) @ axis, a @ b))),\n"
+            "            'width': float(np.sqrt(((mid[:, None] - mid[None]) ** 2).sum(-1)).max())}\n\n"
+            "params = grid(shear=[-0.2, 0.0, 0.2], spread=[0.6, 1.0]) + [{'shear': 0.0, 'spread': 1.6}]\n"
+            "res = sweep(scene, params, apply=place_pins, measure=shape,\n"
+            "            solve_options={**opts, 'max_iter': 400}, progress=False, keep_x=False)\n"
+            "res",
+        ),
+        (
+            "md",
+            "The last parameter set puts the outer pins off the sheet: its record holds the error and the "
+            "other six finished. `res.to_dataframe()` gives the table as a pandas DataFrame "
+            '(`pip install "shelljax[sweep]"`); `res.rows()` the same rows as dicts.',
+        ),
+        (
+            "code",
+            "for r in res.rows():\n"
+            "    err = r['error'] or ''\n"
+            "    print(f\"shear {r['shear']:+.1f} spread {r['spread']:.1f}  {r['status']:>9s}  \"\n"
+            "          f\"twist {r.get('twist_deg', np.nan):+6.1f} deg  width {r.get('width', np.nan):.3f}  {err[:60]}\")",
+        ),
+        (
+            "code",
+            "import matplotlib\nmatplotlib.use('Agg')\nimport matplotlib.pyplot as plt\nfrom IPython.display import Image\n\n"
+            "fig, ax = plt.subplots(figsize=(5, 3.2))\n"
+            "for spread in (0.6, 1.0):\n"
+            "    rs = [r for r in res if r['converged'] and r['params']['spread'] == spread]\n"
+            "    ax.plot([r['params']['shear'] for r in rs], [r['values']['twist_deg'] for r in rs], 'o-', label=f'spread {spread}')\n"
+            "ax.set(xlabel='shear of the glued edge', ylabel='twist (degrees)'); ax.legend()\n"
+            "fig.tight_layout(); fig.savefig('sweeps.png', dpi=70); plt.close(fig)\nImage('sweeps.png')",
+        ),
+        (
+            "md",
+            "**More than one core.** `executor='processes'` needs `apply` and `measure` importable by the worker "
+            "processes (module-level functions in a `.py` file, as in `examples/sweep_pins.py`); Dask also sends "
+            "functions defined here by value. With `out='runs/pins'` each record is written to its own file as it "
+            "finishes, and the same call again only runs what is missing:\n\n"
+            "```python\n"
+            "res = sweep(scene, grid(shear=np.linspace(-0.3, 0.3, 20), spread=np.linspace(0.5, 1.1, 10)),\n"
+            "            apply=place_pins, measure=shape, solve_options=opts,\n"
+            "            executor='tcp://scheduler:8786', out='runs/pins')      # 200 variants on a cluster\n"
+            "```",
+        ),
+    ]
+
+
 def build(name: str, cells) -> Path:
     nb = nbformat.v4.new_notebook()
     nb.cells = [

@@ -304,3 +304,32 @@ def test_function_sweep_values_and_duplicate_parameter_sets():
     assert json.dumps(res[2]["params"])
     k = task_key(None, {"a": 1}, {"fn": "m.f"})
     assert k != task_key(None, {"a": 2}, {"fn": "m.f"}) and len(k) == 32
+
+
+def test_an_unguarded_spawn_script_gets_a_clear_error(tmp_path):
+    import subprocess
+
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "from shelljax.sweep import sweep\n\n\ndef f(a):\n    return a\n\n\n"
+        "sweep(f, [{'a': 1}], executor='processes', workers=1, progress=False)\n"
+    )
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert run.returncode != 0
+    assert "guard its sweep with `if __name__ == '__main__':`" in run.stderr
+
+
+def test_the_pin_sweep_example_writes_its_table_and_plot(tmp_path):
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "sweep_pins.py"
+    spec = importlib.util.spec_from_file_location("sweep_pins", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    res = mod.run(n_shear=2, n_spread=1, out=tmp_path, progress=False)
+    assert [r["params"]["shear"] for r in res] == [-0.3, 0.3] and not res.errors
+    # shearing the glued edge the other way twists the tube the other way
+    assert res[0]["values"]["twist_deg"] < 0 < res[1]["values"]["twist_deg"]
+    assert (tmp_path / "sweep_pins.png").stat().st_size > 0
+    assert len((tmp_path / "sweep_pins.csv").read_text().splitlines()) == 3
+    assert len(list((tmp_path / "records").glob("*.json"))) == 3
