@@ -20,19 +20,17 @@ PARAMS = grid(kb=[6e-4, 1.2e-3], **{"pin1.b": [(2.02, 1.5), (2.02, 1.7)]}) + [
 
 
 @pytest.fixture(scope="module", autouse=True)
-def _worker_env(tmp_path_factory):
-    """Spawned workers share one persistent JAX cache unless the caller set one already."""
-    saved = dict(os.environ)
-    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(tmp_path_factory.mktemp("jax_cache")))
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
-    # workers import this module to run its functions
+def _worker_env():
+    """Workers import this module to run its functions (they inherit the environment,
+    the compilation cache's settings included)."""
+    saved = os.environ.get("PYTHONPATH")
     here = str(Path(__file__).parent)
-    os.environ["PYTHONPATH"] = os.pathsep.join(
-        [here, *filter(None, [os.environ.get("PYTHONPATH")])]
-    )
+    os.environ["PYTHONPATH"] = os.pathsep.join([here, *filter(None, [saved])])
     yield
-    os.environ.clear()
-    os.environ.update(saved)
+    if saved is None:
+        os.environ.pop("PYTHONPATH", None)
+    else:
+        os.environ["PYTHONPATH"] = saved
 
 
 def width(scene, x):
