@@ -7,7 +7,12 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["main"]
+__all__ = ["main", "DEMO_NAMES"]
+
+# The names of shelljax.demos.DEMOS, spelled out so that building the parser (and
+# ``shelljax --help``) imports neither the demos nor JAX; tests/test_startup.py checks
+# that the two agree.
+DEMO_NAMES = ("animal", "boat", "boat_gravity", "crown", "tube")
 
 
 def _simulate(scene, options: dict, out: Path, name: str, report=None) -> int:
@@ -79,7 +84,8 @@ def _export_template(args) -> int:
             fold_hints=args.fold_hints,
             x=x,
             glue_tabs=args.glue_tabs,
-            landscape=args.landscape,
+            landscape=args.landscape or None,  # None: the orientation that fits best
+            fit=args.fit,
         )
     except ValueError as e:
         print(f"shelljax export-template: {e}", file=sys.stderr)
@@ -90,12 +96,10 @@ def _export_template(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .demos import DEMOS, REPORTS
-
     ap = argparse.ArgumentParser(prog="shelljax", description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
     d = sub.add_parser("demo", help="simulate a built-in design and write its files")
-    d.add_argument("name", choices=sorted(DEMOS))
+    d.add_argument("name", choices=DEMO_NAMES)
     d.add_argument("--out", default="out", type=Path)
     d.add_argument(
         "--gravity",
@@ -109,7 +113,13 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--out", required=True, type=Path, help="FILE.pdf or FILE.svg")
     t.add_argument("--unit-mm", type=float, default=100.0, help="millimetres per sheet unit")
     t.add_argument("--paper", default="A4", help="A3, A4, A5, letter, legal or WxH in mm")
-    t.add_argument("--landscape", action="store_true", help="turn the paper")
+    t.add_argument("--landscape", action="store_true", help="turn the paper (default: best fit)")
+    t.add_argument(
+        "--fit",
+        choices=("auto", "tile", "shrink"),
+        default="auto",
+        help="auto: true scale, else shrink by <= 15%%, else tile; tile: always true scale",
+    )
     t.add_argument("--fold-hints", action="store_true", help="solve the scene and mark its folds")
     t.add_argument("--glue-tabs", action="store_true", help="add glue tabs next to pins")
     r = sub.add_parser("run", help="simulate a scene file (see shelljax.save) and write its files")
@@ -133,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"shelljax edit: {err}", file=sys.stderr)
             return 2
     if args.cmd == "demo":
-        from .demos import with_gravity
+        from .demos import DEMOS, REPORTS, with_gravity
         from .io import SOLVE_OPTIONS, save
 
         name = "boat" if args.name == "boat_gravity" else args.name

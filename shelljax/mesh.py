@@ -20,11 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import MeshError
+
 __all__ = ["Sheet", "MeshError", "SurfacePoint"]
-
-
-class MeshError(ValueError):
-    """A rest mesh (or an operation on it) is invalid; the message names the elements."""
 
 
 def _fmt(ids, limit: int = 10) -> str:
@@ -155,6 +153,32 @@ class Sheet:
         raise MeshError(
             f"unknown pattern {pattern!r}; use 'regular', 'alternating' or 'equilateral'"
         )
+
+    @classmethod
+    def from_outline(
+        cls,
+        outer,
+        holes=(),
+        edge_length: float | None = None,
+        min_angle: float = 25.0,
+        lines=(),
+    ) -> Sheet:
+        """A quality mesh of polygon ``outer`` (k, 2) with ``holes``; see :mod:`shelljax.outline`.
+
+        Triangles have angles >= ``min_angle`` degrees and edges near ``edge_length``;
+        every outline point is a node; ``lines`` (open polylines) become mesh edges.
+        """
+        from .outline import mesh_outline
+
+        m = mesh_outline([outer, *holes], lines, edge_length, min_angle)
+        return cls(m.vertices, m.triangles)
+
+    @classmethod
+    def from_svg(cls, source, **kw) -> Sheet:
+        """The meshed sheet of an SVG crease pattern; see :func:`shelljax.svg.read_svg`."""
+        from .svg import read_svg
+
+        return read_svg(source, **kw).sheet
 
     # ------------------------------------------------------------------ validation
     def _check_rest_shape(self) -> None:

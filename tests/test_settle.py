@@ -1,0 +1,191 @@
+"""Closing pins in stages, the stability check and the self-intersection check."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import shelljax as sj
+from shelljax.demos import tube
+from shelljax.settle import (
+    close_pins,
+    perturbed_start,
+    pin_gaps,
+    rigid_modes,
+    self_intersections,
+    settle,
+    stability,
+)
+
+
+def _cylinder(scene):
+    """The tube's sheet rolled onto the circle its pins close (edges at 0.08 and 2.02)."""
+    v = scene.sheet.vertices
+    th = (v[:, 0] - 0.08) / 1.94 * 2 * np.pi
+    R = 1.94 / (2 * np.pi)
+    return np.column_stack([R * np.sin(th), v[:, 1], R * (1 - np.cos(th))])
+
+
+@pytest.fixture(scope="module")
+def tube_scene():
+    return tube(nx=8, ny=10)
+
+
+def test_pin_rest_default_gives_the_scene_energy(tube_scene):
+    # rest lengths of zero are the design itself; a rest length at the current gap
+    # leaves no pin energy at all
+    scene, _ = tube_scene
+    x = scene.initial_state()
+    asm = scene.assembler
+    ps = next(s for s in asm.sets if s.name == "pin")
+    zero = asm.with_params("pin", {**ps.params, "rest": np.zeros(len(ps.idx))})
+    assert zero.energy(x) == asm.energy(x)
+    gap = pin_gaps(asm, x)
+    d = np.einsum("ek,ekc->ec", ps.params["w"], x[ps.idx])
+    np.testing.assert_allclose(
+        asm.energy_terms(x)["pin"], 0.5 * scene.material.kp * (d * d).sum(), rtol=1e-14
+    )
+    at_gap = asm.with_params("pin", {**ps.params, "rest": gap})
+    assert abs(at_gap.energy_terms(x)["pin"]) < 1e-20
+
+
+def test_tube_from_flat_is_round_and_intersection_free(tube_scene):
+    scene, opts = tube_scene
+    plain = sj.solve(scene, **opts)
+    cyl = sj.solve(scene, x0=_cylinder(scene), **opts)
+    assert cyl.converged and len(self_intersections(scene, cyl.x, min_angle=30)) == 0
+    out = settle(scene, **opts)
+    assert out.converged and out.ok, out.summary()
+    assert abs(out.energy - cyl.energy) <= 0.05 * cyl.energy
+    assert len(out.stages) == 5 and out.stability.n_rigid == 6
+    # the plain solve from flat is the self-crossing figure-eight this module avoids
+    assert plain.energy > 1.5 * cyl.energy
+    assert len(self_intersections(scene, plain.x, min_angle=30)) > 0
+
+
+def test_close_pins_one_stage_is_the_plain_solve(tube_scene):
+    scene, opts = tube_scene
+    res, stages = close_pins(scene, stages=1, **opts)
+    plain = sj.solve(scene, **opts)
+    assert len(stages) == 1 and res.iterations == plain.iterations
+    np.testing.assert_allclose(res.x, plain.x, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="stages"):
+        close_pins(scene, stages=0)
+
+
+def _strip():
+    """A 2 x 0.4 strip whose ends are held 0.1 closer than its length (it must buckle)."""
+    s = sj.Scene.rectangle(nx=20, ny=4, width=2.0, height=0.4)
+    v = s.sheet.vertices
+    L, R = np.flatnonzero(v[:, 0] < 1e-9), np.flatnonzero(v[:, 0] > 2 - 1e-9)
+    z = np.zeros(len(L))
+    s = s.fix(L, np.column_stack([v[L, 0] + 0.05, v[L, 1], z]))
+    return s.fix(R, np.column_stack([v[R, 0] - 0.05, v[R, 1], z]))
+
+
+def test_stability_flags_the_flat_saddle_of_a_compressed_strip():
+    s = _strip()
+    flat = sj.solve(s, x0=np.column_stack([s.sheet.vertices, np.zeros(s.sheet.n_nodes)]))
+    assert flat.converged and np.abs(flat.x[:, 2]).max() == 0.0  # Newton stays on the saddle
+    st = stability(s.assembler, flat.x)
+    assert not st.stable and st.min_eigenvalue < 0 and st.n_rigid == 0
+    # the unstable mode is out of plane: the buckling direction
+    assert np.abs(st.mode[:, 2]).sum() > 10 * np.abs(st.mode[:, :2]).sum()
+    bent = sj.solve(s)  # from the bowl: buckled
+    st2 = stability(s.assembler, bent.x)
+    assert bent.converged and st2.stable and st2.min_eigenvalue > 0
+    assert bent.energy < 1e-2 * flat.energy
+
+
+def test_stability_removes_exactly_the_rigid_zero_modes():
+    s = sj.Scene.rectangle(1.0, 1.0, 4, 4)
+    x = s.initial_state(0.0)
+    st = stability(s.assembler, x)
+    assert st.n_rigid == 6 and st.stable and st.min_eigenvalue > 1e-6 * st.scale
+    # without removal the smallest eigenvalues are the rigid zeros
+    H = s.assembler.hessian(x, "exact").toarray()
+    w = np.linalg.eigvalsh(H)
+    assert np.abs(w[:6]).max() < 1e-8 * st.scale
+    np.testing.assert_allclose(st.min_eigenvalue, w[6], rtol=1e-8)
+    # one fixed node leaves three rotations; a drag spring breaks the translations only
+    st1 = stability(s.fix([0]).assembler, x)
+    assert st1.n_rigid == 3
+    # a plain matrix with a mask gives the same as the assembler
+    st3 = stability(sp.csr_matrix(H), x)
+    np.testing.assert_allclose(st3.min_eigenvalue, st.min_eigenvalue, rtol=1e-8)
+    Q = rigid_modes(x)
+    np.testing.assert_allclose(Q.T @ Q, np.eye(6), atol=1e-12)
+
+
+def test_self_intersections_finds_a_crossing_and_ignores_separate_layers():
+    s = sj.Scene.rectangle(1.0, 1.0, 4, 4)
+    x = s.initial_state(0.0)
+    assert len(self_intersections(s, x)) == 0
+    # fold the last column of cells back over the first one, its edge through it
+    y = x.copy()
+    right = np.flatnonzero(s.sheet.vertices[:, 0] > 0.99)
+    y[right, 0] = 0.1
+    y[right, 2] = np.where(s.sheet.vertices[right, 1] > 0.6, 0.3, -0.3)
+    hit = self_intersections(s, y)
+    assert len(hit) > 0
+    assert (
+        np.isin(s.sheet.triangles[hit], right).any(axis=(1, 2)).all()
+    )  # one side is the folded column
+    # folded back above the sheet instead: no crossing
+    y[right, 2] = 0.2
+    assert len(self_intersections(s, y)) == 0
+
+
+def test_close_pins_moves_drags_gradually_to_the_design_targets():
+    s = sj.Scene.rectangle(1.0, 1.0, 4, 4).fix([0, 1, 2, 3, 4]).drag(24, (1.0, 0.8, 0.4))
+    res, stages = close_pins(s, stages=3, drags=True)
+    plain = sj.solve(s)
+    assert len(stages) == 3 and res.converged
+    # the last stage is the design itself: same equilibrium as the plain solve
+    np.testing.assert_allclose(res.energy, plain.energy, rtol=1e-7)
+    np.testing.assert_allclose(res.x, plain.x, atol=1e-6)
+    # the first stage's target is a third of the way from the start
+    first = stages[0].x[24]
+    assert np.linalg.norm(first - s.initial_state()[24]) < np.linalg.norm(
+        plain.x[24] - s.initial_state()[24]
+    )
+
+
+def test_settle_with_several_starts_keeps_an_admissible_lowest(tube_scene):
+    scene, opts = tube_scene
+    one = settle(scene, **opts)
+    two = settle(scene, starts=2, **opts)
+    assert two.ok and two.start in (0, 1)
+    assert two.energy <= one.energy * (1 + 1e-9)
+    assert two.iterations > one.iterations  # both starts were solved
+    a, b = perturbed_start(scene, 1), perturbed_start(scene, 2)
+    np.testing.assert_array_equal(a, perturbed_start(scene, 1))
+    assert np.abs(a - b).max() > 1e-3 and np.array_equal(a[:, :2], b[:, :2])
+    with pytest.raises(ValueError, match="starts"):
+        settle(scene, starts=0)
+
+
+def test_held_out_designs_from_flat():
+    # designs nothing here was tuned on: a tube glued along its short edges, a Möbius strip
+    from shelljax.designs import glue
+
+    s = sj.Scene.rectangle(nx=14, ny=20)
+    for x in (0.4, 1.05, 1.7):
+        s = s.add_pin(sj.Handle((x, 0.08), size=0.05), sj.Handle((x, 2.92), size=0.05))
+    v = s.sheet.vertices
+    th = (v[:, 1] - 0.08) / 2.84 * 2 * np.pi
+    R = 2.84 / (2 * np.pi)
+    cyl = sj.solve(s, x0=np.column_stack([v[:, 0], R * np.sin(th), R * (1 - np.cos(th))]))
+    out = settle(s, max_step=0.1)
+    assert out.ok and abs(out.energy - cyl.energy) <= 0.01 * cyl.energy, out.summary()
+    plain = sj.solve(s, max_step=0.1)
+    assert plain.energy > 2 * cyl.energy  # the plain solve crosses itself
+    # Möbius: the ends glued with the paper turned over (the map reverses orientation)
+    m = sj.Scene.rectangle(3.0, 0.4, 40, 6)
+    for y in (0.1, 0.3):
+        m = glue(m, (0.08, y), lambda p: np.array([p[0] + 2.84, 0.4 - p[1]]), size=0.04)
+    assert all(p.b.flip and not p.a.flip for p in m.pins)
+    out = settle(m, max_step=0.1)
+    assert out.ok, out.summary()
+    assert len(self_intersections(m, out.x)) == 0  # at any angle, away from the pins
+    assert pin_gaps(m.assembler, out.x).max() < 5e-3
+    assert out.energy <= sj.solve(m, max_step=0.1).energy
