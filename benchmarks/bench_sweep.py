@@ -43,6 +43,17 @@ def loadavg() -> str:
         return "n/a"
 
 
+def _cache() -> str:
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return "JAX_COMPILATION_CACHE_DIR"
+    try:
+        from shelljax._config import cache_dir
+    except ImportError:  # a shelljax without its own cache
+        return "off"
+    d = cache_dir()
+    return "off" if d is None else f"shelljax's ({d})"
+
+
 def variants(n: int) -> list[dict]:
     return [{"pin1.b": (2.02, 1.5 + 0.4 * (i / max(n - 1, 1) - 0.5))} for i in range(n)]
 
@@ -179,7 +190,7 @@ def main():
     head = (
         f"{datetime.now(UTC):%Y-%m-%d %H:%M} UTC, {platform.machine()}, {os.cpu_count()} cores, "
         f"jax {__import__('jax').__version__}; tube {a.size}, {a.tasks} pin variants; "
-        f"JAX_COMPILATION_CACHE_DIR={'set' if os.environ.get('JAX_COMPILATION_CACHE_DIR') else 'unset'}"
+        f"compilation cache: {_cache()}"
     )
     print(head, flush=True)
     rows = throughput(nx, ny, a.tasks, a.workers)
