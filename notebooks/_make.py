@@ -529,6 +529,140 @@ def _editor_widget():
     ]
 
 
+SQUARE_TWIST_SVG = """<svg xmlns="http://www.w3.org/2000/svg" width="200mm" height="200mm" viewBox="0 0 200 200">
+  <rect width="200" height="200" fill="none" stroke="#000"/>
+  <polygon points="50,125 125,150 150,75 75,50" fill="none" stroke="#ff0000"/>
+  <line x1="125" y1="150" x2="200" y2="175" stroke="#0000ff" stroke-opacity="0.5"/>
+  <line x1="150" y1="75" x2="175" y2="0" stroke="#0000ff" stroke-opacity="0.5"/>
+  <line x1="75" y1="50" x2="0" y2="25" stroke="#0000ff" stroke-opacity="0.5"/>
+  <line x1="50" y1="125" x2="25" y2="200" stroke="#0000ff" stroke-opacity="0.5"/>
+  <polyline points="125,150 125,200" fill="none" stroke="#ff0000" stroke-opacity="0.5"/>
+  <polyline points="150,75 200,75" fill="none" stroke="#ff0000" stroke-opacity="0.5"/>
+  <polyline points="75,50 75,0" fill="none" stroke="#ff0000" stroke-opacity="0.5"/>
+  <polyline points="50,125 0,125" fill="none" stroke="#ff0000" stroke-opacity="0.5"/>
+</svg>
+"""
+
+
+@notebook("08_templates")
+def _templates():
+    return [
+        (
+            "md",
+            "# From outlines and crease patterns to paper\n\nTwo workflows of issue 13: (1) any "
+            "**outline with holes** (`Sheet.from_outline`), a **free cut** where it is drawn "
+            "(`cut_polyline(..., snap=False)`), pins, the equilibrium and the **printable template**; "
+            "(2) an **SVG crease pattern** (Origami Simulator's colours) folded part of the way "
+            "(`shelljax.fold.with_fold_fraction`), comparing the fold angles asked for with those reached. "
+            "The same scripts: `examples/outline_to_print.py`, `examples/fold_svg.py`.",
+        ),
+        (
+            "code",
+            "import numpy as np\nimport matplotlib.pyplot as plt\nimport shelljax as sj\n"
+            "from pathlib import Path\nfrom IPython.display import Image, SVG\n\n"
+            "out = Path('out'); out.mkdir(exist_ok=True)\n"
+            "W, H, FLAP = 2.5, 1.0, 0.1          # a lantern: circumference, height, glue flap (10 cm units)\n"
+            "outer = [(0, 0), (W + FLAP, 0), (W + FLAP, H), (0, H)]\n"
+            "t = 2 * np.pi * np.arange(16) / 16\n"
+            "windows = [np.column_stack([FLAP + W * (i + 0.5) / 4 + 0.17 * np.cos(t), 0.45 + 0.17 * np.sin(t)])\n"
+            "           for i in range(4)]\n"
+            "sheet = sj.Sheet.from_outline(outer, windows, edge_length=0.12)\n"
+            "print(sheet.n_nodes, 'nodes,', len(sheet.boundary_loops), 'boundary loops (outline + 4 windows)')",
+        ),
+        (
+            "md",
+            "**Free cut.** A slanted slit from the top edge, bending between two windows. With "
+            "`snap=False` the triangles near the polyline are remeshed so the cut runs exactly along it "
+            "(a snapped cut would zigzag along the existing edges). The part above the sheet is clipped "
+            "at the border.",
+        ),
+        (
+            "code",
+            "mid = FLAP + W / 2\n"
+            "slit = [(mid + 0.02, H + 0.01), (mid + 0.1, 0.8), (mid - 0.05, 0.6)]\n"
+            "scene = sj.Scene(sheet).cut_polyline(slit, snap=False)\n"
+            "print(scene.sheet.n_nodes, 'nodes after the cut')\n"
+            "for y in (0.15, 0.5, 0.85):           # glue the flap under the far end\n"
+            "    scene = scene.add_pin(sj.Handle((FLAP / 2, y)), sj.Handle((W + FLAP / 2, y)))",
+        ),
+        (
+            "md",
+            "**Solve.** From the flat sheet Newton pulls the glued ends together through a twisted "
+            "figure-of-eight and stays in that local minimum; rolled onto the cylinder first, it "
+            "settles in a few iterations.",
+        ),
+        (
+            "code",
+            "v = scene.sheet.vertices\nr = W / (2 * np.pi)\nphi = (v[:, 0] - FLAP / 2) / r\n"
+            "x0 = np.column_stack([r * np.sin(phi), v[:, 1], r * (1 - np.cos(phi))])\n"
+            "res = sj.solve(scene, x0=x0, max_step=0.1)\nprint(res.summary())\n"
+            "sj.side_by_side(scene, res.x, out / 'lantern.png', dpi=50)\nImage(filename=str(out / 'lantern.png'))",
+        ),
+        (
+            "md",
+            "**Print.** The template to cut out: outline, windows and the slit as cut lines, the numbered "
+            "pin marks, no mesh edges; true scale when it fits, else shrunk to one A4 page with its scale "
+            "printed (`fit='tile'` keeps true scale over several pages).",
+        ),
+        (
+            "code",
+            "files = sj.export_template(scene, out / 'lantern.pdf', x=res.x, fold_hints=True)\n"
+            "print([f.name for f in files])\n"
+            "svg = sj.export_template(scene, out / 'lantern.svg', x=res.x, fold_hints=True)[0]\n"
+            "SVG(filename=str(svg))",
+        ),
+        (
+            "md",
+            "## An SVG crease pattern, folded part way\n\nA square twist in Origami Simulator's "
+            "convention: black outline, red mountain and blue valley lines, the stroke opacity being the "
+            "fold angle as a fraction of 180° (here 180° and 90°). Reading it needs the `svg` extra "
+            "(`pip install shelljax[svg]`: svgelements).",
+        ),
+        (
+            "code",
+            "from shelljax.fold import edge_fold_angles, with_fold_fraction\n\n"
+            f'SQUARE_TWIST = """{SQUARE_TWIST_SVG}"""\n'
+            "(out / 'square_twist.svg').write_text(SQUARE_TWIST)\n"
+            "cp = sj.Scene.from_svg(out / 'square_twist.svg', unit_mm=25, edge_length=0.6)   # 200 mm -> 8 x 8\n"
+            "print(cp.sheet.n_nodes, 'nodes,', len(cp.creases), 'crease edges')",
+        ),
+        (
+            "md",
+            "`with_fold_fraction(scene, f)` scales every crease's rest angle by f. Each fraction is "
+            "solved from the previous one's shape; per kind of crease we print the FOLD angle asked "
+            "for (valley > 0) and the mean one reached. A square twist cannot fold without bending its "
+            "facets, so its creases fall short of, or overshoot, their rest angles.",
+        ),
+        (
+            "code",
+            "key = {tuple(e): i for i, e in enumerate(cp.sheet.edges.tolist())}\n"
+            "ids = np.array([key[c.edge] for c in cp.creases])\n"
+            "x, shapes = None, []\n"
+            "for f in (0.25, 0.5, 0.75, 1.0):\n"
+            "    s = with_fold_fraction(cp, f)\n"
+            "    res = sj.solve(s, x0=x, max_step=0.1)\n"
+            "    x = res.x\n"
+            "    shapes.append((f, x))\n"
+            "    asked = -np.rad2deg([c.rest_angle for c in s.creases])   # hinge sign = minus FOLD's\n"
+            "    reached = np.rad2deg(edge_fold_angles(s, x)[ids])\n"
+            "    groups = ', '.join(f'{a:+.0f}° -> {reached[np.isclose(asked, a)].mean():+.0f}°'\n"
+            "                       for a in np.unique(np.round(asked, 6)))\n"
+            "    print(f'f = {f:.2f} ({res.status}): {groups}')",
+        ),
+        (
+            "code",
+            "fig = plt.figure(figsize=(10, 2.8), dpi=60)\n"
+            "for k, (f, x) in enumerate(shapes):\n"
+            "    ax = fig.add_subplot(1, 4, k + 1, projection='3d')\n"
+            "    ax.plot_trisurf(*x.T, triangles=cp.sheet.triangles, color='C0', alpha=0.85, lw=0.1)\n"
+            "    c, h = (x.min(0) + x.max(0)) / 2, np.ptp(x, axis=0).max() / 2\n"
+            "    ax.set(xlim=(c[0] - h, c[0] + h), ylim=(c[1] - h, c[1] + h), zlim=(c[2] - h, c[2] + h))\n"
+            "    ax.set_axis_off(); ax.set_title(f'fold fraction {f:g}', y=0.92)\n"
+            "plt.tight_layout(); plt.show()",
+        ),
+    ]
+
+
 def build(name: str, cells) -> Path:
     nb = nbformat.v4.new_notebook()
     nb.cells = [
