@@ -21,6 +21,7 @@ Install with ``pip install "shelljax[svg]"`` (``svgelements``, MIT).
 from __future__ import annotations
 
 import warnings
+from xml.etree import ElementTree
 
 import numpy as np
 
@@ -104,7 +105,10 @@ def svg_pattern(source, unit_mm: float = 100.0, curve_samples: int = 16):
         ) from None
     if not (np.isfinite(unit_mm) and unit_mm > 0):
         raise SVGError(f"unit_mm must be finite and > 0, got {unit_mm}")
-    svg = SVG.parse(source, reify=True, ppi=96.0)
+    try:
+        svg = SVG.parse(source, reify=True, ppi=96.0)
+    except ElementTree.ParseError as e:  # not XML: a clear refusal, not a parser's traceback
+        raise SVGError(f"not an SVG file: {e}") from None
     # svgelements' own millimetre (its inch is 1/0.0393701 mm): a document in mm then
     # reads back in whole millimetres
     mm_per_px = 1.0 / Length("1mm").value(ppi=96.0)

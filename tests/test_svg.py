@@ -153,3 +153,10 @@ def test_unmeshable_pattern_is_a_clear_error(tmp_path):
     p = write(tmp_path, '<rect width="10" height="10" fill="none" stroke="black"/>')
     with pytest.raises(FoldError, match="cannot be meshed"):
         read_svg(p, edge_length=1e-4)  # more nodes than max_nodes
+
+
+def test_a_file_that_is_not_xml_is_refused_with_an_svg_error(tmp_path):
+    p = tmp_path / "broken.svg"
+    p.write_text("not xml <<")
+    with pytest.raises(SVGError, match="not an SVG file"):
+        read_svg(p, edge_length=0.1)
