@@ -13,6 +13,7 @@ import math
 __all__ = ["SCHEMA", "ProtocolError", "validate"]
 
 MAX_PATH_NODES = 10_000
+MAX_POLYLINE_POINTS = 10_000
 
 
 class ProtocolError(ValueError):
@@ -58,6 +59,12 @@ def _nodes(v, what):
     return [_int(t, what) for t in v]
 
 
+def _points(v, what):
+    if not isinstance(v, list) or not (1 <= len(v) <= MAX_POLYLINE_POINTS):
+        raise ProtocolError(f"{what} must be a list of 1..{MAX_POLYLINE_POINTS} [x, y] points")
+    return [_vec(2)(p, what) for p in v]
+
+
 def _choice(*options):
     def check(v, what):
         if v not in options:
@@ -100,6 +107,9 @@ SCHEMA: dict[str, dict] = {
     "cut_preview": {"nodes": (_nodes, True)},
     "cut_clear": {},
     "cut": {"nodes": (_nodes, False)},
+    # free cut: a template polyline, cut where drawn (snap false) or snapped to edges
+    "cut_polyline_preview": {"points": (_points, True)},
+    "cut_polyline": {"points": (_points, False), "snap": (_bool, False)},
     "material": {k: (_num, False) for k in ("lam", "mu", "kb", "kp", "density")},
     "gravity": {"on": (_bool, True)},
     "bending": {"model": (_choice("hinge", "midedge"), True)},
@@ -108,6 +118,13 @@ SCHEMA: dict[str, dict] = {
     "reset": {},
     "save": {"path": (_str, False)},
     "load": {"path": (_str, False), "scene": (_object, False)},
+    # a crease pattern file in the editor's folder (format from the suffix by default)
+    "import": {
+        "path": (_str, True),
+        "format": (_choice("svg", "fold"), False),
+        "edge_length": (_num, False),
+        "unit_mm": (_num, False),
+    },
     "export_template": {"path": (_str, False), "format": (_choice("svg", "pdf"), False)},
 }
 

@@ -21,6 +21,7 @@ import json
 import threading
 import time
 import traceback
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +82,7 @@ class Session:
         # transient edit (a drag gesture in progress), which is never an undo step
         self.history = History(self.scene)
         self.cut_preview: list[int] = []
+        self.polyline_preview: list[list[float]] = []  # (p, 2) free cut being drawn
         self.version = 0  # bumps on every design change (state must be re-sent)
         self.topology = 0  # bumps when the sheet changes (cut, load)
         self.frame_id = 0  # bumps when x changes
@@ -151,6 +153,7 @@ class Session:
             self.topology += 1
             self.frame_id += 1
             self.cut_preview = []
+            self.polyline_preview = []
         for n, p in scene.fixed:
             self.x[n] = p
         self.version += 1
@@ -202,6 +205,7 @@ class Session:
 
     def _op_cut_clear(self, m):
         self.cut_preview = []
+        self.polyline_preview = []
         self.version += 1
         self.changed.notify_all()
 
@@ -211,6 +215,56 @@ class Session:
             raise SceneError("a cut needs a path of at least two nodes")
         self._commit(self._call("cut", path))
         return {"n_nodes": self.scene.sheet.n_nodes}
+
+    def _op_cut_polyline_preview(self, m):
+        self.polyline_preview = [list(p) for p in m["points"]]
+        self.version += 1
+        self.changed.notify_all()
+        return {"points": len(self.polyline_preview)}
+
+    def _op_cut_polyline(self, m):
+        """Cut along a template polyline (default: the preview); ``snap`` false remeshes
+        around it so the cut runs where it was drawn (:meth:`Scene.cut_polyline`)."""
+        points = m["points"] if "points" in m else list(self.polyline_preview)
+        if len(points) < 2:
+            raise SceneError("a free cut needs a polyline of at least two points")
+        self._commit(self.scene.cut_polyline(points, snap=m.get("snap", False)))
+        return {"n_nodes": self.scene.sheet.n_nodes}
+
+    def _op_import(self, m):
+        """Replace the design by a crease pattern read from an SVG or FOLD file."""
+        path = self._file(m["path"], default=None)
+        fmt = m.get("format") or {".svg": "svg", ".fold": "fold"}.get(path.suffix.lower())
+        if fmt is None:
+            raise ValueError(f"cannot tell the format of {path.name}: name it .svg or .fold")
+        kw = {"edge_length": m["edge_length"]} if "edge_length" in m else {}
+        if "unit_mm" in m:
+            if fmt != "svg":
+                raise ValueError("unit_mm applies to SVG files only (FOLD files carry lengths)")
+            kw["unit_mm"] = m["unit_mm"]
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            if fmt == "svg":
+                try:
+                    from ..svg import read_svg
+
+                    scene, x0 = read_svg(path, **kw), None
+                except ImportError as e:  # the optional svg extra is missing
+                    raise NotImplementedError(str(e)) from None
+            else:
+                from ..fold import read_fold
+
+                imp = read_fold(path, **kw)
+                scene, x0 = imp.scene, imp.x0
+        self._check_buildable(scene)
+        self._commit(scene)
+        # a FOLD file's folded form is the start state; otherwise the flat sheet
+        self.x = np.array(x0, dtype=float) if x0 is not None else scene.initial_state()
+        self.frame_id += 1
+        out = {"n_nodes": scene.sheet.n_nodes, "n_creases": len(scene.creases)}
+        if caught:
+            out["warnings"] = [str(w.message) for w in caught]
+        return out
 
     def _op_material(self, m):
         kw = {k: float(m[k]) for k in MATERIAL_KEYS if k in m}
@@ -498,6 +552,7 @@ class Session:
                 "gravity": s.gravity,
                 "bending": s.bending,
                 "cut_preview": list(self.cut_preview),
+                "polyline_preview": [list(p) for p in self.polyline_preview],
                 "n_cuts": len(s.cuts),
                 "can_undo": self.history.can_undo,
                 "can_redo": self.history.can_redo,

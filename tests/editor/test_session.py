@@ -2,6 +2,8 @@
 
 import base64
 import json
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +14,7 @@ import shelljax as sj
 from shelljax.editor import SCHEMA, Session
 from shelljax.editor.protocol import ProtocolError, validate
 
+DATA = Path(__file__).resolve().parents[1] / "data"
 PIN = {"a": {"center": [0.3, 0.6], "size": 0.05}, "b": {"center": [1.8, 0.6], "size": 0.05}}
 
 
@@ -86,6 +89,12 @@ def test_pin_create_flip_rotate_move_delete_and_undo_redo():
         {"type": "cut", "nodes": [3]},  # a cut needs two nodes
         {"type": "load", "path": "/etc/passwd"},  # outside the editor's folder
         {"type": "redo"},
+        {"type": "cut_polyline", "points": [[5.0, 5.0], [6.0, 6.0]]},  # misses the sheet
+        {"type": "cut_polyline", "points": [[0.1, 0.6], [0.6, 0.6]]},  # through pin handle a
+        {"type": "cut_polyline"},  # no preview drawn
+        {"type": "import", "path": "/etc/passwd.svg"},  # outside the editor's folder
+        {"type": "import", "path": "missing.fold"},
+        {"type": "import", "path": "scene.json"},  # neither .svg nor .fold
     ],
 )
 def test_refused_operations_report_the_error_and_leave_the_scene_unchanged(msg, tmp_path):
@@ -110,6 +119,11 @@ def test_refused_operations_report_the_error_and_leave_the_scene_unchanged(msg, 
         '{"type": "undo", "extra": 1}',
         '{"type": "gravity", "on": 1}',
         '{"type": "add_pin", "a": {"center": [0, 0], "evil": 1}, "b": {"center": [0, 0]}}',
+        '{"type": "cut_polyline", "points": [[0, 0, 0], [1, 1, 1]]}',
+        '{"type": "cut_polyline", "points": [[0, 0], [1, 1]], "snap": "no"}',
+        '{"type": "cut_polyline_preview", "points": []}',
+        '{"type": "import", "path": "a.svg", "format": "obj"}',
+        '{"type": "import", "path": "a.svg", "edge_length": "fine"}',
     ],
 )
 def test_malformed_messages_are_rejected(raw):
@@ -195,3 +209,94 @@ def test_state_and_frame_serialise():
     f = s.frame()
     x = np.frombuffer(base64.b64decode(f["x"]), "<f4").reshape(-1, 3)
     np.testing.assert_allclose(x, s.x, atol=1e-6)
+
+
+def test_free_cut_follows_the_drawn_polyline_and_undoes():
+    s = small()
+    n0, topo = s.scene.sheet.n_nodes, s.topology
+    line = [[0.9, -0.01], [1.27, 1.6]]  # from the bottom edge, not along any mesh edge
+    r = ok(s, {"type": "cut_polyline_preview", "points": line})
+    assert r["result"] == {"points": 2} and s.state()["polyline_preview"] == line
+    assert s.scene.sheet.n_nodes == n0  # a preview changes nothing
+    ok(s, {"type": "cut_polyline", "snap": False})  # the previewed polyline
+    v = s.scene.sheet.vertices
+    assert s.topology == topo + 1 and s.x.shape == (len(v), 3)
+    assert s.state()["polyline_preview"] == []  # the cut consumed the preview
+    # the slit's tip is a node where it was drawn (a snapped cut ends on an old node)
+    assert np.abs(v - [1.27, 1.6]).sum(1).min() < 1e-12
+    assert len(s.scene.sheet.boundary_loops) == 1  # a slit from the border: one outline
+    assert s.scene.sheet.n_nodes > n0
+    ok(s, {"type": "undo"})
+    assert s.scene.sheet.n_nodes == n0
+    # snap true: the same message snaps to mesh edges instead
+    ok(s, {"type": "cut_polyline", "points": line, "snap": True})
+    assert np.abs(s.scene.sheet.vertices - [1.27, 1.6]).sum(1).min() > 0.1
+
+
+def test_polyline_preview_is_cleared_by_cut_clear():
+    s = small()
+    ok(s, {"type": "cut_polyline_preview", "points": [[0.2, 0.2], [1.0, 1.0]]})
+    version = s.version
+    ok(s, {"type": "cut_clear"})
+    assert s.state()["polyline_preview"] == [] and s.version > version
+    assert not s.handle({"type": "cut_polyline"})["ok"]
+
+
+@pytest.mark.parametrize(
+    "name, kw",
+    [
+        ("square_twist.svg", {"unit_mm": 25.0, "edge_length": 0.5}),
+        ("waterbomb.fold", {}),  # its own faces
+        ("waterbomb.fold", {"edge_length": 0.2}),  # meshed anew
+    ],
+)
+def test_import_crease_pattern_files(tmp_path, name, kw):
+    if name.endswith(".svg"):
+        pytest.importorskip("svgelements")
+    shutil.copy(DATA / name, tmp_path / name)
+    s = small(root=tmp_path)
+    r = ok(s, {"type": "import", "path": name, **kw})
+    ref = (sj.Scene.from_svg if name.endswith(".svg") else sj.Scene.from_fold)(DATA / name, **kw)
+    np.testing.assert_array_equal(s.scene.sheet.vertices, ref.sheet.vertices)
+    np.testing.assert_array_equal(s.scene.sheet.triangles, ref.sheet.triangles)
+    assert s.scene.creases == ref.creases and len(ref.creases) > 0
+    assert r["result"] == {"n_nodes": ref.sheet.n_nodes, "n_creases": len(ref.creases)}
+    assert s.x.shape == (ref.sheet.n_nodes, 3) and s.history.can_undo
+    assert s.path is None  # saving still writes a scene file, never over the pattern
+    ok(s, {"type": "undo"})
+    assert s.scene.sheet.n_nodes == sj.Scene.rectangle(nx=4, ny=6).sheet.n_nodes
+
+
+@pytest.mark.parametrize(
+    "name, text, message",
+    [
+        ("broken.svg", "not xml <<", "not an SVG file"),
+        (
+            "nooutline.svg",
+            '<svg xmlns="http://www.w3.org/2000/svg" width="10mm" height="10mm">'
+            '<line x1="0" y1="0" x2="5" y2="5" stroke="red"/></svg>',
+            "no black (outline) strokes",
+        ),
+        ("broken.fold", '{"vertices_coords": 3}', "vertices_coords"),
+        ("notjson.fold", "{", ""),
+    ],
+)
+def test_a_refused_pattern_file_gives_the_library_message_and_changes_nothing(
+    tmp_path, name, text, message
+):
+    if name.endswith(".svg"):
+        pytest.importorskip("svgelements")
+    (tmp_path / name).write_text(text)
+    s = small(root=tmp_path)
+    before, version, x = s.scene, s.version, s.x.copy()
+    r = s.handle({"type": "import", "path": name, "edge_length": 0.2})
+    assert not r["ok"] and message in r["error"] and not r["error"].startswith("internal")
+    assert s.scene is before and s.version == version and np.array_equal(s.x, x)
+    assert not s.history.can_undo
+
+
+def test_unit_mm_is_for_svg_files_only(tmp_path):
+    shutil.copy(DATA / "waterbomb.fold", tmp_path / "w.fold")
+    s = small(root=tmp_path)
+    r = s.handle({"type": "import", "path": "w.fold", "unit_mm": 10.0})
+    assert not r["ok"] and "SVG files only" in r["error"]
