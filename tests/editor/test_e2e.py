@@ -268,3 +268,67 @@ def test_widget_front_end_in_the_browser(editor):
     finally:
         wp.close()
         w.close()
+
+
+def test_import_and_free_cut_from_the_page(editor):
+    page, session, root, shots, errors = editor
+    data = Path(__file__).resolve().parents[1] / "data"
+    shutil.copy(data / "waterbomb.fold", root / "waterbomb.fold")
+    ref = sj.Scene.from_fold(data / "waterbomb.fold", edge_length=0.2)
+    page.fill("#file-path", "waterbomb.fold")
+    page.fill("#import-h", "0.2")
+    page.click("#import")
+    n = ref.sheet.n_nodes
+    page.wait_for_function(
+        f"window.shelljaxEditor.state.vertices.length === {n} && window.shelljaxEditor.x !== null",
+        timeout=30_000,
+    )
+    assert session.scene.creases == ref.creases
+    # free cut: clicks are template points, not snapped to nodes; Esc cancels the preview
+    page.click("#tool-freecut")
+    line = [(0.5, -0.03), (0.8, 0.35), (1.2, 0.5)]  # in from the bottom edge
+    for p in line:
+        click_template(page, p)
+    page.wait_for_function(
+        "window.shelljaxEditor.state.polyline_preview.length === 3", timeout=10_000
+    )
+    assert session.scene.sheet.n_nodes == n  # a preview changes nothing
+    shoot(page, shots, "8-free-cut-preview")
+    page.keyboard.press("Escape")
+    page.wait_for_function(
+        "window.shelljaxEditor.state.polyline_preview.length === 0", timeout=10_000
+    )
+    assert session.polyline_preview == [] and session.scene.sheet.n_nodes == n
+    for p in line:
+        click_template(page, p)
+    page.wait_for_function(
+        "window.shelljaxEditor.state.polyline_preview.length === 3", timeout=10_000
+    )
+    drawn = np.array(state(page)["polyline_preview"])
+    np.testing.assert_allclose(drawn, line, atol=0.02)  # within a pixel or two
+    page.click("#cut-confirm")
+    page.wait_for_function(f"window.shelljaxEditor.state.vertices.length > {n}", timeout=10_000)
+    v = session.scene.sheet.vertices
+    # the slit ends exactly where it was clicked: a node at the last drawn point
+    assert np.abs(v - drawn[-1]).sum(1).min() < 1e-12
+    assert session.polyline_preview == [] and len(state(page)["polyline_preview"]) == 0
+    page.wait_for_function("window.shelljaxEditor.x !== null", timeout=30_000)
+    shoot(page, shots, "9-free-cut")
+    # a free cut across the first one is refused: the library's message, nothing changed
+    before = session.scene
+    for p in ((0.9, 0.1), (0.7, 0.6)):
+        click_template(page, p)
+    page.wait_for_function(
+        "window.shelljaxEditor.state.polyline_preview.length === 2", timeout=10_000
+    )
+    page.keyboard.press("Enter")  # confirms, like the button
+    page.wait_for_function(
+        "document.getElementById('sj-error').textContent.includes('across an earlier cut')",
+        timeout=10_000,
+    )
+    assert session.scene is before
+    page.keyboard.press("Escape")
+    page.wait_for_function(
+        "window.shelljaxEditor.state.polyline_preview.length === 0", timeout=10_000
+    )
+    assert not errors, errors

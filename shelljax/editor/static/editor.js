@@ -247,7 +247,7 @@ export function mount(root, transport) {
   root.classList.add("sj-root");
   root.append(el("style", { text: CSS }));
   const ed = {
-    state: null, x: null, tool: "drag", sel: null, pinA: null, waypoints: [], showMesh: true,
+    state: null, x: null, tool: "drag", sel: null, pinA: null, waypoints: [], freePoints: [], showMesh: true,
     frames: 0, fps: 0, frameTimes: [], cam: new Camera(), view2: { s: 100, ox: 20, oy: 20 }, fitted: false,
     transport,
   };
@@ -256,7 +256,7 @@ export function mount(root, transport) {
   const status = el("div", { class: "sj-status", id: "sj-status" });
   const btn = (id, text, title, fn) => el("button", { id, title, text, onclick: fn });
   const tools = el("fieldset", {}, el("legend", { text: "tool" }),
-    ...[["drag", "Drag / select"], ["pin", "Pin"], ["cut", "Cut"]].map(([t, label]) =>
+    ...[["drag", "Drag / select"], ["pin", "Pin"], ["cut", "Cut"], ["freecut", "Free cut"]].map(([t, label]) =>
       btn("tool-" + t, label, "", () => setTool(t))));
   const pinBox = el("fieldset", {}, el("legend", { text: "pin" }),
     el("span", { id: "sj-sel", text: "none" }),
@@ -267,9 +267,8 @@ export function mount(root, transport) {
     el("label", { text: "size" }), el("input", { id: "pin-size", type: "number", value: "0.05", step: "0.01", min: "0.005", style: "width:55px" }));
   const cutBox = el("fieldset", {}, el("legend", { text: "cut" }),
     el("span", { id: "sj-cutlen", text: "0 nodes" }),
-    btn("cut-confirm", "Confirm cut", "cut along the previewed path", () =>
-      op({ type: "cut", nodes: ed.waypoints }).then((r) => { if (r.ok) ed.waypoints = []; })),
-    btn("cut-clear", "Clear", "", () => { ed.waypoints = []; op({ type: "cut_clear" }); }));
+    btn("cut-confirm", "Confirm cut", "cut along the previewed path (Enter)", () => confirmCut()),
+    btn("cut-clear", "Clear", "clear the preview (Esc)", () => clearCut()));
   const sliders = el("fieldset", {}, el("legend", { text: "material" }));
   const sliderEls = {};
   for (const [k, label] of MATERIAL) {
@@ -289,6 +288,7 @@ export function mount(root, transport) {
     el("label", {}, grav, " gravity"), el("label", {}, " bending ", bend), el("label", {}, mesh, " mesh"),
     btn("reset", "Reset shape", "restart the simulation from the flat sheet", () => op({ type: "reset" })));
   const pathIn = el("input", { id: "file-path", type: "text", placeholder: "scene.json", style: "width:130px" });
+  const importH = el("input", { id: "import-h", type: "number", step: "0.01", min: "0", placeholder: "auto", style: "width:55px" });
   const upload = el("input", { id: "file-upload", type: "file", accept: ".json", style: "display:none" });
   upload.addEventListener("change", async () => {
     const f = upload.files[0]; if (!f) return;
@@ -300,6 +300,13 @@ export function mount(root, transport) {
     btn("save", "Save", "save the scene file", () => op(withPath({ type: "save" })).then(okSaid("saved"))),
     btn("load", "Load", "load the scene file", () => op(withPath({ type: "load" }))),
     btn("open", "Open…", "open a scene file from this computer", () => upload.click()), upload,
+    btn("import", "Import", "import the SVG or FOLD crease pattern named in the file box (in the editor's folder)", () => {
+      const m = withPath({ type: "import" }), h = parseFloat(importH.value);
+      if (!m.path) { showError("name an .svg or .fold file in the file box first"); return; }
+      if (Number.isFinite(h)) m.edge_length = h;
+      op(m).then((r) => { if (r.ok) { status.dataset.note = "imported " + m.path + (r.result.warnings ? " (" + r.result.warnings.join("; ") + ")" : ""); } });
+    }),
+    el("label", { title: "mesh edge length for the import (empty: a FOLD file's own faces)" }, "h ", importH),
     ...(transport.download ? [el("a", { id: "download", href: transport.download, download: "scene.json", text: "Download" })] : []),
     btn("export", "Export template", "write the printable template", () =>
       op({ type: "export_template", format: fmtSel.value }).then(okSaid("wrote"))), fmtSel);
@@ -325,8 +332,27 @@ export function mount(root, transport) {
     if (!ed.sel) { showError("select a pin handle first"); return; }
     op({ type, pin: ed.sel.pin, handle: ed.sel.handle, ...extra });
   }
+  // Cut: node waypoints joined along mesh edges; Free cut: a template polyline, cut where
+  // drawn (the library remeshes around it: cut_polyline with snap false)
+  function confirmCut() {
+    if (ed.tool === "freecut") {
+      return op({ type: "cut_polyline", points: ed.freePoints, snap: false }).then((r) => { if (r.ok) ed.freePoints = []; return r; });
+    }
+    return op({ type: "cut", nodes: ed.waypoints }).then((r) => { if (r.ok) ed.waypoints = []; return r; });
+  }
+  function clearCut() {
+    const had = ed.waypoints.length || ed.freePoints.length ||
+      (ed.state && (ed.state.cut_preview.length || ed.state.polyline_preview.length));
+    ed.waypoints = []; ed.freePoints = []; ed.dirty = true;
+    if (had) op({ type: "cut_clear" });
+  }
+  function cutLabel() {
+    const s = ed.state; if (!s) return;
+    cutBox.querySelector("#sj-cutlen").textContent = ed.tool === "freecut"
+      ? s.polyline_preview.length + " points" : s.cut_preview.length + " nodes";
+  }
   function setTool(t) {
-    ed.tool = t; ed.pinA = null;
+    ed.tool = t; ed.pinA = null; cutLabel();
     for (const b of tools.querySelectorAll("button")) b.classList.toggle("on", b.id === "tool-" + t);
     ed.dirty = true;
   }
@@ -353,7 +379,13 @@ export function mount(root, transport) {
     const topo = !ed.state || ed.state.topology !== s.topology || ed.state.triangles !== s.triangles;
     ed.state = s;
     // the 3D view keeps the old mesh until positions for the new one arrive
-    if (topo) { ed.pendingTopo = true; ed.x = null; if (!ed.fitted) fit2d(); }
+    if (topo) {
+      ed.pendingTopo = true; ed.x = null;
+      // a new sheet of another size (an import, a load) is fitted anew; a cut keeps the view
+      const box = bbox(s.vertices).flat().map((v) => v.toPrecision(6)).join();
+      if (!ed.fitted || box !== ed.box) { fit2d(); ed.camFitted = false; }
+      ed.box = box;
+    }
     for (const [k] of MATERIAL) {
       const se = sliderEls[k];
       if (se.base === null) se.base = s.material[k] || 1;
@@ -363,7 +395,7 @@ export function mount(root, transport) {
     grav.checked = s.gravity; bend.value = s.bending;
     document.getElementById("undo") && (history.querySelector("#undo").disabled = !s.can_undo);
     history.querySelector("#redo").disabled = !s.can_redo;
-    cutBox.querySelector("#sj-cutlen").textContent = s.cut_preview.length + " nodes";
+    cutLabel();
     if (s.path && !pathIn.value) pathIn.value = s.path.split(/[\\/]/).pop();
     if (ed.sel && ed.sel.pin >= s.pins.length) ed.sel = null;
     updateSel();
@@ -390,9 +422,13 @@ export function mount(root, transport) {
   transport.subscribe(onState, onFrame);
 
   // ---- 2D template view
-  function fit2d() {
-    const v = ed.state.vertices; let lo = [Infinity, Infinity], hi = [-Infinity, -Infinity];
+  function bbox(v) {
+    let lo = [Infinity, Infinity], hi = [-Infinity, -Infinity];
     for (const p of v) { lo = [Math.min(lo[0], p[0]), Math.min(lo[1], p[1])]; hi = [Math.max(hi[0], p[0]), Math.max(hi[1], p[1])]; }
+    return [lo, hi];
+  }
+  function fit2d() {
+    const [lo, hi] = bbox(ed.state.vertices);
     const w = c2.clientWidth || 400, h = c2.clientHeight || 400;
     const s = 0.9 * Math.min(w / (hi[0] - lo[0] || 1), h / (hi[1] - lo[1] || 1));
     ed.view2 = { s, ox: w / 2 - s * (lo[0] + hi[0]) / 2, oy: h / 2 + s * (lo[1] + hi[1]) / 2 };
@@ -422,6 +458,12 @@ export function mount(root, transport) {
       s.cut_preview.forEach((n, i) => (i ? ctx.lineTo(...V[n]) : ctx.moveTo(...V[n]))); ctx.stroke(); ctx.setLineDash([]);
     }
     ctx.fillStyle = "#d00"; for (const n of ed.waypoints) if (V[n]) { ctx.beginPath(); ctx.arc(...V[n], 4, 0, 7); ctx.fill(); }
+    if (s.polyline_preview.length) {  // the free cut being drawn, exactly where it will run
+      const P = s.polyline_preview.map(to2);
+      ctx.strokeStyle = "#c0c"; ctx.lineWidth = 2.5; ctx.setLineDash([6, 3]); ctx.beginPath();
+      P.forEach((q, i) => (i ? ctx.lineTo(...q) : ctx.moveTo(...q))); ctx.stroke(); ctx.setLineDash([]);
+      ctx.fillStyle = "#c0c"; for (const q of P) { ctx.beginPath(); ctx.arc(...q, 3.5, 0, 7); ctx.fill(); }
+    }
     s.pins.forEach((p, i) => {
       const col = PIN_COLORS[i % 10], ends = [p.a, p.b];
       const cs = ends.map((hd) => to2(hd.center));
@@ -466,6 +508,9 @@ export function mount(root, transport) {
     } else if (ed.tool === "cut") {
       ed.waypoints.push(nearestNode(p));
       op({ type: "cut_preview", nodes: ed.waypoints }).then((r) => { if (!r.ok) ed.waypoints.pop(); });
+    } else if (ed.tool === "freecut") {
+      ed.freePoints.push(p);
+      op({ type: "cut_polyline_preview", points: ed.freePoints }).then((r) => { if (!r.ok) ed.freePoints.pop(); });
     }
   }
   let g2 = null;
@@ -585,7 +630,8 @@ export function mount(root, transport) {
     else if (e.key === "f") pinOp("flip_pin", {});
     else if (e.key === "r") pinOp("rotate_pin", { angle: -Math.PI / 12 });
     else if (e.key === "R") pinOp("rotate_pin", { angle: Math.PI / 12 });
-    else if (e.key === "Escape") { ed.pinA = null; ed.waypoints = []; ed.sel = null; ed.dirty = true; }
+    else if (e.key === "Escape") { ed.pinA = null; ed.sel = null; clearCut(); }
+    else if (e.key === "Enter" && e.target.tagName !== "BUTTON" && (ed.tool === "cut" || ed.tool === "freecut")) confirmCut();
   });
   function updateSel() { root.querySelector("#sj-sel").textContent = ed.sel ? `${ed.sel.pin + 1}${ed.sel.handle}` : "none"; }
 
