@@ -99,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="shelljax", description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
     d = sub.add_parser("demo", help="simulate a built-in design and write its files")
-    d.add_argument("name", choices=DEMO_NAMES)
+    # names checked after parsing, against the demos themselves (help needs no JAX)
+    d.add_argument("name", help="one of: " + ", ".join(DEMO_NAMES))
     d.add_argument("--out", default="out", type=Path)
     d.add_argument(
         "--gravity",
@@ -146,6 +147,12 @@ def main(argv: list[str] | None = None) -> int:
         from .demos import DEMOS, REPORTS, with_gravity
         from .io import SOLVE_OPTIONS, save
 
+        if args.name not in DEMOS:
+            print(
+                f"shelljax demo: unknown demo {args.name!r}; choose from {', '.join(sorted(DEMOS))}",
+                file=sys.stderr,
+            )
+            return 2
         name = "boat" if args.name == "boat_gravity" else args.name
         if args.gravity or args.name == "boat_gravity":
             print(f"[shelljax] {name}: solving without gravity first", flush=True)

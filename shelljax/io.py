@@ -945,7 +945,7 @@ def _check_ground(scene, ground):
 
 
 def _check_self_contact(scene, sc):
-    if sc is not None and sc.dhat is not None:
+    if sc is not None:
         _coords([sc.dhat], "dhat")
     return sc
 

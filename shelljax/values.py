@@ -156,14 +156,12 @@ class Ground:
 class SelfContact:
     """Self-contact barrier (:mod:`.elements.contact`).
 
-    dhat: activation distance d̂ (None: chosen from the mesh, see
-    :meth:`Scene.contact_dhat`); stiffness: κ, scaled per pair by the node's rest area.
+    dhat: activation distance d̂; stiffness: κ, scaled per pair by the node's rest area.
     """
 
-    dhat: float | None = None
+    dhat: float = 0.01
     stiffness: float = 100.0
 
     def __post_init__(self):
-        if self.dhat is not None:
-            object.__setattr__(self, "dhat", positive(self.dhat, "self-contact dhat"))
+        object.__setattr__(self, "dhat", positive(self.dhat, "self-contact dhat"))
         object.__setattr__(self, "stiffness", positive(self.stiffness, "self-contact stiffness"))

@@ -47,7 +47,7 @@ def test_a_few_newton_steps_of_the_crown_and_head_decrease_the_energy():
     for name in ("crown", "animal_head"):  # the boat has its full solve below
         scene, opts = designs.design(name)
         x0 = scene.initial_state()
-        res = sj.solve(scene, **{**opts, "max_iter": 3})
+        res = sj.solve(scene, close=False, **{**opts, "max_iter": 3})
         assert np.all(np.isfinite(res.x)) and res.iterations == 3
         assert res.energy < sj.energy(scene, x0), name
 

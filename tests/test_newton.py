@@ -20,7 +20,7 @@ def _corners_together(kb: float = 0.02) -> sj.Scene:
 def corners():
     scene = _corners_together()
     # exact Hessian all the way: Gauss-Newton's linear tail stops at round-off (~1e-8) here
-    res = sj.solve(scene, hessian="exact", gtol=1e-10, rtol=0.0)
+    res = sj.solve(scene, hessian="exact", gtol=1e-10, rtol=0.0, close=False)
     assert res.converged, res.summary()
     return scene, res
 
@@ -108,7 +108,7 @@ def test_overflowing_energy_stops_with_non_finite_status():
 
 
 def test_iteration_limit_is_reported():
-    r = sj.solve(_corners_together(), max_iter=2)
+    r = sj.solve(_corners_together(), max_iter=2, close=False)
     assert not r.converged and r.status == "max_iterations" and r.iterations == 2
     assert "NOT converged (max_iterations)" in r.summary()
     assert np.all(np.isfinite(r.x))
@@ -117,13 +117,13 @@ def test_iteration_limit_is_reported():
 def test_hybrid_ends_at_round_off_instead_of_crawling():
     # a tolerance below round-off: the hybrid must stop (converged_roundoff), not fall
     # back to Gauss-Newton's linear tail until the iteration limit
-    r = sj.solve(_corners_together(), gtol=1e-13, rtol=0.0, max_iter=300)
+    r = sj.solve(_corners_together(), gtol=1e-13, rtol=0.0, max_iter=300, close=False)
     assert r.status == "converged_roundoff", r.summary()
     assert r.iterations < 100 and r.grad_norm < 1e-9
 
 
 def test_unreachable_tolerance_stops_as_stalled_or_round_off():
-    r = sj.solve(_corners_together(), hessian="gauss-newton", gtol=1e-15, rtol=0.0, max_iter=2000)
+    r = sj.solve(_corners_together(), hessian="gauss-newton", gtol=1e-15, rtol=0.0, max_iter=2000, close=False)
     assert r.status in ("converged_roundoff", "stalled"), r.summary()
     assert r.iterations < 2000
     # and no stall detector: the limit is what stops it
@@ -221,7 +221,7 @@ def test_a_failing_cholesky_falls_back_to_the_indefinite_factorisation(monkeypat
         return real(self, A, shift)
 
     monkeypatch.setattr(linsolve.Factorizer, "__call__", flaky)
-    r = sj.solve(_corners_together(), hessian="gauss-newton")
+    r = sj.solve(_corners_together(), hessian="gauss-newton", close=False)
     assert r.converged, r.summary()
     assert calls[0] is True and calls.count(True) == 1  # tried once, then indefinite only
     assert {h["shift"] for h in r.history} == {1e-9}  # the shift did not have to grow
