@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import shelljax as sj
+from shelljax.assembly import capacity
 from shelljax.elements import contact
 
 
@@ -84,12 +85,14 @@ def test_contact_set_changes_within_a_bucket_do_not_recompile():
     sc = s.with_self_contact(dhat=0.01)
     solver = contact.ContactSolver(sc, sc.assembler)
     asms = []
-    for near in ([0, 1], [2, 3], [4, 5], [6, 7]):  # pairs of upper nodes lowered
+    for near in ([2], [4], [1]):  # one upper node lowered at a time
         x = x0.copy()
         x[upper[near], 2] = 0.005
         asms.append(solver.assembler(x))
-    counts = [len(a.sets[-1]) for a in asms]
-    assert len(set(counts)) >= 2 and all(0 < c <= 32 for c in counts)  # one element bucket
+    for name in ("self_contact", "edge_contact"):  # both sets change, each in one bucket
+        counts = [len(next(es for es in a.sets if es.name == name)) for a in asms]
+        assert len(set(counts)) >= 2, (name, counts)
+        assert len({capacity(c) for c in counts}) == 1, (name, counts)
     assert len({a.nnz_cap for a in asms}) == 1  # and one non-zero bucket
     asms[0].evaluate(x0, "exact")
     before = sj.compile_count()

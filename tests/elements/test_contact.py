@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from conftest import FD_STEPS
 
+from shelljax import contact_geometry as geo
 from shelljax.elements import contact
 from shelljax.testing import check_gradient, check_hessian
 
@@ -50,7 +51,7 @@ def test_point_triangle_distance_and_case(name, rng):
     assert np.sqrt(float(s)) <= d_ref + 1e-12
     assert np.sqrt(float(s)) == pytest.approx(d_ref, abs=5e-3)
     # host (NumPy) and kernel (JAX) versions agree
-    s_np, case_np = contact._pt_distance2(x[0], x[1], x[2], x[3], np)
+    s_np, case_np = geo.pt_distance2(x[0], x[1], x[2], x[3])
     assert int(case_np) == int(case) and float(s_np) == pytest.approx(float(s), rel=1e-12)
 
 
