@@ -70,17 +70,26 @@ EE_CASES = (
 )
 #: edges with sin²(angle) below this are treated as parallel when classifying
 PARALLEL_SIN2 = 1e-10
-_TINY = 1e-300  # only a degenerate (zero-length / zero-area) primitive reaches it
+# below it a denominator counts as 0 (a degenerate primitive, or the line case of exactly
+# parallel edges, which the classification never selects): its square stays a normal
+# float64, so autodiff's -num/den² through the unused branch is finite (0, not NaN)
+_TINY = 1e-150
 
 
 def _dot(u, v, xp):
     return xp.sum(u * v, axis=-1)
 
 
+def _ratio(num, den, xp):
+    """num / den where den > _TINY, else 0, with finite derivatives either way."""
+    ok = den > _TINY
+    return xp.where(ok, num / xp.where(ok, den, 1.0), 0.0)
+
+
 def _line2(q, u, e, xp):
     """Squared distance of points q to the lines u + t e, all (..., 3)."""
     w = xp.cross(q - u, e)
-    return _dot(w, w, xp) / xp.maximum(_dot(e, e, xp), _TINY)
+    return _ratio(_dot(w, w, xp), _dot(e, e, xp), xp)
 
 
 # ---------------------------------------------------------------------------- distances
@@ -108,7 +117,7 @@ def pt_distance2(p, a, b, c, xp=np):
     case = xp.where((d3 >= 0) & (d4 <= d3), 5, case)  # vertex b
     case = xp.where((d1 <= 0) & (d2 <= 0), 4, case)  # vertex a
     n = xp.cross(ab, ac)
-    face = _dot(ap, n, xp) ** 2 / xp.maximum(_dot(n, n, xp), _TINY)
+    face = _ratio(_dot(ap, n, xp) ** 2, _dot(n, n, xp), xp)
     cands = [
         face,
         _line2(p, a, ab, xp),
@@ -161,7 +170,7 @@ def ee_distance2(a0, a1, b0, b1, xp=np):
     case = xp.asarray(table)[sflag, tflag]
     n = xp.cross(u, v)
     cands = [
-        _dot(w, n, xp) ** 2 / xp.maximum(_dot(n, n, xp), _TINY),
+        _ratio(_dot(w, n, xp) ** 2, _dot(n, n, xp), xp),
         _line2(a0, b0, v, xp),
         _line2(a1, b0, v, xp),
         _line2(b0, a0, u, xp),
