@@ -224,6 +224,12 @@ def _excluded(keys: np.ndarray, excluded: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- broad phase
+def _box_gap2(lo1, hi1, lo2, hi2) -> np.ndarray:
+    """(P,) squared distance between axis-aligned boxes [lo1, hi1] and [lo2, hi2] (P, 3)."""
+    g = np.maximum(np.maximum(lo2 - hi1, lo1 - hi2), 0.0)
+    return np.einsum("ij,ij->i", g, g)
+
+
 def point_triangle_pairs(
     x: np.ndarray,
     triangles: np.ndarray,
@@ -254,6 +260,8 @@ def point_triangle_pairs(
     )
     i, t = nodes[near["i"]].astype(np.int64), near["j"].astype(np.int64)
     keep = near["v"] - rho[t] < radius  # bounding sphere within reach
+    i, t = i[keep], t[keep]
+    keep = _box_gap2(x[i], x[i], corners.min(1)[t], corners.max(1)[t]) < radius * radius
     i, t = i[keep], t[keep]
     hit = _excluded(i[:, None] * n + tri[t], excluded)
     i, t = i[~hit], t[~hit]
@@ -289,8 +297,10 @@ def edge_edge_pairs(
     if not len(ij):
         return np.zeros((0, 2), np.int64), np.zeros(0)
     i, j = ij[:, 0].astype(np.int64), ij[:, 1].astype(np.int64)
-    dm = np.sqrt(((mid[i] - mid[j]) ** 2).sum(1))
-    keep = dm - half[i] - half[j] < radius
+    lo, hi = np.minimum(p, q), np.maximum(p, q)
+    # the boxes' distance is a lower bound of the segments': a cheap cut before the
+    # exact distances (most candidates of two close layers are apart in the plane)
+    keep = _box_gap2(lo[i], hi[i], lo[j], hi[j]) < radius * radius
     i, j = i[keep], j[keep]
     keys = (e[i][:, :, None] * n + e[j][:, None, :]).reshape(-1, 4)
     hit = _excluded(keys, excluded)
@@ -531,7 +541,9 @@ def _orient3d(a, b, c, d):
         + au[:, 2] * (av[:, 0] * aw[:, 1] + av[:, 1] * aw[:, 0])
     )
     sign = np.sign(det).astype(np.int8)
-    unsure = np.flatnonzero(np.abs(det) <= _O3_ERR * perm)
+    # perm = 0: every product has an exact zero factor (a zero difference is exact), so
+    # det = 0 exactly; this keeps flat layers (equal z) out of the rational fallback
+    unsure = np.flatnonzero((np.abs(det) <= _O3_ERR * perm) & (perm > 0))
     for k in unsure:
         U, V, W = (
             [Fraction(float(a[k, i])) - Fraction(float(d[k, i])) for i in range(3)],
@@ -553,7 +565,7 @@ def _orient2d(a, b, c):
     det = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
     perm = np.abs(u[:, 0] * v[:, 1]) + np.abs(u[:, 1] * v[:, 0])
     sign = np.sign(det).astype(np.int8)
-    for k in np.flatnonzero(np.abs(det) <= _O2_ERR * perm):
+    for k in np.flatnonzero((np.abs(det) <= _O2_ERR * perm) & (perm > 0)):
         U = [Fraction(float(a[k, i])) - Fraction(float(c[k, i])) for i in range(2)]
         V = [Fraction(float(b[k, i])) - Fraction(float(c[k, i])) for i in range(2)]
         ex = U[0] * V[1] - U[1] * V[0]

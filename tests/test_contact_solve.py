@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import shelljax as sj
+from shelljax import contact_geometry as geo
 from shelljax.assembly import capacity
 from shelljax.elements import contact
 
@@ -165,3 +166,96 @@ def test_default_start_is_lifted_above_the_ground():
     r = sj.solve(s)  # the plain call works from the default start
     assert r.converged, r.summary()
     assert 0.2 < r.x[:, 2].min() < 0.21  # resting inside the barrier's band
+
+
+def _flaps():
+    """A 2x1 sheet (10x4) folded over u = 1 (U-turn radius 0.4/π) at full width, so the
+    layers' boundary edges are aligned; the U-turn held, the lower flap's end dragged up
+    and the upper flap's end dragged down through each other."""
+    s = sj.Scene.rectangle(2.0, 1.0, 10, 4)
+    v = s.sheet.vertices
+    R = 0.4 / np.pi
+    u, y = v[:, 0], v[:, 1]
+    phi = np.clip((u - 1) / R, 0, np.pi)
+    bend = u < 1 + np.pi * R
+    x0 = np.column_stack(
+        [
+            np.where(u <= 1, u, np.where(bend, 1 + R * np.sin(phi), 1 - (u - 1 - np.pi * R))),
+            y,
+            np.where(u <= 1, 0.0, np.where(bend, R * (1 - np.cos(phi)), 2 * R)),
+        ]
+    )
+    held = np.flatnonzero((u >= 1 - 1e-9) & (u <= 1 + np.pi * R + 1e-9))
+    s = s.fix(held, x0[held])
+    for i in np.flatnonzero(np.isclose(u, 0.0)):
+        s = s.drag(int(i), (x0[i, 0], y[i], 0.3))
+    for i in np.flatnonzero(np.isclose(u, 2.0)):
+        s = s.drag(int(i), (x0[i, 0], y[i], -0.3))
+    return s, x0
+
+
+def test_flaps_driven_through_each_other_stay_apart():
+    s, x0 = _flaps()
+    tri = s.sheet.triangles
+    free = sj.solve(s, x0, max_step=0.1)
+    assert not geo.is_intersection_free(free.x, tri, backend="numpy")  # without contact
+    sc = s.with_self_contact(dhat=0.01)
+    bad = []  # accepted iterates that intersect (independent exact check)
+    r = sj.solve(
+        sc,
+        x0,
+        max_step=0.1,
+        max_iter=150,
+        callback=lambda i, x, rec: (
+            bad.append(i) if len(geo.intersecting_triangle_pairs(x, tri)) else None
+        ),
+    )
+    assert not bad and geo.is_intersection_free(r.x, tri, backend="numpy")
+    assert max(h["contact_pairs"] for h in r.history) > 0
+
+
+def _strips():
+    """Two separate strips: A (10x1 cells, 1.0 x 0.06) held flat at z = 0 along x, B
+    (10x2, 1.0 x 0.2) standing in the plane x = 0.5 above A, its lower edge along y at
+    z = 0.05, dragged down to z = -0.3 (A's nodes are off B's plane, B's nodes beside
+    A: no node ever passes through a triangle, only B's lower edges through A)."""
+    a = sj.Sheet.rectangle(1.0, 0.06, 10, 1)
+    b = sj.Sheet.rectangle(1.0, 0.2, 10, 2)
+    va = a.vertices
+    vb = b.vertices + [0.0, 1.0]  # apart from A in the template
+    sheet = sj.Sheet(np.vstack([va, vb]), np.vstack([a.triangles, b.triangles + a.n_nodes]))
+    xa = np.column_stack([va[:, 0] + 0.05, va[:, 1] - 0.03, np.zeros(a.n_nodes)])
+    xb = np.column_stack(
+        [np.full(b.n_nodes, 0.5), b.vertices[:, 0] - 0.45, b.vertices[:, 1] + 0.05]
+    )
+    x0 = np.vstack([xa, xb])
+    s = sj.Scene(sheet).fix(np.arange(a.n_nodes), xa)
+    low = a.n_nodes + np.flatnonzero(np.isclose(b.vertices[:, 1], 0.0))
+    for i in low:
+        s = s.drag(int(i), (0.5, x0[i, 1], -0.3))
+    return s, x0, low
+
+
+def test_strips_crossing_edge_on_need_edge_edge_contact():
+    s, x0, low = _strips()
+    tri = s.sheet.triangles
+    sc = s.with_self_contact(dhat=0.01)
+    opts = {"max_step": 0.05, "max_iter": 120}
+    seen = []  # whether each accepted iterate intersects
+    cb = lambda i, x, rec: seen.append(not geo.is_intersection_free(x, tri, backend="numpy"))
+    only_pt = contact.ContactSolver(sc, sc.assembler, edge_edge=False)
+    pt_only = sj.solve(sc, x0, contact=only_pt, callback=cb, **opts)
+    # point–triangle contact alone: B passes through A (intersecting on the way, all of
+    # B below A at the end while still spanning across it)
+    b = np.arange(len(x0)) >= low.min()  # the nodes of B (numbered after A)
+    assert any(seen) and pt_only.x[b, 2].max() < 0
+    assert pt_only.x[b, 1].min() < -0.1 and pt_only.x[b, 1].max() > 0.1
+    seen.clear()
+    r = sj.solve(sc, x0, callback=cb, **opts)
+    assert not any(seen)
+    assert np.all(np.isfinite(r.x))
+    assert geo.is_intersection_free(r.x, tri, backend="numpy")
+    # B's lower edge is caught on A: its middle nodes stay above, held by edge–edge pairs
+    mid = low[np.abs(x0[low, 1]) < 0.1]
+    assert r.x[mid, 2].min() > -0.05
+    assert any(h["contact_pairs"] for h in r.history)

@@ -1,0 +1,189 @@
+"""Contact geometry cost: this package's NumPy/SciPy detection against the IPC Toolkit.
+
+For realistic states (an A4 sheet folded onto itself at 20x30 and 60x90 cells, the
+layers 1.5 d̂ apart; the packaged crown solved) it times, per call:
+
+* ``pairs``: the active set (node–triangle and edge–edge pairs within 2 d̂), ours
+  (cKDTree + exact distances) vs ``ipctk.Candidates.build`` (its default broad phase,
+  candidates only, no distances);
+* ``step``: the conservative step bound for a step pressing the upper layer down by
+  d̂ (no impact) and by 3 d̂ (through the lower layer), ours (:func:`safe_step`) vs
+  ``ipctk.compute_collision_free_stepsize`` (tight-inclusion CCD, same exclusions);
+* ``intersect``: the self-intersection test, ours vs ``ipctk.has_intersections``;
+
+and, with ``--solves``, contact-on vs contact-off solves of a freely bending 20x30 sheet
+and of the tube demo (nothing within d̂: the cost of having contact switched on).
+
+Run: ``PYTHONPATH=. python benchmarks/bench_contact.py [--solves]``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+import shelljax as sj
+from shelljax import contact_geometry as geo
+from shelljax.elements.contact import ContactSolver
+
+DHAT = 0.01
+
+
+def folded(nx: int, ny: int, gap: float = 1.5 * DHAT):
+    """A 2.1 x 3.0 sheet folded over y = 1.5 (U-turn of radius gap/2): (scene, x, upper)."""
+    s = sj.Scene.rectangle(2.1, 3.0, nx, ny)
+    v = s.sheet.vertices
+    R = gap / 2
+    y = v[:, 1]
+    phi = np.clip((y - 1.5) / R, 0, np.pi)
+    bend = y < 1.5 + np.pi * R
+    x = np.column_stack(
+        [
+            v[:, 0],
+            np.where(
+                y <= 1.5, y, np.where(bend, 1.5 + R * np.sin(phi), 1.5 - (y - 1.5 - np.pi * R))
+            ),
+            np.where(y <= 1.5, 0.0, np.where(bend, R * (1 - np.cos(phi)), 2 * R)),
+        ]
+    )
+    return s.with_self_contact(dhat=DHAT), x, y > 1.5 + np.pi * R
+
+
+def best(f, n=5):
+    """(min seconds over n calls, last result)."""
+    t, out = np.inf, None
+    for _ in range(n):
+        t0 = time.perf_counter()
+        out = f()
+        t = min(t, time.perf_counter() - t0)
+    return t, out
+
+
+def ipctk_mesh(solver: ContactSolver, x: np.ndarray):
+    import ipctk
+
+    tri = solver.triangles.astype(np.int32)
+    mesh = ipctk.CollisionMesh(
+        np.asfortranarray(x), np.asfortranarray(solver.edges, np.int32), np.asfortranarray(tri)
+    )
+    n = len(x)
+    ex = solver.excluded
+    i, j = ex // n, ex % n
+    m = i < j
+    mesh.can_collide = ipctk.make_sparse_filter(
+        {(int(a), int(b)): False for a, b in zip(i[m], j[m], strict=True)}, True
+    )
+    return mesh
+
+
+def geometry_row(name: str, scene, x: np.ndarray, dx_list) -> list[str]:
+    solver = ContactSolver(scene, scene.assembler)
+    rows = []
+    t_pairs, ((pt, _), (ee, _)) = best(lambda: solver._pairs(x, 2 * DHAT))
+    rows.append(
+        f"| {name} | pairs (2 d̂) | ours {1e3 * t_pairs:.1f} ms ({len(pt)} pt, {len(ee)} ee)"
+    )
+    steps = []
+    for label, dx in dx_list:
+        t, a = best(lambda dx=dx: solver.step_limit(x, dx), 3)
+        steps.append((label, dx, t, a))
+    t_int, free = best(lambda: geo.is_intersection_free(x, solver.triangles, backend="numpy"), 3)
+    if geo.HAVE_IPCTK:
+        import ipctk
+
+        mesh = ipctk_mesh(solver, x)
+        xf = np.asfortranarray(x)
+
+        def cands():
+            c = ipctk.Candidates()
+            c.build(mesh, xf, 2 * DHAT)
+            return c
+
+        t_ip, c = best(cands)
+        rows[-1] += (
+            f" | ipctk {1e3 * t_ip:.1f} ms ({len(c.fv_candidates)} fv, "
+            f"{len(c.ee_candidates)} ee candidates) |"
+        )
+        # the default max_iterations (1e7) did not finish in 5 minutes on the through step
+        # (aligned grids meet degenerately); 1e4 keeps it to seconds
+        ccd = ipctk.TightInclusionCCD(1e-6, 10_000, 0.8)
+        for label, dx, t, a in steps:
+            x1 = np.asfortranarray(x + dx)
+            ti, ai = best(
+                lambda x1=x1: ipctk.compute_collision_free_stepsize(mesh, xf, x1, 0.0, None, ccd),
+                1,
+            )
+            rows.append(
+                f"| {name} | step ({label}) | ours {1e3 * t:.1f} ms (α {a:.3g}) | "
+                f"ipctk {1e3 * ti:.1f} ms (α {ai:.3g}) |"
+            )
+        ti, fi = best(lambda: not ipctk.has_intersections(mesh, xf), 3)
+        rows.append(
+            f"| {name} | intersection-free | ours {1e3 * t_int:.1f} ms ({free}) | "
+            f"ipctk {1e3 * ti:.1f} ms ({fi}) |"
+        )
+    else:
+        rows[-1] += " | (ipctk not installed) |"
+        for label, _, t, a in steps:
+            rows.append(f"| {name} | step ({label}) | ours {1e3 * t:.1f} ms (α {a:.3g}) | |")
+        rows.append(f"| {name} | intersection-free | ours {1e3 * t_int:.1f} ms ({free}) | |")
+    return rows
+
+
+def solve_rows() -> list[str]:
+    from shelljax.demos import tube
+
+    rows = []
+    s = sj.Scene.rectangle(2.1, 3.0, 20, 30)
+    bent = s.fix([0, 20], [[0.0, 0.0, 0.0], [2.1, 0.0, 0.0]])
+    v = s.sheet.vertices
+    top = int(np.argmin((v[:, 0] - 1.05) ** 2 + (v[:, 1] - 3.0) ** 2))
+    bent = bent.drag(top, (1.05, 1.5, 1.2))  # pulled up and over: bends, never touches
+    cases = [("bending 20x30 sheet", bent, {"max_step": 0.1}), ("tube demo", *tube())]
+    for name, sc, opts in cases:
+        out = []
+        for on in (False, True):
+            scene = sc.with_self_contact(dhat=DHAT) if on else sc
+            sj.solve(scene, **opts)  # warm the kernels
+            t0 = time.perf_counter()
+            r = sj.solve(scene, **opts)
+            out.append((time.perf_counter() - t0, r))
+        (t0_, r0), (t1, r1) = out
+        pairs = max((h.get("contact_pairs", 0) for h in r1.history), default=0)
+        rows.append(
+            f"| {name} | off {t0_:.2f} s ({r0.iterations} it) | on {t1:.2f} s "
+            f"({r1.iterations} it, max {pairs} pairs) | x{t1 / t0_:.2f} |"
+        )
+    return rows
+
+
+def main(argv: list[str]) -> None:
+    print(f"load {open('/proc/loadavg').read().split()[:3]}, ipctk {geo.HAVE_IPCTK}")
+    print("| state | operation | ours | ipctk |\n|---|---|---|---|")
+    for nx, ny in ((20, 30), (60, 90)):
+        scene, x, upper = folded(nx, ny)
+        down = np.zeros_like(x)
+        down[upper, 2] = -1.0
+        dx = [("down d̂", DHAT * down), ("down 3 d̂, through", 3 * DHAT * down)]
+        for r in geometry_row(f"folded {nx}x{ny}", scene, x, dx):
+            print(r, flush=True)
+    from shelljax.designs import design
+
+    scene, opts = design("crown")
+    res = sj.solve(scene, **opts)
+    sc = scene.with_self_contact(dhat=DHAT)
+    rng = np.random.default_rng(0)
+    dx = [("random 0.02", 0.02 * rng.normal(size=res.x.shape))]
+    for r in geometry_row("crown (solved)", sc, res.x, dx):
+        print(r, flush=True)
+    if "--solves" in argv:
+        print("\n| solve | contact off | contact on | ratio |\n|---|---|---|---|")
+        for r in solve_rows():
+            print(r, flush=True)
+    print(f"load {open('/proc/loadavg').read().split()[:3]}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
