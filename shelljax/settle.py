@@ -42,8 +42,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.spatial import cKDTree
 
+from .contact_geometry import intersecting_triangle_pairs
 from .newton import Result
 
 __all__ = [
@@ -216,26 +216,16 @@ def stability(
 # ---------------------------------------------------------------------------- intersections
 
 
-def _orient(a, b, c, d):
-    return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a)
-
-
-def _segment_crosses(p, q, a, b, c):
-    """(m,) whether segment pq crosses triangle abc properly (general position)."""
-    o1, o2 = _orient(a, b, c, p), _orient(a, b, c, q)
-    s1, s2, s3 = _orient(p, q, a, b), _orient(p, q, b, c), _orient(p, q, c, a)
-    same = ((s1 > 0) & (s2 > 0) & (s3 > 0)) | ((s1 < 0) & (s2 < 0) & (s3 < 0))
-    return (o1 * o2 < 0) & same
-
-
 def self_intersections(
     scene, x: np.ndarray, *, glued: bool = False, min_angle: float = 0.0
 ) -> np.ndarray:
     """(k, 2) pairs of triangles (sharing no node) that cross each other at x (n, 3).
 
-    ``min_angle`` (degrees): leave out crossings of triangles whose planes are less
-    than this apart, i.e. layers lying on each other (glued overlaps without contact
-    coincide and cross at round-off level), keeping transversal penetrations.
+    The test is :func:`shelljax.contact_geometry.intersecting_triangle_pairs` (exact
+    orientation signs); on top of it, ``min_angle`` (degrees) leaves out crossings of
+    triangles whose planes are less than this apart, i.e. layers lying on each other
+    (glued overlaps without contact coincide and cross at round-off level), keeping
+    transversal penetrations.
 
     Pairs of triangles around the two handles of one pin (within the handle size plus
     1.5 mean edge lengths) are glued layers, pulled together at a point; their crossing
@@ -243,21 +233,7 @@ def self_intersections(
     """
     T = np.asarray(scene.sheet.triangles)
     P = np.asarray(x, float)[T]
-    cen = P.mean(1)
-    rad = np.linalg.norm(P - cen[:, None], axis=2).max(1)
-    pairs = cKDTree(cen).query_pairs(2.0 * float(rad.max()), output_type="ndarray")
-    if not len(pairs):
-        return np.zeros((0, 2), np.int64)
-    i, j = pairs.T
-    near = np.linalg.norm(cen[i] - cen[j], axis=1) <= rad[i] + rad[j]
-    share = (T[i][:, :, None] == T[j][:, None, :]).any((1, 2))
-    pairs = pairs[near & ~share]
-    i, j = pairs.T
-    hit = np.zeros(len(pairs), bool)
-    for a, b in ((i, j), (j, i)):
-        for e in range(3):
-            hit |= _segment_crosses(P[a, e], P[a, (e + 1) % 3], P[b, 0], P[b, 1], P[b, 2])
-    pairs = pairs[hit]
+    pairs = intersecting_triangle_pairs(x, T)
     if min_angle > 0 and len(pairs):
         nrm = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
         nrm /= np.linalg.norm(nrm, axis=1)[:, None]

@@ -123,7 +123,14 @@ def test_hybrid_ends_at_round_off_instead_of_crawling():
 
 
 def test_unreachable_tolerance_stops_as_stalled_or_round_off():
-    r = sj.solve(_corners_together(), hessian="gauss-newton", gtol=1e-15, rtol=0.0, max_iter=2000, close=False)
+    r = sj.solve(
+        _corners_together(),
+        hessian="gauss-newton",
+        gtol=1e-15,
+        rtol=0.0,
+        max_iter=2000,
+        close=False,
+    )
     assert r.status in ("converged_roundoff", "stalled"), r.summary()
     assert r.iterations < 2000
     # and no stall detector: the limit is what stops it

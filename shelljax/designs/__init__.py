@@ -64,8 +64,8 @@ def crown() -> tuple[Scene, dict]:
 
     The strip is the left 0.6-0.9 of the sheet (the zigzag gives five points); the rest
     of the sheet stays on the table (three fixed nodes) and the crown stands on it: its
-    bottom edge and a line 0.45 up are dragged (CTRL, permanent) onto a ring, and two
-    pins glue the strip's ends with an overlap of 0.2.
+    bottom edge and a line 0.45 up are dragged (CTRL, permanent) onto a ring just above
+    it, and two pins glue the strip's ends with an overlap of 0.2.
     """
     s = _sheet()
     dx, dy = W / NX, H / NY
@@ -74,7 +74,9 @@ def crown() -> tuple[Scene, dict]:
     L = 2.8  # circumference: 3.0 minus the glued overlap
     for x in (0.15, 0.45):
         s = s.add_pin(Handle((x, 0.1), size=0.04), Handle((x, 0.1 + L), size=0.04))
-    R, c = L / (2 * np.pi), np.array([1.5, 1.5, 0.0])
+    # the ring stands 0.02 above the sheet left on the table (at z = 0 the strip's bottom
+    # edge would lie in that sheet's plane, inside it: 44 crossing triangle pairs)
+    R, c = L / (2 * np.pi), np.array([1.5, 1.5, 0.02])
     for k in range(7):
         y = 0.1 + 0.4 * k
         phi = 2 * np.pi * (y - 0.1) / L
