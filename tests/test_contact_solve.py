@@ -259,3 +259,18 @@ def test_strips_crossing_edge_on_need_edge_edge_contact():
     mid = low[np.abs(x0[low, 1]) < 0.1]
     assert r.x[mid, 2].min() > -0.05
     assert any(h["contact_pairs"] for h in r.history)
+
+
+def test_every_entry_point_keeps_the_fold_on_itself():
+    """solve, step and equilibrium simulate one model: with self-contact none of them
+    lets the dragged layer pass through the held one (without it each one does)."""
+    s, x0, upper = _folded()
+    sc = s.with_self_contact(dhat=0.01)
+    solved = sj.solve(sc, x0, max_step=0.1)
+    eq = np.asarray(sj.equilibrium(sc, x0=x0, max_step=0.1))
+    assert eq[upper, 2].min() > 0 and np.abs(eq - solved.x).max() < 1e-6
+    assert np.asarray(sj.equilibrium(s, x0=x0, max_step=0.1))[upper, 2].min() < -0.2
+    x, v = x0, np.zeros_like(x0)
+    for _ in range(3):
+        x, v, r = sj.step(sc, x, v, 0.5, max_step=0.1)
+        assert x[upper, 2].min() > 0
