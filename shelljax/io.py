@@ -65,6 +65,7 @@ SOLVE_OPTIONS = {
     "linear_solver": str,
     "max_step": float,
     "switch_patience": int,
+    "stages": int,  # Model.solve: closing stages from the flat sheet
 }
 _HEADER = ("format", "version", "template", "sheet_check", "solve")
 
@@ -691,6 +692,8 @@ def _solve_rule(name: str, v) -> str | None:
     """Why solver option ``name`` cannot be ``v`` (None if it can): the solver's own rule."""
     from .newton import check_options
 
+    if name == "stages":  # Model.solve's, not Newton's
+        return None if v >= 1 else f"stages must be an integer >= 1, got {v}"
     try:
         check_options(**{name: v})
     except ValueError as e:
