@@ -613,6 +613,9 @@ def _sweeps():
             "            apply=place_pins, measure=shape, solve_options=opts,\n"
             "            executor='tcp://scheduler:8786', out='runs/pins')      # 200 variants on a cluster\n"
             "```",
+        ),
+    ]
+
 
 SQUARE_TWIST_SVG = """<svg xmlns="http://www.w3.org/2000/svg" width="200mm" height="200mm" viewBox="0 0 200 200">
   <rect width="200" height="200" fill="none" stroke="#000"/>

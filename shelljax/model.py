@@ -256,7 +256,8 @@ class Model:
         Stage k gives every pin spring the rest length ``s·gap(x0)`` and every drag the
         target ``goal + s·(start - goal)``, ``s = 1 - k/stages``, and starts from the
         previous stage's shape; stages before the last stop at ``|g| <= stage_gtol``.
-        The last stage (s = 0) is the scene itself. Measured from the flat sheet
+        The last stage (s = 0) is the scene itself. Unless given, ``switch_patience`` is
+        30 in the stages (see :func:`~shelljax.newton.newton`). Measured from the flat sheet
         (``benchmarks/RESULTS.md``): the tube round (0.1385, the cylinder start's
         energy) instead of the figure-eight (0.365), the animal head 1.721 instead of
         1.742, a tube glued along its short edges 0.068 instead of 0.184 (self-crossing);
@@ -281,6 +282,10 @@ class Model:
             goal = np.asarray(P["drag_targets"])
         if pins is None and drags is None:
             stages = 1
+        # each stage starts near its equilibrium, where exact steps pay: after 30 capped
+        # Gauss-Newton iterations try them (a sheared tube pin crawled past 200 otherwise)
+        if stages > 1:
+            options = {"switch_patience": 30, **options}
         results: list[Result] = []
         for k in range(1, stages + 1):
             s = 1.0 - k / stages

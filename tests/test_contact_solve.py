@@ -11,6 +11,7 @@ import shelljax as sj
 from shelljax import contact_geometry as geo
 from shelljax.assembly import capacity
 from shelljax.elements import contact
+from shelljax.newton import newton
 
 
 def test_sheet_dropped_under_gravity_rests_above_the_ground():
@@ -244,7 +245,10 @@ def test_strips_crossing_edge_on_need_edge_edge_contact():
     seen = []  # whether each accepted iterate intersects
     cb = lambda i, x, rec: seen.append(not geo.is_intersection_free(x, tri, backend="numpy"))
     only_pt = contact.ContactSolver(sc, sc.assembler, edge_edge=False)
-    pt_only = sj.solve(sc, x0, contact=only_pt, callback=cb, **opts)
+    # the low-level solver takes a contact model of one's own (here: without edge-edge)
+    pt_only = newton(
+        sc.assembler, sc.compile().place_fixed(x0), contact=only_pt, callback=cb, **opts
+    )
     # point–triangle contact alone: B passes through A (intersecting on the way, all of
     # B below A at the end while still spanning across it)
     b = np.arange(len(x0)) >= low.min()  # the nodes of B (numbered after A)

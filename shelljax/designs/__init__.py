@@ -82,7 +82,10 @@ def crown() -> tuple[Scene, dict]:
         phi = 2 * np.pi * (y - 0.1) / L
         for h in (0.0, 0.45):
             s = s.drag((h, y), c + [R * np.cos(phi), R * np.sin(phi), h], permanent=True)
-    return s.fix([_node(s, p) for p in ((2.1, 0.0), (2.1, 3.0), (1.5, 1.5))]), dict(SOLVE)
+    # Gauss-Newton throughout: trying exact steps early (switch_patience) ends in a
+    # higher minimum here (0.052 against 0.023)
+    s = s.fix([_node(s, p) for p in ((2.1, 0.0), (2.1, 3.0), (1.5, 1.5))])
+    return s, {**SOLVE, "switch_patience": 0}
 
 
 # ---------------------------------------------------------------------------- boat
