@@ -13,12 +13,13 @@ from dataclasses import replace
 
 import numpy as np
 
+from .elements.hinge import hinge_of_edges
 from .errors import MeshError, SceneError
 from .mesh import Sheet
 from .outline import _polyline, _seg_distance, mesh_outline
 from .values import Crease
 
-__all__ = ["insert_polyline", "free_cut", "apply_cut_edges"]
+__all__ = ["insert_polyline", "free_cut", "fold_line", "apply_cut_edges"]
 
 
 def insert_polyline(sheet, points, creases=(), band: float = 1.5, min_angle: float = 25.0):
@@ -182,15 +183,12 @@ def _rim_chain(hang: dict, verts: np.ndarray, a: int, b: int) -> list[int] | Non
     return None
 
 
-def free_cut(scene, points, pins: str = "raise"):
-    """The scene cut along a template polyline, remeshed so the cut follows it exactly.
+def _remeshed(scene, points, what: str):
+    """(scene on the sheet remeshed around ``points``, (k, 2) node pairs along them).
 
-    Implements ``Scene.cut_polyline(points, snap=False)``: :func:`insert_polyline`,
-    then :meth:`Scene.cut` along the new edges. Node ids are kept (fixed nodes, node
-    drags and loads stay), surface-point drags are re-located by their rest position,
-    creases inside the patch move to the new edges along them, and the scene's
-    template becomes its mesh (``template=None``: scene files store the mesh).
-    Raises :class:`~shelljax.scene.SceneError`.
+    Node ids are kept (fixed nodes, node drags and loads stay), surface-point drags are
+    re-located by their rest position, creases inside the patch move to the new edges
+    along them, and the template becomes the mesh (``template=None``).
     """
     old = scene.sheet
     try:
@@ -203,7 +201,7 @@ def free_cut(scene, points, pins: str = "raise"):
                 (sp,) = sheet.locate(old.point_position(d.point)[None])
                 drags.append(type(d)(sp, d.target, d.permanent))
     except MeshError as e:
-        raise SceneError(f"free cut refused: {e}") from None
+        raise SceneError(f"{what} refused: {e}") from None
     n = sheet.n_nodes
     keys = set((sheet.edges[:, 0] * n + sheet.edges[:, 1]).tolist())
     creases = []
@@ -213,10 +211,41 @@ def free_cut(scene, points, pins: str = "raise"):
         elif c.edge[0] * n + c.edge[1] in keys:
             creases.append(c)
     new = replace(scene, sheet=sheet, creases=tuple(creases), drags=tuple(drags), template=None)
+    return new, line
+
+
+def free_cut(scene, points, pins: str = "raise"):
+    """The scene cut along a template polyline, remeshed so the cut follows it exactly.
+
+    Implements ``Scene.cut_polyline(points, snap=False)``: :func:`insert_polyline`
+    (see :func:`_remeshed` for what follows the remesh), then :meth:`Scene.cut` along
+    the new edges. Raises :class:`~shelljax.scene.SceneError`.
+    """
+    new, line = _remeshed(scene, points, "free cut")
     try:
         return apply_cut_edges(new, line, pins=pins)
     except MeshError as e:
         raise SceneError(f"free cut refused: {e}") from None
+
+
+def fold_line(scene, points, rest_angle: float = 0.0, stiffness: float = 1.0):
+    """The scene with a crease along a template polyline (p, 2), remeshed so the crease
+    follows it exactly (``Scene.fold_line``).
+
+    Every interior mesh edge along the polyline gets ``Crease(edge, rest_angle,
+    stiffness)`` (rest_angle: the target fold angle θ̄ in radians, the hinge's sign:
+    negative folds the two sides towards +z; stiffness: a factor on bending there, < 1
+    a soft crease). Raises :class:`~shelljax.scene.SceneError`.
+    """
+    probe = Crease((0, 1), rest_angle, stiffness)  # the crease rules, before any work
+    new, line = _remeshed(scene, points, "fold line")
+    inner = line[hinge_of_edges(new.sheet, line) >= 0]
+    if not len(inner):
+        raise SceneError("fold line refused: it runs along no interior edge of the sheet")
+    on = {tuple(map(int, e)) for e in inner}
+    kept = tuple(c for c in new.creases if c.edge not in on)
+    added = tuple(Crease(e, probe.rest_angle, probe.stiffness) for e in sorted(on))
+    return replace(new, creases=kept + added)
 
 
 def apply_cut_edges(scene, edges: np.ndarray, pins: str = "raise"):

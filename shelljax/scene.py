@@ -395,6 +395,15 @@ class Scene:
         """
         return _cut.cut_scene(self, path, pins=pins)
 
+    def fold_line(self, points, rest_angle: float = 0.0, stiffness: float = 1.0) -> Scene:
+        """New scene with a crease (fold line) along a template polyline (p, 2), the sheet
+        remeshed around it so the crease follows it exactly (:func:`shelljax.freecut.fold_line`).
+
+        ``rest_angle``: target fold angle (radians; mountain/valley by its sign, see
+        :class:`Crease`); ``stiffness``: bending factor there (< 1: a soft crease).
+        """
+        return _freecut.fold_line(self, points, rest_angle, stiffness)
+
     def cut_polyline(self, points, pins: str = "raise", snap: bool = True) -> Scene:
         """New scene cut along a template polyline (p, 2), snapped to mesh edges.
 
