@@ -49,7 +49,13 @@ def _simulate(scene, options: dict, out: Path, name: str, report=None) -> int:
     print(
         f"[shelljax] {name}: {'converged' if res.converged else 'NOT CONVERGED'} ({res.status}), "
         f"{res.iterations} iterations, energy {res.energy:.6g}, |g| {res.grad_norm:.2e}, "
-        f"{dt:.1f} s -> {out.resolve()}"
+        + (
+            ""
+            if res.stable is None
+            else f"{'intersection-free' if res.intersection_free else 'SELF-INTERSECTING'}, "
+            f"{'stable' if res.stable else 'UNSTABLE (saddle)'}, "
+        )
+        + f"{dt:.1f} s -> {out.resolve()}"
     )
     return 0 if res.converged else 1
 

@@ -286,6 +286,13 @@ class Model:
         # Gauss-Newton iterations try them (a sheared tube pin crawled past 200 otherwise)
         if stages > 1:
             options = {"switch_patience": 30, **options}
+        options = dict(options)
+        user_cb = options.pop("callback", None)
+        done = [0]  # iterations of the earlier stages: the callback counts on across stages
+
+        def callback(it, xk, rec, stage):
+            return user_cb(done[0] + it, xk, {**rec, "stage": stage})
+
         results: list[Result] = []
         for k in range(1, stages + 1):
             s = 1.0 - k / stages
@@ -298,7 +305,10 @@ class Model:
             opts = dict(options)
             if k < stages:
                 opts.update(gtol=stage_gtol, rtol=0.0)
+            if user_cb is not None:
+                opts["callback"] = lambda it, xk, rec, k=k: callback(it, xk, rec, k - 1)
             r = m._newton(m.assembler, m.contact, x, opts)
+            done[0] += r.iterations
             results.append(r)
             if r.status == "non_finite":
                 break
