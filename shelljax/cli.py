@@ -30,7 +30,8 @@ def _simulate(scene, options: dict, out: Path, name: str, report=None) -> int:
     def progress(it, x, rec):
         if it == 1 or it % 10 == 0:
             print(
-                f"  iter {it:4d}  energy {rec['energy']:.6g}  |g| {rec['grad_norm']:.2e}",
+                f"  iter {it:4d}  energy {rec['energy']:.6g}  |g| {rec['grad_norm']:.2e}"
+                + (f"  (closing stage {rec['stage'] + 1})" if "stage" in rec else ""),
                 flush=True,
             )
 
