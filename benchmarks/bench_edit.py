@@ -56,7 +56,9 @@ def _warm(before: sj.Scene, after: sj.Scene, x: np.ndarray) -> np.ndarray:
 
 
 def main(append: bool = False) -> str:
-    opts = {"max_step": 0.1}
+    # max_iter 400: from the round tube (the closing default) the first pin move crawls
+    # with capped Gauss-Newton steps past 200
+    opts = {"max_step": 0.1, "max_iter": 400}
     s = sj.Scene.rectangle(nx=20, ny=30)
     for y in (0.5, 1.5, 2.5):
         s = s.add_pin(sj.Handle((0.08, y)), sj.Handle((2.02, y)))
