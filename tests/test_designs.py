@@ -20,9 +20,30 @@ PIECES = {"crown": 2, "animal_head": 1, "boat": 4}
 def test_packaged_file_matches_builder(name):
     scene, opts = designs.BUILDERS[name]()
     text = resources.files("shelljax.designs").joinpath(f"{name}.json").read_text()
-    assert json.loads(text) == to_dict(scene, solve=opts), (
+    # numbers to 1e-12 and surface points by where they are: round-off differs between
+    # machines, and a point on an edge may be located in either triangle beside it
+    sheet = scene.sheet
+    assert _same(json.loads(text), to_dict(scene, solve=opts), sheet), (
         f"{name}.json is stale: run `python -m shelljax.designs`"
     )
+
+
+def _same(a, b, sheet) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        if a.keys() == b.keys() == {"triangle", "weights"}:
+            a, b = ([_where(p, sheet)] for p in (a, b))
+        else:
+            return a.keys() == b.keys() and all(_same(a[k], b[k], sheet) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(p, q, sheet) for p, q in zip(a, b, strict=True))
+    if isinstance(a, float) or isinstance(b, float):
+        return isinstance(a, int | float) and isinstance(b, int | float) and abs(a - b) <= 1e-12
+    return a == b
+
+
+def _where(point: dict, sheet) -> list[float]:
+    corners = sheet.vertices[sheet.triangles[point["triangle"]]]
+    return [float(v) for v in np.asarray(point["weights"]) @ corners]
 
 
 @pytest.mark.parametrize("name", sorted(designs.BUILDERS))

@@ -326,8 +326,9 @@ def test_the_pin_sweep_example_writes_its_table_and_plot(tmp_path):
     spec.loader.exec_module(mod)
     res = mod.run(n_shear=2, n_spread=1, out=tmp_path, progress=False)
     assert [r["params"]["shear"] for r in res] == [-0.3, 0.3] and not res.errors
-    # shearing the glued edge the other way twists the tube the other way
-    assert res[0]["values"]["twist_deg"] < 0 < res[1]["values"]["twist_deg"]
+    # shearing the glued edge the other way twists the tube the other way (which way is
+    # +: that depends on the side of the sheet the tube rolls up to)
+    assert res[0]["values"]["twist_deg"] * res[1]["values"]["twist_deg"] < 0
     assert (tmp_path / "sweep_pins.png").stat().st_size > 0
     assert len((tmp_path / "sweep_pins.csv").read_text().splitlines()) == 3
     assert len(list((tmp_path / "records").glob("*.json"))) == 3
