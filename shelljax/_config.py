@@ -94,6 +94,40 @@ def _apply(jax) -> None:
     for name, value in _JAX_THRESHOLDS.items():
         if name.upper() not in os.environ:
             jax.config.update(name, value)
+    _atomic_cache_writes()
+
+
+def _atomic_cache_writes() -> None:
+    """Make JAX's cache entries appear whole or not at all.
+
+    Without a size limit JAX writes an entry with a plain ``write_bytes``: a process
+    killed mid-write (a sweep worker stopped by Dask, Ctrl-C) leaves a truncated entry,
+    and every later process that reads it aborts in XLA's deserialiser (seen in this
+    suite: ``Fatal Python error: Aborted`` in ``get_executable_and_time``). Entries go
+    through :func:`shelljax.fileio.atomic_write` instead. JAX's own code runs unchanged
+    when it keeps a size limit (then it locks) or its cache class is not the one known.
+    """
+    try:
+        from jax._src import lru_cache
+    except ImportError:  # pragma: no cover - another JAX layout
+        return
+    cls = getattr(lru_cache, "LRUCache", None)
+    suffix = getattr(lru_cache, "_CACHE_SUFFIX", None)
+    put = getattr(cls, "put", None)
+    if put is None or suffix is None or getattr(put, "_shelljax_atomic", False):
+        return
+
+    def atomic_put(self, key: str, value: bytes) -> None:
+        if getattr(self, "eviction_enabled", True) or not key:
+            return put(self, key, value)
+        path = self.path / f"{key}{suffix}"
+        if not path.exists():
+            from .fileio import atomic_write
+
+            atomic_write(path, value)
+
+    atomic_put._shelljax_atomic = True
+    cls.put = atomic_put
 
 
 class _AfterJaxImport(importlib.abc.MetaPathFinder):

@@ -210,3 +210,25 @@ def test_star_import_and_submodule_attributes():
     assert shelljax.io.load_with_options is not None
     with pytest.raises(AttributeError, match="no_such_name"):
         _ = shelljax.no_such_name
+
+
+def test_cache_entries_are_written_whole_or_not_at_all(tmp_path, monkeypatch):
+    """A process killed mid-write must not leave a truncated entry (XLA aborts on it)."""
+    import jax  # noqa: F401  (shelljax configures JAX on import)
+    from jax._src import lru_cache
+
+    from shelljax import fileio
+
+    assert getattr(lru_cache.LRUCache.put, "_shelljax_atomic", False)
+    cache = lru_cache.LRUCache(str(tmp_path), max_size=-1)
+    cache.put("whole", b"\x00entry" * 1000)
+    assert cache.get("whole") == b"\x00entry" * 1000
+
+    def interrupted(path, data):
+        raise KeyboardInterrupt  # the write stops before the entry is in place
+
+    monkeypatch.setattr(fileio, "atomic_write", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        cache.put("cut", b"partial")
+    assert cache.get("cut") is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["whole-cache"]
