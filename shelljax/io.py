@@ -14,7 +14,9 @@ Layout (version 1)::
      "fixed": [[node, [x, y, z]], ...], "loads": [...], "creases": [...],
      "material": {"lam": 0.5, ...}, "gravity": false, ...,
      "sheet_check": {"n_nodes": n, "n_triangles": m},
-     "solve": {"max_step": 0.1}}            # optional solver options for ``shelljax run``
+     "solve": {"max_step": 0.1},            # optional solver options for ``shelljax run``
+     "state": {"version": 1, "x": [[x, y, z], ...]}}  # optional 3D shape (n, 3), e.g.
+                                                       # the editor's, its next solve start
 
 Every :class:`~shelljax.scene.Scene` dataclass field except ``sheet`` (rebuilt from
 ``template`` + ``cuts``) is written generically from its value and read back driven by
@@ -67,7 +69,9 @@ SOLVE_OPTIONS = {
     "switch_patience": int,
     "stages": int,  # Model.solve: closing stages from the flat sheet
 }
-_HEADER = ("format", "version", "template", "sheet_check", "solve")
+_HEADER = ("format", "version", "template", "sheet_check", "solve", "state")
+#: version of the optional ``state`` record (the simulated positions stored beside the scene)
+STATE_VERSION = 1
 
 #: largest scene file read, in bytes (checked before reading)
 MAX_FILE_BYTES = 32 * 2**20
@@ -658,12 +662,14 @@ def _limit_sheet(n: int, m: int, what: str) -> None:
 _NOT_STORED = ("sheet", "template", "extras")
 
 
-def to_dict(scene, solve: dict | None = None) -> dict:
+def to_dict(scene, solve: dict | None = None, state=None) -> dict:
     """The JSON-native dict of a scene file (see the module docstring).
 
     Args:
         solve: optional solver options stored for ``shelljax run`` (keys of
             :data:`SOLVE_OPTIONS`).
+        state: optional positions (n, 3) of the scene's nodes (e.g. the editor's
+            current shape), stored as the ``state`` record.
     Raises:
         SceneFileError: a field holds a value the format cannot represent.
     """
@@ -685,7 +691,35 @@ def to_dict(scene, solve: dict | None = None) -> dict:
     out["sheet_check"] = {"n_nodes": scene.sheet.n_nodes, "n_triangles": scene.sheet.n_triangles}
     if solve:
         out["solve"] = _encode(_check_solve(solve, "solve"), "solve")
+    if state is not None:
+        x = np.asarray(state, dtype=float)
+        n = scene.sheet.n_nodes
+        if x.shape != (n, 3) or not np.all(np.abs(x) <= MAX_COORD):
+            raise SceneFileError(
+                f"state: expected finite positions of shape ({n}, 3) within MAX_COORD, "
+                f"got shape {x.shape}"
+            )
+        out["state"] = {"version": STATE_VERSION, "x": x.tolist()}
     return out
+
+
+def _plan_state(v):
+    """The ``state`` record's rows, checked for form before the sheet is built."""
+    if not isinstance(v, dict) or set(v) != {"version", "x"}:
+        raise _Bad(f"expected {{'version': {STATE_VERSION}, 'x': [[x, y, z], ...]}}")
+    ver = _within("version", _int, v["version"])
+    if ver != STATE_VERSION:
+        raise _Bad(f"this shelljax reads state version {STATE_VERSION}, got {ver}", "version")
+    rows = _within("x", _list, v["x"], "a list", MAX_NODES)
+    for i, r in enumerate(rows):
+        if not (isinstance(r, list) and len(r) == 3 and all(_is_number(c) for c in r)):
+            raise _Bad("expected [x, y, z] (three numbers)", "x", i)
+    x = np.array(rows, dtype=float).reshape(len(rows), 3)
+    bad = ~(np.abs(x) <= MAX_COORD)
+    if bad.any():
+        i, k = np.argwhere(bad)[0]
+        raise _Bad(f"{x[i, k]} is beyond MAX_COORD={MAX_COORD:g}", "x", int(i), int(k))
+    return x
 
 
 def _solve_rule(name: str, v) -> str | None:
@@ -726,12 +760,17 @@ def _check_solve(opts, where: str) -> dict:
         raise e.error() from None
 
 
-def from_dict(data) -> tuple:
-    """(scene, solve options) from a scene file's dict. Raises :class:`SceneFileError`."""
+def from_dict(data, *, with_state: bool = False) -> tuple:
+    """(scene, solve options) from a scene file's dict. Raises :class:`SceneFileError`.
+
+    With ``with_state``: (scene, solve options, x), x the stored ``state`` positions
+    (n, 3) or None when the file has none. The record is validated either way.
+    """
     try:
-        return _from_dict(data)
+        out = _from_dict(data)
     except _Bad as e:
         raise e.error() from None
+    return out if with_state else out[:2]
 
 
 def _from_dict(data) -> tuple:
@@ -770,6 +809,7 @@ def _from_dict(data) -> tuple:
     if "cuts" in data:
         kw["cuts"] = cuts
     solve = {} if data.get("solve") is None else _check_solve(data["solve"], "solve")
+    state = None if data.get("state") is None else _within("state", _plan_state, data["state"])
 
     try:
         sheet = build()
@@ -793,10 +833,14 @@ def _from_dict(data) -> tuple:
             _within("sheet_check", _within, k, _int, v)
         if chk != got:
             raise _Bad(f"file says {chk}, template and cuts give {got}", "sheet_check")
+    if state is not None and len(state) != scene.sheet.n_nodes:
+        raise _Bad(
+            f"{len(state)} positions for a sheet of {scene.sheet.n_nodes} nodes", "state", "x"
+        )
     for name, check in _CHECKS.items():
         if name in kw:
             kw[name] = _within(name, check, scene, kw[name])
-    return dataclasses.replace(scene, **kw), solve
+    return dataclasses.replace(scene, **kw), solve, state
 
 
 # ------------------------------------------------------------------ record checks (API rules)
@@ -966,18 +1010,19 @@ _CHECKS = {
 }
 
 
-def save(scene, path, *, solve: dict | None = None) -> Path:
+def save(scene, path, *, solve: dict | None = None, state=None) -> Path:
     """Write ``scene`` to ``path`` as a scene file, atomically (:func:`~.fileio.atomic_write`).
 
     Args:
         solve: optional solver options stored with the scene (used by ``shelljax run``).
+        state: optional positions (n, 3) stored beside the scene (the ``state`` record).
     Returns:
         the path written.
     Raises:
         SceneFileError: the scene holds a value the format cannot represent
             (nothing is written then).
     """
-    return atomic_write(Path(path), _dumps(to_dict(scene, solve)) + "\n")
+    return atomic_write(Path(path), _dumps(to_dict(scene, solve, state)) + "\n")
 
 
 def _dumps(v, indent: str = "") -> str:
@@ -992,8 +1037,11 @@ def _dumps(v, indent: str = "") -> str:
     return "[\n" + ",\n".join(inner + _dumps(t, inner) for t in v) + "\n" + indent + "]"
 
 
-def load_with_options(path) -> tuple:
-    """(scene, solve options dict) from a scene file. Raises :class:`SceneFileError`."""
+def load_with_options(path, *, with_state: bool = False) -> tuple:
+    """(scene, solve options dict) from a scene file. Raises :class:`SceneFileError`.
+
+    With ``with_state``: (scene, solve options, x (n, 3) or None), see :func:`from_dict`.
+    """
     path = Path(path)
     try:
         with open(path, "rb") as f:
@@ -1007,7 +1055,7 @@ def load_with_options(path) -> tuple:
         raise SceneFileError(f"cannot read scene file {path}: {e.strerror or e}") from None
     if len(raw) > MAX_FILE_BYTES:
         raise SceneFileError(f"{path}: more than MAX_FILE_BYTES={MAX_FILE_BYTES} bytes")
-    return from_dict(_parse(raw, path))
+    return from_dict(_parse(raw, path), with_state=with_state)
 
 
 def _read_at_most(f, limit: int, size: int) -> bytes:

@@ -99,6 +99,9 @@ SCHEMA: dict[str, dict] = {
     "drag": {"node": (_int, True), "target": (_vec(3), True)},
     "release": {"node": (_int, True), "keep": (_bool, False), "target": (_vec(3), False)},
     "release_all": {},
+    # one drag by its number in the state's drags (from 0): remove it, or (un)hold it
+    "release_drag": {"drag": (_int, True)},
+    "drag_permanent": {"drag": (_int, True), "permanent": (_bool, False)},
     "add_pin": {"a": (_handle, True), "b": (_handle, True)},
     "move_pin": {**_PIN, "center": (_vec(2), True)},
     "rotate_pin": {**_PIN, "angle": (_num, True)},

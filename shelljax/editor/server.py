@@ -44,10 +44,13 @@ from importlib import resources
 from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
-from ..io import load, save
+from ..io import load_with_options, save
 from .session import Session
 
-__all__ = ["EditorServer", "serve"]
+__all__ = ["EditorServer", "serve", "open_design"]
+
+#: names ``shelljax edit NAME`` opens as a packaged design (shelljax/designs), and aliases
+DESIGN_ALIASES = {"animal": "animal_head"}
 
 STATIC = {"/editor.js": ("editor.js", "text/javascript")}
 MAX_BODY = 8 * 1024 * 1024
@@ -244,8 +247,9 @@ class _Handler(BaseHTTPRequestHandler):
     def _download(self):
         import tempfile
 
-        with tempfile.TemporaryDirectory() as d, self.server.session._lock:
-            body = save(self.server.session.scene, Path(d) / "scene.json").read_bytes()
+        s = self.server.session
+        with tempfile.TemporaryDirectory() as d, s._lock:
+            body = save(s.scene, Path(d) / "scene.json", state=s.x).read_bytes()
         self._send(200, body, extra=[("Content-Disposition", 'attachment; filename="scene.json"')])
 
     def _events(self):
@@ -257,13 +261,13 @@ class _Handler(BaseHTTPRequestHandler):
         self.send_header("Connection", "close")
         self.end_headers()
         self.close_connection = True
-        version = frame = topology = -1
+        version = frame = topology = info = -1
         try:
             while not self.server.stopping.is_set():
                 with s.changed:
-                    if s.version == version and s.frame_id == frame:
+                    if s.version == version and s.frame_id == frame and s.info_id == info:
                         s.changed.wait(1.0)
-                    v, f = s.version, s.frame_id
+                    v, f, i = s.version, s.frame_id, s.info_id
                 chunks = []
                 if v != version:
                     with s.changed:  # one lock: the sheet goes with its own topology
@@ -271,9 +275,11 @@ class _Handler(BaseHTTPRequestHandler):
                     topology = st["topology"]
                     chunks.append(b"event: state\ndata: " + json.dumps(st).encode())
                     version = v
-                if f != frame or chunks:
+                # also when only the solver's phase changed (settled, compiling, checks):
+                # the page's status line follows it
+                if f != frame or i != info or chunks:
                     chunks.append(b"event: frame\ndata: " + json.dumps(s.frame()).encode())
-                    frame = f
+                    frame, info = f, i
                 if not chunks:
                     chunks.append(b": keep-alive")
                 # a client that stops reading times out here (request_timeout)
@@ -471,12 +477,17 @@ def serve(
     host: str = "127.0.0.1",
     open_browser: bool = True,
 ) -> int:
-    """Run the editor until Ctrl-C (``shelljax edit``): load ``path`` if it exists."""
-    p = Path(path) if path is not None else None
-    if scene is None and p is not None and p.exists():
-        scene = load(p)
-    srv = EditorServer(Session(scene, path=p), host, port).start()
+    """Run the editor until Ctrl-C (``shelljax edit``): open ``path`` (see :func:`open_design`)."""
+    x, what = None, ""
+    if scene is None:
+        scene, path, x, what = open_design(path)
+    session = Session(scene, path=path)
+    if x is not None:
+        session.start_from(x)
+    srv = EditorServer(session, host, port).start()
     print(f"[shelljax] editor at {srv.url}  (Ctrl-C to stop)", flush=True)
+    if what:
+        print(f"[shelljax] {what}", flush=True)
     if open_browser:
         webbrowser.open(srv.url)
     try:
@@ -486,3 +497,34 @@ def serve(
     finally:
         srv.stop()
     return 0
+
+
+def open_design(arg) -> tuple:
+    """What ``shelljax edit ARG`` opens: (scene or None, save path, stored shape or None, note).
+
+    * an existing scene file: its scene, and its stored shape (the ``state`` record) as the
+      simulation's start;
+    * the name of a packaged design (``crown``, ``boat``, ``animal_head``/``animal``,
+      without ``.json``): ``NAME.json`` in the current folder if it exists, else the
+      packaged design, which Save then writes to ``NAME.json``;
+    * anything else: a new file (None: the default sheet), created by Save.
+
+    Raises:
+        SceneFileError: the file is not a valid scene file.
+    """
+    from ..designs import BUILDERS, design
+
+    if arg is None:
+        return None, None, None, ""
+    p = Path(arg)
+    name = DESIGN_ALIASES.get(p.name, p.name)
+    if not p.exists() and p.suffix == "" and name in BUILDERS:
+        mine = p.with_name(name + ".json")
+        if mine.exists():
+            p = mine
+        else:
+            return design(name)[0], mine, None, f"packaged design {name}; Save writes {mine}"
+    if p.exists():
+        scene, _, x = load_with_options(p, with_state=True)
+        return scene, p, x, f"opened {p}" + (" with its stored shape" if x is not None else "")
+    return None, p, None, ""

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 import threading
 import time
 import traceback
@@ -29,7 +30,7 @@ import numpy as np
 from ..assembly import capacity
 from ..cut import node_path
 from ..history import History
-from ..io import SceneFileError, from_dict, load, save
+from ..io import SceneFileError, from_dict, load_with_options, save
 from ..mesh import MeshError
 from ..pins import Handle, handle_corners, locate_handle
 from ..scene import Scene, SceneError
@@ -87,7 +88,17 @@ class Session:
         self.topology = 0  # bumps when the sheet changes (cut, load)
         self.frame_id = 0  # bumps when x changes
         self.settled = False  # the last Newton iterations converged: nothing to do
-        self.last_error: str | None = None
+        self.last_error: str | None = None  # the last refused message's error (its reply)
+        # the simulation's own error: shown with the state until the design changes (a
+        # refused message's error goes only to its reply, so a new page shows no old one)
+        self.sim_error: str | None = None
+        self.compiling = False  # the helper is compiling a new kind of scene's kernels
+        self.checking = False  # the settled shape's checks are running
+        self.iteration = 0  # Newton iterations since the last edit
+        self.info_id = 0  # bumps when the solver's phase or checks change (frame events)
+        # the settled shape's checks (Result.intersection_free, stable, min_eigenvalue)
+        self.checks: dict | None = None
+        self.check_settled = True  # run Model.check once the solver has settled
         self._ready: Scene | None = None
         self._in_use: Scene | None = None  # the scene step() iterates on
         self._warm: set = set()  # kinds of scenes whose kernels are compiled
@@ -119,8 +130,8 @@ class Session:
                 ValueError,
                 NotImplementedError,
             ) as e:
-                self.last_error = str(e)
-                return {"ok": False, "error": str(e)}
+                self.last_error = user_message(str(e))
+                return {"ok": False, "error": self.last_error}
             except Exception as e:  # a bug: report it and keep serving (scene unchanged)
                 traceback.print_exc()
                 self.last_error = f"internal error: {type(e).__name__}: {e}"
@@ -157,7 +168,15 @@ class Session:
         for n, p in scene.fixed:
             self.x[n] = p
         self.version += 1
+        self._unsettle()
+
+    def _unsettle(self) -> None:
+        """The shape is to be solved anew: no settled flags, checks or old sim error."""
         self.settled = False
+        self.iteration = 0
+        self.checks = None
+        self.sim_error = None
+        self.info_id += 1
         self.changed.notify_all()
 
     # drag: spring to the mouse; CTRL (keep) holds the node; a new drag frees it
@@ -178,15 +197,45 @@ class Session:
         self._commit(s, undoable=s.drags != self.history.current.drags)
 
     def _op_release_all(self, m):
+        if not self.scene.drags:
+            raise SceneError("there are no drags to release")
         self._commit(self.scene.release(permanent=True))
+
+    def _op_release_drag(self, m):
+        """Remove one drag (its number in :meth:`state`'s ``drags``, from 0)."""
+        self._commit(self._rebuild_drags(m["drag"], None))
+
+    def _op_drag_permanent(self, m):
+        """Make one drag permanent (kept, saved) or temporary again."""
+        self._commit(self._rebuild_drags(m["drag"], m.get("permanent", True)))
+
+    def _rebuild_drags(self, i: int, permanent: bool | None) -> Scene:
+        """The scene with drag ``i`` removed (``permanent`` None) or re-flagged.
+
+        Built through the public API (release all, drag again in order), so the drags
+        keep their order and :meth:`Scene.drag`'s checks.
+        """
+        drags = self.scene.drags
+        if not 0 <= i < len(drags):
+            raise SceneError(f"no drag {i + 1}: the scene has {len(drags)} drags")
+        s = self.scene.release(permanent=True)
+        for k, d in enumerate(drags):
+            if k == i and permanent is None:
+                continue
+            s = s.drag(d.point, d.target, d.permanent if k != i else permanent)
+        return s
 
     def _op_add_pin(self, m):
         a, b = (_handle(m[k]) for k in ("a", "b"))
+        _apart(a, b, len(self.scene.pins))
         self._commit(self.scene.add_pin(a, b))
         return {"pin": len(self.scene.pins) - 1}
 
     def _op_move_pin(self, m):
-        self._commit(self._call("move_pin", m["pin"], m["handle"], tuple(m["center"])))
+        s = self._call("move_pin", m["pin"], m["handle"], tuple(m["center"]))
+        p = s.pins[m["pin"]]
+        _apart(p.a, p.b, m["pin"])
+        self._commit(s)
 
     def _op_rotate_pin(self, m):
         self._commit(self._call("rotate_pin", m["pin"], m["handle"], float(m["angle"])))
@@ -213,7 +262,7 @@ class Session:
         path = self.node_path(m["nodes"]) if "nodes" in m else list(self.cut_preview)
         if len(path) < 2:
             raise SceneError("a cut needs a path of at least two nodes")
-        self._commit(self._call("cut", path))
+        self._commit(_cut_something(self.scene, self._call("cut", path)))
         return {"n_nodes": self.scene.sheet.n_nodes}
 
     def _op_cut_polyline_preview(self, m):
@@ -228,7 +277,8 @@ class Session:
         points = m["points"] if "points" in m else list(self.polyline_preview)
         if len(points) < 2:
             raise SceneError("a free cut needs a polyline of at least two points")
-        self._commit(self.scene.cut_polyline(points, snap=m.get("snap", False)))
+        new = self.scene.cut_polyline(points, snap=m.get("snap", False))
+        self._commit(_cut_something(self.scene, new))
         return {"n_nodes": self.scene.sheet.n_nodes}
 
     def _op_import(self, m):
@@ -261,6 +311,7 @@ class Session:
         # a FOLD file's folded form is the start state; otherwise the flat sheet
         self.x = np.array(x0, dtype=float) if x0 is not None else scene.initial_state()
         self.frame_id += 1
+        self._unsettle()
         out = {"n_nodes": scene.sheet.n_nodes, "n_creases": len(scene.creases)}
         if caught:
             out["warnings"] = [str(w.message) for w in caught]
@@ -289,12 +340,12 @@ class Session:
     def _op_reset(self, m):
         """Restart the simulation from the flat sheet (the design is unchanged)."""
         self.x = self.scene.initial_state()
-        self.settled = False
         self.frame_id += 1
-        self.changed.notify_all()
+        self._unsettle()
 
     def _op_save(self, m):
-        path = save(self.scene, self._file(m.get("path"), default=self.path))
+        # the shape goes with the design: reopened, it is the solve's start
+        path = save(self.scene, self._file(m.get("path"), default=self.path), state=self.x)
         self.path = path
         self.version += 1
         self.changed.notify_all()
@@ -302,16 +353,24 @@ class Session:
 
     def _op_load(self, m):
         if "scene" in m:  # the file's content, sent by the page
-            scene = from_dict(m["scene"])[0]
+            scene, _, x = from_dict(m["scene"], with_state=True)
         else:
             path = self._file(m.get("path"), default=self.path)
-            scene = load(path)
+            scene, _, x = load_with_options(path, with_state=True)
             self.path = path
         self._check_buildable(scene)
         self._commit(scene)
-        self.x = scene.initial_state()
-        self.frame_id += 1
-        return {"n_nodes": scene.sheet.n_nodes}
+        self.start_from(x)
+        return {"n_nodes": scene.sheet.n_nodes, "stored_shape": x is not None}
+
+    def start_from(self, x) -> None:
+        """Solve on from positions x (n, 3) (a stored shape), or the flat sheet if None."""
+        with self._lock:
+            self.x = self.scene.initial_state() if x is None else np.array(x, dtype=float)
+            for n, p in self.scene.fixed:
+                self.x[n] = p
+            self.frame_id += 1
+            self._unsettle()
 
     def _op_export_template(self, m):
         try:
@@ -384,10 +443,11 @@ class Session:
                 if self.topology != topo:
                     return True
                 if not np.all(np.isfinite(xi)):  # keep the last finite state
-                    self.last_error = "simulation: non-finite positions"
+                    self.sim_error = "simulation: non-finite positions"
                     return True
                 now = time.perf_counter()
                 self.stats = {**rec, "status": "running", "ms": 1e3 * (now - t[0])}
+                self.stats["iteration"] = self.iteration = self.iteration + 1
                 t[0] = now
                 self.x = np.array(xi)
                 self.frame_id += 1
@@ -412,19 +472,48 @@ class Session:
             )
         except (SceneError, MeshError, ValueError) as e:
             with self._lock:
-                self.last_error = f"simulation: {e}"
+                self.sim_error = user_message(f"simulation: {e}")
                 self.settled = True
                 self.version += 1  # re-send the state: the page shows the error
+                self.info_id += 1
                 self.changed.notify_all()
             return False
         with self._lock:
-            if self.topology == topo:
-                self.stats = {**self.stats, "status": res.status}
-                self.stats.update(energy=res.energy, grad_norm=res.grad_norm)
-                if scene is self.scene and res.status in STOP:
-                    self.settled = True
-                    self.changed.notify_all()
-            return moved[0]
+            if self.topology != topo:
+                return moved[0]
+            self.stats = {**self.stats, "status": res.status}
+            self.stats.update(energy=res.energy, grad_norm=res.grad_norm)
+            settled = scene is self.scene and res.status in STOP
+            if settled and not self.check_settled:
+                self.settled = True
+            self.info_id += 1
+            self.changed.notify_all()
+        if settled and self.check_settled:
+            self._check(scene, res, topo)
+        return moved[0]
+
+    def _check(self, scene: Scene, res, topo: int) -> None:
+        """The settled shape's checks (:meth:`Model.check`), published unless an edit came."""
+        with self._lock:
+            self.checking = True
+            self.info_id += 1
+            self.changed.notify_all()
+        try:
+            scene.compile().check(res)
+            checks = {
+                "intersection_free": bool(res.intersection_free),
+                "stable": bool(res.stable),
+                "min_eigenvalue": _num(res.min_eigenvalue),
+            }
+        except (SceneError, MeshError, ValueError, ArithmeticError) as e:
+            checks = {"error": user_message(str(e))}
+        with self._lock:
+            self.checking = False
+            if self.topology == topo and scene is self.scene:
+                self.checks = checks
+                self.settled = True
+            self.info_id += 1
+            self.changed.notify_all()
 
     def run(self, stop: threading.Event, idle: float = 0.25) -> None:
         """Simulate until ``stop`` is set (the server's background thread).
@@ -479,10 +568,31 @@ class Session:
         if key in self._warm:
             return
         x = self.x if self.x.shape == (asm.n_nodes, 3) else np.zeros((asm.n_nodes, 3))
-        asm.energy(x)
-        asm.energy_gradient(x)
-        asm.evaluate(x, HESSIAN)
+        with self._lock:  # the page says so: seconds with no new frame otherwise
+            self.compiling = True
+            self.info_id += 1
+            self.changed.notify_all()
+        try:
+            asm.energy(x)
+            asm.energy_gradient(x)
+            asm.evaluate(x, HESSIAN)
+        finally:
+            with self._lock:
+                self.compiling = False
+                self.info_id += 1
+                self.changed.notify_all()
         self._warm.add(key)
+
+    def phase(self) -> str:
+        """What the simulation is doing: compiling, solving, checking, settled or error."""
+        with self._lock:
+            if self.sim_error is not None:
+                return "error"
+            if self.settled:
+                return "settled"
+            if self.checking:
+                return "checking"
+            return "compiling" if self.compiling else "solving"
 
     # ------------------------------------------------------------------ serialisation
     def frame(self) -> dict:
@@ -495,6 +605,11 @@ class Session:
                 "n": int(self.x.shape[0]),
                 "x": base64.b64encode(self.x.astype("<f4").tobytes()).decode("ascii"),
                 "settled": self.settled,
+                "phase": self.phase(),
+                "info": self.info_id,
+                "iteration": self.iteration,
+                "status": self.stats.get("status"),
+                "checks": self.checks,
                 "energy": _num(self.stats.get("energy")),
                 "grad_norm": _num(self.stats.get("grad_norm")),
                 "ms": _num(self.stats.get("ms", float("nan"))),
@@ -533,6 +648,7 @@ class Session:
                 pins.append({"a": ends[0], "b": ends[1]})
             drags = [
                 {
+                    "rest": _rest_point(mesh, d.point),
                     "node": d.point if isinstance(d.point, int) else None,
                     "point": None
                     if isinstance(d.point, int)
@@ -542,7 +658,9 @@ class Session:
                 }
                 for d in s.drags
             ]
+            creases = [[int(c.edge[0]), int(c.edge[1]), c.rest_angle] for c in s.creases]
             out = {
+                "creases": creases,
                 "version": self.version,
                 "topology": self.topology,
                 "n_nodes": mesh.n_nodes,
@@ -558,7 +676,7 @@ class Session:
                 "can_undo": self.history.can_undo,
                 "can_redo": self.history.can_redo,
                 "path": str(self.path) if self.path else None,
-                "error": self.last_error,
+                "error": self.sim_error,
             }
             if sheet:
                 out["vertices"] = mesh.vertices.tolist()
@@ -600,3 +718,71 @@ def _transfer(old: Scene, x: np.ndarray, new: Scene) -> np.ndarray:
     if far.all():  # an unrelated sheet (a loaded file): start from its flat state
         return new.initial_state()
     return y
+
+
+def user_message(text: str) -> str:
+    """A library message in the editor's terms.
+
+    Pins are numbered from 1 on the page (``1a``, ``1b``) and from 0 in the library;
+    numbers print plainly (no ``np.float64(...)``); the ``pins='drop'`` keyword of
+    :meth:`Scene.cut` is not offered by the editor, so its advice is left out.
+    """
+    text = re.sub(r"np\.(?:float|int)\d*\(([^()]*)\)", lambda m: _plain(m[1]), text)
+    text = re.sub(r"\bpin (\d+)\b", lambda m: f"pin {int(m[1]) + 1}", text)
+    text = re.sub(
+        r"\bpins \[([\d, ]+)\]",
+        lambda m: "pins " + ", ".join(str(int(v) + 1) for v in m[1].split(",")),
+        text,
+    )
+    return text.replace(", or cut with pins='drop'", "")
+
+
+def _plain(number: str) -> str:
+    try:
+        return f"{float(number):.6g}"
+    except ValueError:
+        return number
+
+
+def _apart(a: Handle, b: Handle, index: int) -> None:
+    """Refuse a pin whose handles overlap: it would glue a spot (nearly) to itself."""
+    gap = float(np.hypot(a.center[0] - b.center[0], a.center[1] - b.center[1]))
+    if gap < a.size + b.size:
+        raise SceneError(
+            f"pin {index}: handles a and b overlap ({gap:.3g} apart, size {a.size:.3g}): "
+            "a pin glues two different spots; place b further away or make the handles smaller"
+        )
+
+
+def _cut_something(old: Scene, new: Scene) -> Scene:
+    """``new``, unless the cut changed nothing (along the border or an earlier cut)."""
+    # a cut opens the paper: the outline grows by twice the cut's length; one along the
+    # border (or an earlier cut) leaves it as long as it was, even where a free cut
+    # remeshed the sheet around it
+    grown = _outline_length(new.sheet) - _outline_length(old.sheet)
+    scale = float(np.ptp(old.sheet.vertices, axis=0).max())
+    if new.sheet is old.sheet or grown <= 1e-9 * scale:
+        raise SceneError(
+            "nothing to cut: the path runs along the sheet's border or an earlier cut; "
+            "draw it across the paper"
+        )
+    return new
+
+
+def _outline_length(sheet) -> float:
+    """Total length of the sheet's boundary loops (outline, holes and cut sides)."""
+    v = sheet.vertices
+    return float(
+        sum(
+            np.linalg.norm(v[np.roll(loop, -1)] - v[loop], axis=1).sum()
+            for loop in sheet.boundary_loops
+        )
+    )
+
+
+def _rest_point(mesh, point) -> list[float]:
+    """Template position (2,) of a drag's point (a node id or a SurfacePoint)."""
+    if isinstance(point, int):
+        return mesh.vertices[point].tolist()
+    tri = mesh.triangles[point.triangle]
+    return (np.asarray(point.weights) @ mesh.vertices[tri]).tolist()

@@ -139,7 +139,7 @@ def test_ops_apply_and_bad_requests_are_refused(server):
     assert op(server, {"type": "shell", "cmd": "rm"})[0] == 400
     assert op(server, {"type": "flip_pin", "pin": 3, "handle": "a"}) == (
         200,
-        {"ok": False, "error": "no pin 3: the scene has 1 pins"},
+        {"ok": False, "error": "no pin 4: the scene has 1 pins"},  # numbered as on the page
     )
     status, _, _ = request(server, "POST", "/api/op", "type=undo", {"Content-Type": "text/plain"})
     assert status == 415

@@ -104,7 +104,8 @@ def test_refused_operations_report_the_error_and_leave_the_scene_unchanged(msg, 
     r = s.handle(msg)
     assert not r["ok"] and r["error"]
     assert s.scene is before and s.version == version
-    assert s.state()["error"] == r["error"]
+    # the reply carries the error; the state (what a freshly loaded page gets) does not
+    assert s.last_error == r["error"] and s.state()["error"] is None
 
 
 @pytest.mark.parametrize(

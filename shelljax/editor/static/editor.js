@@ -11,6 +11,9 @@ const CSS = `
 .sj-bar button.on{background:#335;color:#fff}
 .sj-views{display:flex;gap:6px;height:520px}
 .sj-views canvas{flex:1;min-width:0;height:100%;border:1px solid #bbb;border-radius:4px;background:#fafaf7}
+.sj-view3{flex:1;min-width:0;position:relative;display:flex}
+.sj-view3 canvas{width:100%}
+.sj-gl-note{position:absolute;left:12px;right:12px;top:40%;text-align:center;background:rgba(255,250,235,.95);border:1px solid #c90;border-radius:4px;padding:8px;color:#630;display:none}
 .sj-status{font:12px monospace;color:#444}
 .sj-error{color:#b00;font-weight:bold;min-height:1.2em}
 .sj-slider{display:flex;flex-direction:column;font-size:11px}
@@ -20,6 +23,18 @@ const CSS = `
 const PIN_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
   "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
 const MATERIAL = [["lam", "λ"], ["mu", "μ"], ["kb", "kb"], ["kp", "kp"], ["density", "density"]];
+// slider range in decades around the start value; the density reaches down to light paper
+// (80 g/m² is ~6e-4 in the designs' units, below 1e-3 of the default 1.0)
+const DECADES = { density: [-6, 2] };
+// Result.status in words
+const STATUS_WORDS = { converged: "converged", converged_roundoff: "converged (to round-off)",
+  line_search_failed: "stopped: the line search failed", stalled: "stopped: no more progress",
+  max_iter: "iteration limit", callback: "interrupted", non_finite: "failed: non-finite values" };
+// crease-pattern colours: mountain red, valley blue (a crease's rest angle > 0 is a mountain,
+// see shelljax/fold.py), a crease with no fold angle grey
+const CREASE = { M: "#d22", V: "#1f5fd6", F: "#999" };
+const creaseKind = (a) => (a > 1e-9 ? "M" : a < -1e-9 ? "V" : "F");
+const rgb = (c) => [1, 3, 5].map((k) => parseInt(c.slice(k, k + 2), 16) / 255);
 
 // ------------------------------------------------------------------ transports
 // The served page carries the server's session token; the API refuses requests without it.
@@ -114,6 +129,11 @@ class Renderer3D {
     const gl = canvas.getContext("webgl", { antialias: true, preserveDrawingBuffer: true });
     if (!gl) throw new Error("WebGL is not available in this browser");
     this.gl = gl;
+    this.init();
+  }
+  // programs and buffers: made anew after a lost context is restored
+  init() {
+    const gl = this.gl;
     this.uint = gl.getExtension("OES_element_index_uint");
     this.shade = this.program(VS, FS_SHADE);
     this.flat = this.program(VS, FS_FLAT);
@@ -167,7 +187,9 @@ class Renderer3D {
     if (c.width !== w || c.height !== h) { c.width = w; c.height = h; }
   }
   draw(cam, overlays, showMesh) {
-    const gl = this.gl; this.resize();
+    const gl = this.gl;
+    if (gl.isContextLost()) return;
+    this.resize();
     gl.viewport(0, 0, this.canvas.width, this.canvas.height);
     gl.clearColor(0.96, 0.96, 0.94, 1); gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
     if (!this.nTri || !this.n) return;
@@ -243,11 +265,13 @@ class Camera {
 }
 
 // ------------------------------------------------------------------ the editor
-export function mount(root, transport) {
+// options.keys: "document" (the served page: shortcuts work wherever the focus is) or
+// "root" (a widget in a notebook: only while the focus is inside the editor)
+export function mount(root, transport, options = {}) {
   root.classList.add("sj-root");
   root.append(el("style", { text: CSS }));
   const ed = {
-    state: null, x: null, tool: "drag", sel: null, pinA: null, waypoints: [], freePoints: [], showMesh: true,
+    state: null, x: null, tool: "drag", sel: null, selDrag: null, pinA: null, waypoints: [], freePoints: [], showMesh: true,
     frames: 0, fps: 0, frameTimes: [], cam: new Camera(), view2: { s: 100, ox: 20, oy: 20 }, fitted: false,
     transport,
   };
@@ -260,8 +284,9 @@ export function mount(root, transport) {
       btn("tool-" + t, label, "", () => setTool(t))));
   const pinBox = el("fieldset", {}, el("legend", { text: "pin" }),
     el("span", { id: "sj-sel", text: "none" }),
-    btn("pin-rotl", "⟲", "rotate the selected handle −15° (Shift+R)", () => pinOp("rotate_pin", { angle: Math.PI / 12 })),
-    btn("pin-rotr", "⟳", "rotate the selected handle +15° (R)", () => pinOp("rotate_pin", { angle: -Math.PI / 12 })),
+    // angles as stored: counter-clockwise positive (the template's y axis points up)
+    btn("pin-rotl", "⟲", "rotate the selected handle +15° (counter-clockwise, Shift+R)", () => pinOp("rotate_pin", { angle: Math.PI / 12 })),
+    btn("pin-rotr", "⟳", "rotate the selected handle −15° (clockwise, R)", () => pinOp("rotate_pin", { angle: -Math.PI / 12 })),
     btn("pin-flip", "Flip", "flip the selected handle (F)", () => pinOp("flip_pin", {})),
     btn("pin-delete", "Delete", "delete the selected pin (Del)", () => ed.sel && op({ type: "delete_pin", pin: ed.sel.pin }).then(() => { ed.sel = null; })),
     el("label", { text: "size" }), el("input", { id: "pin-size", type: "number", value: "0.05", step: "0.01", min: "0.005", style: "width:55px" }));
@@ -269,11 +294,17 @@ export function mount(root, transport) {
     el("span", { id: "sj-cutlen", text: "0 nodes" }),
     btn("cut-confirm", "Confirm cut", "cut along the previewed path (Enter)", () => confirmCut()),
     btn("cut-clear", "Clear", "clear the preview (Esc)", () => clearCut()));
+  const dragBox = el("fieldset", {}, el("legend", { text: "drags" }),
+    el("span", { id: "sj-drags", text: "0 drags" }),
+    btn("drag-release", "Release", "release the selected drag (click its square in the template)", () => dragOp("release_drag", {})),
+    btn("drag-hold", "Make permanent", "keep the selected drag (saved with the scene)", () => dragOp("drag_permanent", { permanent: true })),
+    btn("drag-release-all", "Release all", "release every drag", () => op({ type: "release_all" }).then((r) => { if (r.ok) ed.selDrag = null; })));
   const sliders = el("fieldset", {}, el("legend", { text: "material" }));
   const sliderEls = {};
   for (const [k, label] of MATERIAL) {
     const out = el("span", { id: "mat-" + k + "-value" });
-    const inp = el("input", { id: "mat-" + k, type: "range", min: "-3", max: "3", step: "0.05", value: "0" });
+    const [lo, hi] = DECADES[k] || [-3, 3];
+    const inp = el("input", { id: "mat-" + k, type: "range", min: String(lo), max: String(hi), step: "0.05", value: "0" });
     inp.addEventListener("input", () => { out.textContent = fmt(sliderValue(k)); });
     inp.addEventListener("change", () => op({ type: "material", [k]: sliderValue(k) }));
     sliderEls[k] = { inp, out, base: null };
@@ -286,7 +317,8 @@ export function mount(root, transport) {
   mesh.checked = true;
   const physics = el("fieldset", {}, el("legend", { text: "model" }),
     el("label", {}, grav, " gravity"), el("label", {}, " bending ", bend), el("label", {}, mesh, " mesh"),
-    btn("reset", "Reset shape", "restart the simulation from the flat sheet", () => op({ type: "reset" })));
+    btn("reset", "Reset shape", "restart the simulation from the flat sheet", () => op({ type: "reset" })),
+    btn("fit-view", "Fit view", "re-centre both views on the sheet", () => { if (ed.state) fit2d(); if (ed.x) ed.cam.fit(ed.x); ed.dirty = true; }));
   const pathIn = el("input", { id: "file-path", type: "text", placeholder: "scene.json", style: "width:130px" });
   const importH = el("input", { id: "import-h", type: "number", step: "0.01", min: "0", placeholder: "auto", style: "width:55px" });
   const upload = el("input", { id: "file-upload", type: "file", accept: ".json", style: "display:none" });
@@ -313,20 +345,50 @@ export function mount(root, transport) {
   const history = el("fieldset", {}, el("legend", { text: "edit" }),
     btn("undo", "Undo", "Ctrl+Z", () => op({ type: "undo" })), btn("redo", "Redo", "Ctrl+Y", () => op({ type: "redo" })));
   const c2 = el("canvas", { id: "view2d", tabindex: "0" }), c3 = el("canvas", { id: "view3d", tabindex: "0" });
-  root.append(el("div", { class: "sj-bar" }, tools, history, pinBox, cutBox), el("div", { class: "sj-bar" }, sliders, physics, files),
-    errorBox, el("div", { class: "sj-views" }, c2, c3), status);
+  const glNote = el("div", { class: "sj-gl-note", id: "sj-gl-note" });
+  root.append(el("div", { class: "sj-bar" }, tools, history, pinBox, cutBox, dragBox), el("div", { class: "sj-bar" }, sliders, physics, files),
+    errorBox, el("div", { class: "sj-views" }, c2, el("div", { class: "sj-view3" }, c3, glNote)), status);
   const ctx = c2.getContext("2d");
-  let gl3;
-  try { gl3 = new Renderer3D(c3); } catch (e) { showError(String(e)); }
+  let gl3 = null;
+  function glMessage(text) { glNote.textContent = text || ""; glNote.style.display = text ? "block" : "none"; }
+  try { gl3 = new Renderer3D(c3); } catch (e) {
+    glMessage("The 3D view needs WebGL, which this browser does not offer (" + e.message +
+      "). Turn on hardware acceleration or try another browser; the template view and every tool still work.");
+  }
+  // a lost context (GPU reset, too many pages): keep the page, rebuild the renderer's
+  // programs and buffers when the browser restores it
+  c3.addEventListener("webglcontextlost", (e) => {
+    e.preventDefault();  // asks the browser to restore it
+    ed.glLost = true;
+    glMessage("The 3D view lost its WebGL context; restoring it…");
+  });
+  c3.addEventListener("webglcontextrestored", () => {
+    try {
+      gl3.init();
+      if (ed.state) gl3.setTopology(ed.state.triangles, ed.state.vertices.length);
+      if (ed.x) gl3.setPositions(ed.x);
+      ed.glLost = false; ed.glRestored = (ed.glRestored || 0) + 1;
+      glMessage("");
+    } catch (err) { glMessage("The 3D view could not be restored (" + err.message + "); reload the page."); }
+    ed.dirty3 = true;
+  });
 
   function fmt(v) { return v >= 100 ? v.toFixed(0) : v >= 1 ? v.toFixed(2) : v.toPrecision(2); }
   function sliderValue(k) { const s = sliderEls[k]; return s.base * Math.pow(10, +s.inp.value); }
   function withPath(m) { if (pathIn.value.trim()) m.path = pathIn.value.trim(); return m; }
   function okSaid(what) { return (r) => { if (r.ok && r.result) status.dataset.note = what + " " + r.result.path; }; }
   function showError(msg) { errorBox.textContent = msg || ""; }
+  // messages go one at a time, in the order they were made (a preview, then its Esc)
+  let chain = Promise.resolve();
   function op(msg) {
-    return transport.send(msg).then((r) => { showError(r.ok ? "" : r.error); return r; },
+    const sent = chain.then(() => transport.send(msg)).then((r) => { showError(r.ok ? "" : r.error); return r; },
       (e) => { showError("connection: " + e); return { ok: false, error: String(e) }; });
+    chain = sent;
+    return sent;
+  }
+  function dragOp(type, extra) {
+    if (ed.selDrag === null) { showError("select a drag first: click its square in the template"); return; }
+    op({ type, drag: ed.selDrag, ...extra }).then((r) => { if (r.ok && type === "release_drag") ed.selDrag = null; });
   }
   function pinOp(type, extra) {
     if (!ed.sel) { showError("select a pin handle first"); return; }
@@ -398,8 +460,9 @@ export function mount(root, transport) {
     cutLabel();
     if (s.path && !pathIn.value) pathIn.value = s.path.split(/[\\/]/).pop();
     if (ed.sel && ed.sel.pin >= s.pins.length) ed.sel = null;
+    if (ed.selDrag !== null && ed.selDrag >= s.drags.length) ed.selDrag = null;
     updateSel();
-    if (s.error) showError(s.error);
+    if (s.error) showError(s.error);  // the simulation's own error (a refused edit's is in its reply)
     ed.dirty = true;
   }
   function onFrame(f) {
@@ -451,6 +514,11 @@ export function mount(root, transport) {
     for (const t of s.triangles) { ctx.moveTo(...V[t[0]]); ctx.lineTo(...V[t[1]]); ctx.lineTo(...V[t[2]]); ctx.closePath(); }
     ctx.fillStyle = "#f1ead6"; ctx.fill();
     if (ed.showMesh) { ctx.strokeStyle = "rgba(120,110,90,0.35)"; ctx.lineWidth = 0.5; ctx.stroke(); }
+    for (const [a, b, ang] of s.creases || []) {  // creases and fold lines: mountain red, valley blue
+      ctx.strokeStyle = CREASE[creaseKind(ang)]; ctx.lineWidth = 2;
+      if (creaseKind(ang) === "V") ctx.setLineDash([7, 3]);  // valley dashed, as printed patterns do
+      ctx.beginPath(); ctx.moveTo(...V[a]); ctx.lineTo(...V[b]); ctx.stroke(); ctx.setLineDash([]);
+    }
     ctx.strokeStyle = "#111"; ctx.lineWidth = 1.5;
     for (const loop of s.boundary) { ctx.beginPath(); loop.forEach((n, i) => (i ? ctx.lineTo(...V[n]) : ctx.moveTo(...V[n]))); ctx.closePath(); ctx.stroke(); }
     if (s.cut_preview.length) {
@@ -472,17 +540,27 @@ export function mount(root, transport) {
         const sel = ed.sel && ed.sel.pin === i && ed.sel.handle === "ab"[j];
         const c = (ed.moving && sel ? corners({ ...hd, center: ed.moving }) : corners(hd)).map(to2);
         ctx.beginPath(); ctx.moveTo(...c[0]); ctx.lineTo(...c[1]); ctx.lineTo(...c[2]); ctx.closePath();
-        ctx.fillStyle = col; ctx.globalAlpha = 0.8; ctx.fill(); ctx.globalAlpha = 1;
-        ctx.strokeStyle = sel ? "#000" : col; ctx.lineWidth = sel ? 2.5 : 1; ctx.stroke();
+        // a flipped handle glues the other side: drawn hollow with a dashed outline
+        ctx.fillStyle = col; ctx.globalAlpha = hd.flip ? 0.2 : 0.8; ctx.fill(); ctx.globalAlpha = 1;
+        if (hd.flip) ctx.setLineDash([3, 2]);
+        ctx.strokeStyle = sel ? "#000" : col; ctx.lineWidth = sel ? 2.5 : hd.flip ? 2 : 1; ctx.stroke(); ctx.setLineDash([]);
         ctx.fillStyle = "#000"; ctx.beginPath(); ctx.arc(...c[0], 2.5, 0, 7); ctx.fill();  // corner A
-        ctx.font = "bold 12px sans-serif"; ctx.fillText(String(i + 1) + "ab"[j], c[0][0] + 4, c[0][1] - 4);
+        ctx.font = "bold 12px sans-serif";
+        // labels beside the handle, away from the other end, so close handles keep them apart
+        const o = cs[1 - j], away = [cs[j][0] - o[0], cs[j][1] - o[1]], L = Math.hypot(...away) || 1;
+        const lx = cs[j][0] + away[0] / L * 14 - 8, ly = cs[j][1] + away[1] / L * 14 + 4;
+        ctx.fillText(String(i + 1) + "ab"[j] + (hd.flip ? " (flipped)" : ""), lx, ly);
       });
     });
-    for (const d of s.drags) if (d.node !== null) {
-      ctx.fillStyle = d.permanent ? "#800" : "#e33"; const q = V[d.node];
-      ctx.fillRect(q[0] - 4, q[1] - 4, 8, 8);
-    }
-    ctx.fillStyle = "#003"; for (const n of s.fixed) { const q = V[n]; ctx.beginPath(); ctx.arc(...q, 3, 0, 7); ctx.fill(); }
+    s.drags.forEach((d, k) => {  // drags: squares (dark: permanent), numbered, the selected one ringed
+      const q = to2(d.rest);
+      ctx.fillStyle = d.permanent ? "#800" : "#e33"; ctx.fillRect(q[0] - 4, q[1] - 4, 8, 8);
+      if (ed.selDrag === k) { ctx.strokeStyle = "#000"; ctx.lineWidth = 2; ctx.strokeRect(q[0] - 7, q[1] - 7, 14, 14); }
+      ctx.fillStyle = "#600"; ctx.font = "10px sans-serif"; ctx.fillText("d" + (k + 1), q[0] + 5, q[1] + 11);
+    });
+    // fixed nodes: dark blue rings
+    ctx.strokeStyle = "#003"; ctx.lineWidth = 2;
+    for (const n of s.fixed) { const q = V[n]; ctx.beginPath(); ctx.arc(...q, 4, 0, 7); ctx.stroke(); }
     if (ed.pinA) { const q = to2(ed.pinA); ctx.strokeStyle = "#000"; ctx.beginPath(); ctx.arc(...q, 6, 0, 7); ctx.stroke(); }
   }
   function nearestNode(p) {
@@ -495,6 +573,14 @@ export function mount(root, transport) {
     for (let i = pins.length - 1; i >= 0; i--) for (const j of [0, 1]) {
       const hd = [pins[i].a, pins[i].b][j], c = corners(hd), w = bary2(p, ...c);
       if (Math.min(...w) >= -0.15) return { pin: i, handle: "ab"[j] };
+    }
+    return null;
+  }
+  function dragAt(q) {  // screen point (2D view) -> number of the drag square under it
+    const ds = ed.state ? ed.state.drags : [];
+    for (let k = ds.length - 1; k >= 0; k--) {
+      const r = to2(ds[k].rest);
+      if (Math.abs(r[0] - q[0]) <= 6 && Math.abs(r[1] - q[1]) <= 6) return k;
     }
     return null;
   }
@@ -516,7 +602,9 @@ export function mount(root, transport) {
   let g2 = null;
   c2.addEventListener("mousedown", (e) => {
     const q = [e.offsetX, e.offsetY], p = from2(q);
-    const h = ed.tool === "drag" && ed.state ? handleAt(p) : null;
+    const dk = ed.tool === "drag" ? dragAt(q) : null;
+    if (dk !== null) { ed.selDrag = dk; updateSel(); }
+    const h = ed.tool === "drag" && ed.state && dk === null ? handleAt(p) : null;
     if (h) { ed.sel = h; updateSel(); }
     g2 = { q, last: q, moved: false, handle: h };
     ed.dirty = true;
@@ -622,41 +710,79 @@ export function mount(root, transport) {
     ed.dirty = true;
   });
   c3.addEventListener("wheel", (e) => { e.preventDefault(); ed.cam.dist *= Math.exp(e.deltaY * 0.001); ed.cam.update(); ed.dirty = true; }, { passive: false });
-  root.addEventListener("keydown", (e) => {
-    if (e.target.tagName === "INPUT") return;
+  const keyTarget = options.keys === "document" ? document : root;
+  keyTarget.addEventListener("keydown", (e) => {
+    const t = e.target;
+    if (t && (t.tagName === "INPUT" || t.tagName === "SELECT" || t.tagName === "TEXTAREA" || t.isContentEditable)) return;
+    if (options.keys === "document" && t && t !== document.body && t !== document.documentElement && !root.contains(t)) return;
     if ((e.ctrlKey || e.metaKey) && e.key === "z") op({ type: "undo" });
     else if ((e.ctrlKey || e.metaKey) && e.key === "y") op({ type: "redo" });
     else if (e.key === "Delete" || e.key === "Backspace") { if (ed.sel) op({ type: "delete_pin", pin: ed.sel.pin }).then(() => { ed.sel = null; }); }
     else if (e.key === "f") pinOp("flip_pin", {});
     else if (e.key === "r") pinOp("rotate_pin", { angle: -Math.PI / 12 });
     else if (e.key === "R") pinOp("rotate_pin", { angle: Math.PI / 12 });
-    else if (e.key === "Escape") { ed.pinA = null; ed.sel = null; clearCut(); }
+    else if (e.key === "Escape") { ed.pinA = null; ed.sel = null; ed.selDrag = null; updateSel(); clearCut(); }
     else if (e.key === "Enter" && e.target.tagName !== "BUTTON" && (ed.tool === "cut" || ed.tool === "freecut")) confirmCut();
   });
-  function updateSel() { root.querySelector("#sj-sel").textContent = ed.sel ? `${ed.sel.pin + 1}${ed.sel.handle}` : "none"; }
+  // what the solver is doing, in words (the session's phase, status and checks)
+  function phaseText(i) {
+    const g = i.grad_norm == null ? "–" : i.grad_norm.toExponential(1);
+    if (i.phase === "compiling") return "compiling the physics of this new kind of scene (a few seconds, once)…";
+    if (i.phase === "error") return "stopped: see the message above";
+    if (i.phase === "solving") return `solving… iteration ${i.iteration || 0}, residual |g| ${g}`;
+    const words = STATUS_WORDS[i.status] || i.status || "";
+    if (i.phase === "checking") return `settled, residual |g| ${g} (${words}); checking intersections and stability…`;
+    if (i.phase !== "settled") return "";
+    const c = i.checks, parts = [`settled, residual |g| ${g}`, words];
+    if (c && c.error) parts.push("checks failed: " + c.error);
+    else if (c) {
+      parts.push(c.intersection_free ? "intersection-free" : "SELF-INTERSECTING");
+      const ev = c.min_eigenvalue == null ? "" : ` (smallest eigenvalue ${c.min_eigenvalue.toExponential(1)})`;
+      parts.push(c.stable ? "stable" + ev : "UNSTABLE: a saddle, it may snap to another shape" + ev);
+    }
+    return parts.filter(Boolean).join(" · ");
+  }
+  function updateSel() {
+    root.querySelector("#sj-sel").textContent = ed.sel ? `${ed.sel.pin + 1}${ed.sel.handle}` : "none";
+    const s = ed.state; if (!s) return;
+    const held = s.drags.filter((d) => d.permanent).length;
+    dragBox.querySelector("#sj-drags").textContent = `${s.drags.length} drag${s.drags.length === 1 ? "" : "s"}` +
+      (s.drags.length ? ` (${held} permanent)` : "") + (ed.selDrag !== null ? ` · selected ${ed.selDrag + 1}` : "");
+  }
 
   function overlays() {
     const s = ed.state, out = [];
     if (!s || !ed.x) return out;
     s.pins.forEach((p, i) => {
-      const c = PIN_COLORS[i % 10], rgb = [1, 3, 5].map((k) => parseInt(c.slice(k, k + 2), 16) / 255);
+      const col = rgb(PIN_COLORS[i % 10]);
       const mids = [];
       for (const hd of [p.a, p.b]) if (hd.points) {
         const c = hd.points.map(pointPos);
-        out.push({ mode: "TRIANGLES", color: [...rgb, 0.9], points: c.flat() });
+        out.push({ mode: "TRIANGLES", color: [...col, 0.9], points: c.flat() });
         mids.push(...scl(add(add(c[0], c[1]), c[2]), 1 / 3));
       }
       // handles are small: a dot per handle and a line joining the two glued ends
-      if (mids.length === 6) out.push({ mode: "LINES", color: [...rgb, 1], points: mids });
-      if (mids.length) out.push({ mode: "POINTS", size: 9, color: [...rgb, 1], points: mids });
+      if (mids.length === 6) out.push({ mode: "LINES", color: [...col, 1], points: mids });
+      if (mids.length) out.push({ mode: "POINTS", size: 9, color: [...col, 1], points: mids });
     });
     if (s.cut_preview.length > 1) out.push({ mode: "LINE_STRIP", color: [0.85, 0, 0, 1], points: s.cut_preview.flatMap(pos) });
     if (ed.waypoints.length) out.push({ mode: "POINTS", size: 8, color: [0.85, 0, 0, 1], points: ed.waypoints.filter((n) => 3 * n < ed.x.length).flatMap(pos) });
-    const dr = s.drags.filter((d) => d.node !== null);
-    if (dr.length) {
-      out.push({ mode: "LINES", color: [0.8, 0.1, 0.1, 1], points: dr.flatMap((d) => [...pos(d.node), ...d.target]) });
-      out.push({ mode: "POINTS", size: 7, color: [0.8, 0.1, 0.1, 1], points: dr.flatMap((d) => d.target) });
+    if (s.drags.length) {  // each drag: its point, a line to its target, the target
+      const at = (d) => (d.node !== null ? pos(d.node) : pointPos(d.point));
+      out.push({ mode: "LINES", color: [0.8, 0.1, 0.1, 1], points: s.drags.flatMap((d) => [...at(d), ...d.target]) });
+      out.push({ mode: "POINTS", size: 7, color: [0.8, 0.1, 0.1, 1], points: s.drags.flatMap((d) => d.target) });
+      out.push({ mode: "POINTS", size: 5, color: [0.5, 0, 0, 1], points: s.drags.flatMap(at) });
+      if (ed.selDrag !== null && s.drags[ed.selDrag]) out.push({ mode: "POINTS", size: 13, color: [0, 0, 0, 1], points: s.drags[ed.selDrag].target });
     }
+    if (s.fixed.length) out.push({ mode: "POINTS", size: 7, color: [0, 0, 0.25, 1], points: s.fixed.filter((n) => 3 * n < ed.x.length).flatMap(pos) });
+    for (const kind of ["M", "V", "F"]) {
+      const cr = (s.creases || []).filter((c) => creaseKind(c[2]) === kind);
+      if (cr.length) out.push({ mode: "LINES", color: [...rgb(CREASE[kind]), 1], points: cr.flatMap((c) => [...pos(c[0]), ...pos(c[1])]) });
+    }
+    // the outline and the cuts' sides
+    const bl = [];
+    for (const loop of s.boundary) loop.forEach((n, k) => { bl.push(...pos(n), ...pos(loop[(k + 1) % loop.length])); });
+    if (bl.length) out.push({ mode: "LINES", color: [0.1, 0.1, 0.1, 1], points: bl });
     return out;
   }
   function loop() {
@@ -670,9 +796,8 @@ export function mount(root, transport) {
       ed.fps = ed.frameTimes.length / 2;  // frames applied in the last 2 s
       const i = ed.info || {}, s = ed.state;
       status.textContent = s ? `${s.vertices.length} nodes · ${s.triangles.length} triangles · ${s.pins.length} pins · ` +
-        `${ed.fps.toFixed(1)} frames/s · E ${i.energy == null ? "–" : i.energy.toPrecision(5)} · |g| ${i.grad_norm == null ? "–" : i.grad_norm.toExponential(1)}` +
-        `${i.settled ? " · settled" : ""}${!i.settled && performance.now() - (ed.lastNewFrame || 0) > 1500 ? " · solving… (a new kind of scene compiles first)" : ""}` +
-        `${status.dataset.note ? " · " + status.dataset.note : ""}` : "connecting…";
+        `${s.drags.length} drags · ${ed.fps.toFixed(1)} frames/s · E ${i.energy == null ? "–" : i.energy.toPrecision(5)} · ` +
+        phaseText(i) + `${status.dataset.note ? " · " + status.dataset.note : ""}` : "connecting…";
     }
     requestAnimationFrame(loop);
   }
