@@ -395,3 +395,50 @@ def test_many_drags_load_fast(tmp_path):
     cpu = time.process_time() - t0
     assert len(back.drags) == 10_000 and back.drags[1].point == 1
     assert cpu < 0.6, f"{cpu:.2f} s CPU for 10k drags"  # was 1.0 s before the rewrite
+
+
+def test_the_stored_shape_round_trips_and_is_optional(tmp_path):
+    s = _full_scene()
+    x = _x(s)
+    p = sj.save(s, tmp_path / "shape.json", state=x)
+    t, opts, y = load_with_options(p, with_state=True)
+    _assert_same_scene(s, t)
+    np.testing.assert_array_equal(y, x)  # repr precision: exact
+    assert load_with_options(p)[0].pins == s.pins  # readers that ignore it still load
+    p2 = sj.save(s, tmp_path / "plain.json")
+    assert "state" not in json.loads(p2.read_text())
+    assert load_with_options(p2, with_state=True)[2] is None
+    with pytest.raises(sj.io.SceneFileError, match="state"):
+        to_dict(s, state=x[:-1])  # one row short
+    with pytest.raises(sj.io.SceneFileError, match="state"):
+        to_dict(s, state=np.full_like(x, np.nan))
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda st: st.update(version=2), r"^state\.version: .*state version 1, got 2"),
+        (lambda st: st.pop("version"), r"^state: expected"),
+        (lambda st: st.update(extra=1), r"^state: expected"),
+        (lambda st: st["x"].pop(), r"^state\.x: \d+ positions for a sheet of \d+ nodes"),
+        (lambda st: st["x"].__setitem__(2, [0.0, 1.0]), r"^state\.x\[2\]: expected \[x, y, z\]"),
+        (lambda st: st["x"].__setitem__(3, [0.0, True, 1.0]), r"^state\.x\[3\]: expected"),
+        (lambda st: st["x"][4].__setitem__(1, 1e300), r"^state\.x\[4\]\[1\]: .*MAX_COORD"),
+        (lambda st: st.update(x="no"), r"^state\.x: expected a list"),
+    ],
+)
+def test_a_bad_stored_shape_is_named(tmp_path, edit, message):
+    s = sj.Scene.rectangle(nx=4, ny=6)
+    d = to_dict(s, state=s.initial_state())
+    edit(d["state"])
+    with pytest.raises(sj.io.SceneFileError, match=message):
+        from_dict(d)  # validated even where the caller does not ask for the shape
+
+
+def test_the_stored_shape_is_counted_before_it_is_read(monkeypatch):
+    s = sj.Scene.rectangle(nx=4, ny=6)  # 35 nodes
+    d = to_dict(s, state=s.initial_state())
+    d["state"]["x"] += [[0.0, 0.0, 0.0]] * 15
+    monkeypatch.setattr(sj.io, "MAX_NODES", 40)
+    with pytest.raises(sj.io.SceneFileError, match=r"^state\.x: .*40"):
+        from_dict(d)

@@ -12,7 +12,9 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 import shelljax as sj
@@ -332,3 +334,73 @@ def test_cli_edit_prints_the_url_and_serves(tmp_path):
     finally:
         p.terminate()
         p.wait(timeout=30)
+
+
+def test_edit_a_packaged_design_by_name(tmp_path, monkeypatch):
+    from shelljax.editor.server import open_design
+
+    monkeypatch.chdir(tmp_path)
+    want = sj.designs.design("crown")[0]
+    scene, path, x, note = open_design("crown")
+    assert scene.pins == want.pins and scene.drags == want.drags and x is None
+    assert path == Path("crown.json") and "packaged design crown" in note
+    scene, path, _, _ = open_design("animal")
+    assert len(scene.drags) == 28 and path.name == "animal_head.json"
+    # once saved there, the name opens the user's file, with its stored shape
+    s = Session(want, path=tmp_path / "crown.json")
+    s.x[:, 2] += 0.25
+    assert s.handle({"type": "save"})["ok"]
+    scene, path, x, note = open_design("crown")
+    assert path.resolve() == tmp_path / "crown.json" and "stored shape" in note
+    np.testing.assert_allclose(x, s.x)
+    assert open_design("elsewhere/new.json")[0] is None  # a new file: the default sheet
+
+
+def test_cli_edit_crown_serves_the_packaged_design(tmp_path):
+    p = subprocess.Popen(
+        [sys.executable, "-m", "shelljax.cli", "edit", "crown", "--port", "0", "--no-browser"],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    try:
+        line = p.stdout.readline()
+        m = re.search(r"editor at http://127\.0\.0\.1:(\d+)/\?token=([\w-]+)", line)
+        assert m, line
+        assert "packaged design crown" in p.stdout.readline()
+        c = http.client.HTTPConnection("127.0.0.1", int(m[1]), timeout=60)
+        c.request("GET", "/api/state", headers={"X-Shelljax-Token": m[2]})
+        st = json.loads(c.getresponse().read())
+        assert len(st["pins"]) == 2 and len(st["drags"]) == 14 and len(st["fixed"]) == 3
+        assert st["path"].endswith("crown.json")
+    finally:
+        p.terminate()
+        p.wait(timeout=30)
+
+
+def test_event_stream_tells_when_the_solver_settles(tmp_path):
+    """A settled solver changes no positions and no design: a frame event still says so."""
+    session = Session(sj.Scene.rectangle(nx=3, ny=4), path=tmp_path / "d.json")
+    srv = EditorServer(session, simulate=False).start()
+    try:
+        host, port = srv.server_address[:2]
+        c = http.client.HTTPConnection(host, port, timeout=10)
+        c.request("GET", "/api/events?token=" + srv.token)
+        r = c.getresponse()
+
+        def next_frame():
+            while True:
+                line = r.fp.readline()
+                if line.startswith(b"event: frame"):
+                    return json.loads(r.fp.readline().split(b"data: ", 1)[1])
+
+        assert next_frame()["phase"] == "solving"
+        while not session.settled:
+            session.step()
+        f = next_frame()
+        while f["phase"] != "settled":
+            f = next_frame()
+        assert f["settled"] and f["checks"]["intersection_free"] is True
+        c.close()
+    finally:
+        srv.stop()

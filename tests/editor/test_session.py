@@ -305,3 +305,146 @@ def test_unit_mm_is_for_svg_files_only(tmp_path):
     s = small(root=tmp_path)
     r = s.handle({"type": "import", "path": "w.fold", "unit_mm": 10.0})
     assert not r["ok"] and "SVG files only" in r["error"]
+
+
+# ---------------------------------------------------------------- issue 16: designer's fixes
+def test_a_cut_along_the_border_is_refused_and_adds_no_undo_step():
+    s = small()
+    before = s.scene
+    for msg in (
+        {"type": "cut", "nodes": [0, 4]},  # the bottom edge, node to node
+        {"type": "cut_polyline", "points": [[0.0, 0.0], [1.2, 0.0]], "snap": False},
+        {"type": "cut_polyline", "points": [[0.0, 0.0], [1.2, 0.0]], "snap": True},
+    ):
+        r = s.handle(msg)
+        assert not r["ok"] and "nothing to cut" in r["error"], (msg, r)
+        assert s.scene is before and not s.history.can_undo
+    ok(s, {"type": "cut", "nodes": [2, 2 + 5 * 3]})  # across the paper: cut
+    assert s.scene.sheet.n_nodes > before.sheet.n_nodes and s.history.can_undo
+    n = s.scene.sheet.n_nodes
+    r = s.handle({"type": "cut", "nodes": [2, 2 + 5 * 3]})  # the same cut again: its sides
+    assert not r["ok"] and s.scene.sheet.n_nodes == n
+
+
+def test_a_pin_from_a_spot_to_itself_is_refused():
+    s = small()
+    r = s.handle({"type": "add_pin", "a": {"center": [1.0, 1.0]}, "b": {"center": [1.0, 1.0]}})
+    assert not r["ok"] and "overlap" in r["error"] and "pin 1" in r["error"]
+    r = s.handle({"type": "add_pin", "a": {"center": [1.0, 1.0]}, "b": {"center": [1.06, 1.0]}})
+    assert not r["ok"] and s.scene.pins == ()
+    ok(s, {"type": "add_pin", **PIN})
+    r = s.handle({"type": "move_pin", "pin": 0, "handle": "b", "center": [0.32, 0.6]})
+    assert not r["ok"] and "overlap" in r["error"]
+    assert s.scene.pins[0].b.center == (1.8, 0.6) and s.history.current is s.scene
+
+
+def test_errors_count_pins_from_one_and_print_plain_numbers():
+    s = small()
+    ok(s, {"type": "add_pin", **PIN})
+    ok(s, {"type": "add_pin", "a": {"center": [1.07, 1.0]}, "b": {"center": [1.8, 2.6]}})
+    r = s.handle({"type": "cut", "nodes": [2, 12]})  # through the second pin's handle a
+    assert not r["ok"], r
+    e = r["error"]
+    assert "split pin 2" in e and "np." not in e and "pins=" not in e, e
+    assert "move or delete the pin" in e
+    r = s.handle({"type": "flip_pin", "pin": 1, "handle": "c"})  # not a protocol handle
+    assert not r["ok"]
+    r = s.handle({"type": "move_pin", "pin": 1, "handle": "a", "center": [5.0, 5.0]})
+    assert "pin 2 handle a" in r["error"], r
+    from shelljax.editor.session import user_message
+
+    msg = "pin 0 at (np.float64(0.242527), np.float64(1.5)): dropped pins [0, 2]"
+    assert user_message(msg) == "pin 1 at (0.242527, 1.5): dropped pins 1, 3"
+
+
+def test_a_refused_edit_leaves_no_error_in_the_state_for_a_new_page():
+    s = small()
+    r = s.handle({"type": "flip_pin", "pin": 0, "handle": "a"})
+    assert not r["ok"] and s.state()["error"] is None
+
+
+def test_drags_are_released_and_held_one_by_one():
+    s = small()
+    for node, z in ((3, 0.5), (7, 0.6), (12, 0.7)):
+        ok(s, {"type": "drag", "node": node, "target": [1.0, 1.0, z]})
+        ok(s, {"type": "release", "node": node, "keep": True})
+    st_ = s.state()["drags"]
+    assert [d["node"] for d in st_] == [3, 7, 12] and all(d["permanent"] for d in st_)
+    assert st_[1]["rest"] == s.scene.sheet.vertices[7].tolist()
+    ok(s, {"type": "drag_permanent", "drag": 1, "permanent": False})
+    assert [d.permanent for d in s.scene.drags] == [True, False, True]
+    ok(s, {"type": "drag_permanent", "drag": 1})
+    ok(s, {"type": "release_drag", "drag": 0})
+    assert [d.point for d in s.scene.drags] == [7, 12]
+    assert s.scene.drags[0].target == (1.0, 1.0, 0.6)
+    ok(s, {"type": "undo"})
+    assert [d.point for d in s.scene.drags] == [3, 7, 12]
+    assert not s.handle({"type": "release_drag", "drag": 3})["ok"]
+    ok(s, {"type": "release_all"})
+    assert s.scene.drags == ()
+    r = s.handle({"type": "release_all"})
+    assert not r["ok"] and "no drags" in r["error"]
+
+
+def test_surface_point_drags_have_their_template_position():
+    s = Session(sj.designs.design("crown")[0])
+    st_ = s.state()
+    assert len(st_["drags"]) == 14 and all(d["node"] is None for d in st_["drags"])
+    sheet = s.scene.sheet
+    for d, drag in zip(st_["drags"], s.scene.drags, strict=True):
+        p = drag.point
+        want = np.asarray(p.weights) @ sheet.vertices[sheet.triangles[p.triangle]]
+        np.testing.assert_allclose(d["rest"], want)
+
+
+def test_creases_are_in_the_state_with_their_fold_angle():
+    s = Session(sj.Scene.rectangle(nx=4, ny=6).crease((6, 7), 0.5).crease((11, 12), -0.5))
+    assert sorted(map(tuple, s.state()["creases"])) == [(6, 7, 0.5), (11, 12, -0.5)]
+
+
+def test_settled_frames_report_the_phase_status_and_checks():
+    s = small()
+    ok(s, {"type": "drag", "node": 3, "target": [1.0, 0.2, 0.5]})
+    ok(s, {"type": "release", "node": 3, "keep": True})
+    assert s.frame()["phase"] == "solving"
+    info = s.frame()["info"]
+    for _ in range(20):
+        s.step()
+        if s.settled:
+            break
+    f = s.frame()
+    assert f["settled"] and f["phase"] == "settled" and f["info"] > info
+    assert f["status"] in ("converged", "converged_roundoff") and f["iteration"] > 0
+    assert f["checks"]["intersection_free"] is True and f["checks"]["stable"] is True
+    assert isinstance(f["checks"]["min_eigenvalue"], float)
+    ok(s, {"type": "material", "kb": 0.01})  # an edit: solving again, no old checks
+    f = s.frame()
+    assert f["phase"] == "solving" and f["checks"] is None and f["iteration"] == 0
+
+
+def test_the_shape_is_saved_with_the_scene_and_is_the_start_when_reopened(tmp_path):
+    s = small(root=tmp_path)
+    ok(s, {"type": "drag", "node": 3, "target": [1.0, 0.2, 0.5]})
+    ok(s, {"type": "release", "node": 3, "keep": True})
+    for _ in range(20):
+        s.step()
+        if s.settled:
+            break
+    assert np.abs(s.x[:, 2]).max() > 0.1
+    ok(s, {"type": "save", "path": "shape.json"})
+    data = json.loads((tmp_path / "shape.json").read_text())
+    assert data["state"]["version"] == 1 and len(data["state"]["x"]) == s.scene.sheet.n_nodes
+    saved = s.x.copy()
+    for msg in ({"type": "load", "path": "shape.json"}, {"type": "load", "scene": data}):
+        t = small(root=tmp_path)
+        r = ok(t, msg)
+        assert r["result"]["stored_shape"] is True
+        np.testing.assert_allclose(t.x, saved)
+        assert not t.settled
+        t.step()  # it starts where it was: at the equilibrium already
+        assert t.settled and np.abs(t.x - saved).max() < 1e-6
+    # a file without a shape starts flat
+    del data["state"]
+    t = small(root=tmp_path)
+    assert ok(t, {"type": "load", "scene": data})["result"]["stored_shape"] is False
+    np.testing.assert_array_equal(t.x, t.scene.initial_state())
