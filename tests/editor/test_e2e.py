@@ -332,3 +332,327 @@ def test_import_and_free_cut_from_the_page(editor):
         "window.shelljaxEditor.state.polyline_preview.length === 0", timeout=10_000
     )
     assert not errors, errors
+
+
+# ---------------------------------------------------------------- issue 16: designer's fixes
+def show(page, session, scene, x=None):
+    """Load ``scene`` (and shape x) into the session from Python; wait until the page has it."""
+    data = sj.io.to_dict(scene, state=x)
+    r = session.handle({"type": "load", "scene": data})
+    assert r["ok"], r
+    page.wait_for_function(
+        f"window.shelljaxEditor.state && window.shelljaxEditor.state.version >= {session.version}"
+        " && window.shelljaxEditor.x !== null",
+        timeout=30_000,
+    )
+
+
+def status_text(page) -> str:
+    return page.text_content("#sj-status")
+
+
+def error_text(page) -> str:
+    return page.text_content("#sj-error")
+
+
+def blur(page):
+    """Take the keyboard focus off every control and canvas (as after a fresh load)."""
+    page.evaluate("document.activeElement && document.activeElement.blur()")
+    assert page.evaluate("document.activeElement === document.body")
+
+
+def colour_pixels(page, cid, rgb, tol=40) -> int:
+    """Pixels of canvas ``cid`` within ``tol`` (sum of |channel differences|) of ``rgb``."""
+    import matplotlib.image as mpimg
+
+    r = page.evaluate(
+        "(() => { const e = window.shelljaxEditor; e.dirty = true; return e.renders; })()"
+    )
+    page.wait_for_function(f"window.shelljaxEditor.renders > {r}", timeout=10_000)
+    png = page.screenshot()
+    img = (mpimg.imread(io.BytesIO(png), format="png")[..., :3] * 255).astype(int)
+    b = page.locator(f"#{cid}").bounding_box()
+    crop = img[int(b["y"]) : int(b["y"] + b["height"]), int(b["x"]) : int(b["x"] + b["width"])]
+    return int((np.abs(crop - np.array(rgb)).sum(-1) < tol).sum())
+
+
+def test_status_says_settled_with_the_residual_and_the_checks(editor):
+    page, session, _, shots, errors = editor
+    scene = sj.Scene.rectangle(nx=4, ny=6).drag(3, (1.4, 0.3, 0.4), permanent=True)
+    show(page, session, scene)
+    for _ in range(600):  # the solver thread settles it
+        if session.settled:
+            break
+        page.wait_for_timeout(100)
+    assert session.settled and session.checks is not None
+    page.wait_for_function(
+        "document.getElementById('sj-status').textContent.includes('intersection-free')",
+        timeout=30_000,
+    )
+    text = status_text(page)
+    assert "settled, residual |g|" in text and "solving" not in text, text
+    assert "converged" in text and "stable" in text, text
+    page.wait_for_timeout(2000)  # and it stays so (no "solving…" after a while)
+    assert "solving" not in status_text(page)
+    shoot(page, shots, "10-settled")
+    assert not errors, errors
+
+
+def test_rotate_buttons_say_the_turn_they_store(editor):
+    page, session, _, _, errors = editor
+    show(page, session, sj.Scene.rectangle(nx=4, ny=6).add_pin((0.4, 2.5), (1.7, 2.5)))
+    page.click("#tool-drag")
+    click_template(page, (1.7, 2.5))
+    page.wait_for_function("window.shelljaxEditor.sel !== null", timeout=10_000)
+    for button in ("#pin-rotr", "#pin-rotl"):
+        before = session.scene.pins[0].b.angle
+        title = page.get_attribute(button, "title")
+        sign = -1 if "−15°" in title else 1 if "+15°" in title else 0
+        assert sign, title
+        page.click(button)
+        page.wait_for_function(
+            f"Math.abs(window.shelljaxEditor.state.pins[0].b.angle - {before}) > 0.1",
+            timeout=10_000,
+        )
+        turn = session.scene.pins[0].b.angle - before
+        assert turn == pytest.approx(sign * np.pi / 12), (button, title, turn)
+    assert not errors, errors
+
+
+def test_keys_work_without_a_canvas_click_and_esc_clears_the_cut_preview(editor):
+    page, session, _, _, errors = editor
+    show(page, session, sj.Scene.rectangle(nx=4, ny=6))
+    page.reload()  # a fresh page: no control has the focus
+    page.wait_for_function(
+        "window.shelljaxEditor && window.shelljaxEditor.x !== null", timeout=30_000
+    )
+    page.click("#tool-cut")
+    V = session.scene.sheet.vertices
+    for node in (2, 2 + 5 * 3):
+        click_template(page, V[node])
+    page.wait_for_function("window.shelljaxEditor.state.cut_preview.length === 4", timeout=10_000)
+    blur(page)
+    page.keyboard.press("Escape")
+    page.wait_for_function("window.shelljaxEditor.state.cut_preview.length === 0", timeout=10_000)
+    assert (
+        session.cut_preview == [] and page.evaluate("window.shelljaxEditor.waypoints.length") == 0
+    )
+    # a cut, then Ctrl+Z with the focus nowhere in particular takes it back
+    for node in (2, 2 + 5 * 3):
+        click_template(page, V[node])
+    page.wait_for_function("window.shelljaxEditor.state.cut_preview.length === 4", timeout=10_000)
+    page.click("#cut-confirm")
+    page.wait_for_function(f"window.shelljaxEditor.state.n_nodes > {len(V)}", timeout=10_000)
+    n = session.scene.sheet.n_nodes
+    blur(page)
+    page.keyboard.press("Control+z")
+    page.wait_for_function(f"window.shelljaxEditor.state.n_nodes < {n}", timeout=10_000)
+    assert session.history.can_redo and session.scene.sheet.n_nodes == len(V)
+    assert not errors, errors
+
+
+def test_a_border_cut_and_a_self_pin_are_refused_with_a_message(editor):
+    page, session, _, _, errors = editor
+    show(page, session, sj.Scene.rectangle(nx=4, ny=6))
+    before, steps = session.scene, len(session.history)
+    page.click("#tool-cut")
+    V = session.scene.sheet.vertices
+    for node in (0, 4):  # both ends of the bottom edge: the path runs along the border
+        click_template(page, V[node])
+    page.wait_for_function("window.shelljaxEditor.state.cut_preview.length === 5", timeout=10_000)
+    page.click("#cut-confirm")
+    page.wait_for_function(
+        "document.getElementById('sj-error').textContent.includes('nothing to cut')",
+        timeout=10_000,
+    )
+    assert session.scene is before and len(session.history) == steps  # no undo step
+    page.keyboard.press("Escape")
+    page.click("#tool-pin")
+    click_template(page, (1.0, 1.5))
+    click_template(page, (1.0, 1.5))  # the same spot
+    page.wait_for_function(
+        "document.getElementById('sj-error').textContent.includes('overlap')", timeout=10_000
+    )
+    assert session.scene.pins == () and "pin 1" in error_text(page)
+    assert not errors, errors
+
+
+def test_errors_number_pins_as_shown_and_a_new_page_shows_no_old_error(editor):
+    page, session, _, _, errors = editor
+    scene = sj.Scene.rectangle(nx=4, ny=6).add_pin((0.3, 0.6), (1.8, 0.6))
+    show(page, session, scene.add_pin((1.07, 1.0), (1.8, 2.6)))
+    page.click("#tool-cut")
+    V = session.scene.sheet.vertices
+    for node in (2, 12):  # up through the second pin's handle 2a
+        click_template(page, V[node])
+    page.wait_for_function("window.shelljaxEditor.state.cut_preview.length >= 2", timeout=10_000)
+    page.click("#cut-confirm")
+    page.wait_for_function(
+        "document.getElementById('sj-error').textContent.includes('split pin')", timeout=10_000
+    )
+    text = error_text(page)
+    assert "split pin 2" in text and "np." not in text and "pins=" not in text, text
+    page.keyboard.press("Escape")
+    page.reload()
+    page.wait_for_function(
+        "window.shelljaxEditor && window.shelljaxEditor.state && window.shelljaxEditor.x !== null",
+        timeout=30_000,
+    )
+    page.wait_for_timeout(500)
+    assert error_text(page) == ""
+    assert not errors, errors
+
+
+def test_the_density_slider_reaches_paper(editor):
+    from shelljax.designs import PAPER_DENSITY
+
+    page, session, _, _, errors = editor
+    show(page, session, sj.Scene.rectangle(nx=4, ny=6))
+    page.eval_on_selector(
+        "#mat-density",
+        "e => { e.value = e.min; e.dispatchEvent(new Event('input'));"
+        " e.dispatchEvent(new Event('change')); }",
+    )
+    page.wait_for_function("window.shelljaxEditor.state.material.density < 0.01", timeout=10_000)
+    assert session.scene.material.density <= PAPER_DENSITY
+    assert not errors, errors
+
+
+def test_drags_are_drawn_counted_released_and_made_permanent(editor):
+    page, session, _, shots, errors = editor
+    scene = sj.Scene.rectangle(nx=4, ny=6)
+    for node, z in ((7, 0.3), (12, 0.4), (17, 0.3)):
+        scene = scene.drag(node, (*scene.sheet.vertices[node], z), permanent=True)
+    scene = scene.drag((1.2, 2.2), (1.2, 2.2, 0.3))  # a surface point, temporary
+    show(page, session, scene)
+    page.wait_for_function(
+        "document.getElementById('sj-drags').textContent.startsWith('4 drags (3 permanent)')",
+        timeout=10_000,
+    )
+    shoot(page, shots, "11-drags")
+    # drawn: the squares in the template, the spring lines in 3D
+    assert colour_pixels(page, "view2d", (0x88, 0, 0)) > 20
+    assert colour_pixels(page, "view3d", (204, 25, 25)) > 10
+    page.click("#tool-drag")
+    page.mouse.click(*page.evaluate("window.shelljaxEditor.templateScreen([1.2, 2.2])"))
+    page.wait_for_function("window.shelljaxEditor.selDrag === 3", timeout=10_000)
+    page.click("#drag-hold")
+    page.wait_for_function(
+        "window.shelljaxEditor.state.drags.every((d) => d.permanent)", timeout=10_000
+    )
+    assert all(d.permanent for d in session.scene.drags)
+    v = session.scene.sheet.vertices[12]
+    page.mouse.click(*page.evaluate(f"window.shelljaxEditor.templateScreen({v.tolist()})"))
+    page.wait_for_function("window.shelljaxEditor.selDrag === 1", timeout=10_000)
+    page.click("#drag-release")
+    page.wait_for_function("window.shelljaxEditor.state.drags.length === 3", timeout=10_000)
+    assert [d.point for d in session.scene.drags][:2] == [7, 17]
+    page.click("#drag-release-all")
+    page.wait_for_function("window.shelljaxEditor.state.drags.length === 0", timeout=10_000)
+    assert session.scene.drags == () and session.history.can_undo
+    assert page.text_content("#sj-drags").startswith("0 drags")
+    assert not errors, errors
+
+
+def test_creases_and_fixed_nodes_are_drawn_in_both_views(editor):
+    page, session, _, shots, errors = editor
+    scene = sj.Scene.rectangle(nx=4, ny=6)
+    hinge_edges = scene.sheet.edges[scene.sheet.hinge_edges]
+    for k, (a, b) in enumerate(hinge_edges[:12]):
+        scene = scene.crease((int(a), int(b)), 0.4 if k % 2 else -0.4)
+    show(page, session, scene.fix([0, 4]))
+    shoot(page, shots, "12-creases")
+    red, blue = (0xDD, 0x22, 0x22), (0x1F, 0x5F, 0xD6)
+    for cid, tol in (("view2d", 40), ("view3d", 120)):  # 3D: thin antialiased lines
+        assert colour_pixels(page, cid, red, tol) > 10, cid  # mountains
+        assert colour_pixels(page, cid, blue, tol) > 10, cid  # valleys
+    # the fixed nodes: dark blue in both views
+    assert colour_pixels(page, "view2d", (0, 0, 0x33)) > 10
+    assert colour_pixels(page, "view3d", (0, 0, 64)) > 10
+    assert not errors, errors
+
+
+def test_the_shape_is_saved_and_reopened_as_it_was(editor):
+    page, session, root, _, errors = editor
+    scene = sj.Scene.rectangle(nx=4, ny=6).drag(3, (1.4, 0.3, 0.5), permanent=True)
+    show(page, session, scene)
+    for _ in range(600):
+        if session.settled:
+            break
+        page.wait_for_timeout(100)
+    page.fill("#file-path", "shaped.json")
+    page.click("#save")
+    page.wait_for_function(
+        "window.shelljaxEditor.state.path.endsWith('shaped.json')", timeout=10_000
+    )
+    saved = np.array(json.loads((root / "shaped.json").read_text())["state"]["x"])
+    assert np.abs(saved[:, 2]).max() > 0.2 and np.abs(saved - session.x).max() < 1e-6
+    # the file's shape turned a quarter about the drag target: an equilibrium as well, one
+    # a solve from the flat sheet does not reach; reopened, the sheet stays there
+    p, c, s_ = np.array([1.4, 0.3, 0.5]), 0.0, 1.0
+    rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    turned = p + (saved - p) @ rot.T
+    sj.save(scene, root / "shaped.json", state=turned)
+    page.click("#load")
+    far = int(np.argmax(np.linalg.norm(turned - p, axis=1)))  # the node that moved most
+    page.wait_for_function(
+        f"(() => {{ const q = window.shelljaxEditor.positions(), t = {turned[far].tolist()};"
+        f" return Math.hypot(q[{3 * far}] - t[0], q[{3 * far + 1}] - t[1]) < 0.01; }})()",
+        timeout=10_000,
+    )
+    page.wait_for_timeout(1000)  # it stays: it started at an equilibrium
+    x = np.array(page.evaluate("window.shelljaxEditor.positions()")).reshape(-1, 3)
+    np.testing.assert_allclose(x, turned, atol=1e-3)
+    flat = sj.solve(scene, close=False, check=False, max_step=0.1).x
+    assert np.abs(flat - turned).max() > 1.0  # not where a solve from flat goes
+    assert not errors, errors
+
+
+def test_a_lost_webgl_context_is_reported_and_recovered(editor):
+    page, session, _, shots, errors = editor
+    show(page, session, sj.Scene.rectangle(nx=4, ny=6))
+    page.evaluate(
+        "window._lose = document.getElementById('view3d').getContext('webgl')"
+        ".getExtension('WEBGL_lose_context'); window._lose.loseContext();"
+    )
+    page.wait_for_function(
+        "getComputedStyle(document.getElementById('sj-gl-note')).display === 'block'",
+        timeout=10_000,
+    )
+    assert "lost" in page.text_content("#sj-gl-note")
+    page.evaluate("window._lose.restoreContext()")
+    page.wait_for_function("window.shelljaxEditor.glRestored >= 1", timeout=10_000)
+    assert page.evaluate("getComputedStyle(document.getElementById('sj-gl-note')).display") == (
+        "none"
+    )
+    shoot(page, shots, "13-restored")  # both views hold a picture again
+    assert not errors, errors
+
+
+def test_without_webgl_the_page_says_so_and_the_template_works(editor):
+    page, session, _, shots, _ = editor
+    show(page, session, sj.Scene.rectangle(nx=4, ny=6))
+    p = page.context.browser.new_page(viewport={"width": 1300, "height": 820})
+    errors = []
+    p.on("pageerror", lambda e: errors.append(str(e)))
+    p.add_init_script(
+        "const get = HTMLCanvasElement.prototype.getContext;"
+        "HTMLCanvasElement.prototype.getContext = function (kind, ...rest) {"
+        " return /webgl/.test(kind) ? null : get.call(this, kind, ...rest); };"
+    )
+    try:
+        p.goto(page.url)
+        p.wait_for_function(
+            "window.shelljaxEditor && window.shelljaxEditor.x !== null", timeout=30_000
+        )
+        note = p.text_content("#sj-gl-note")
+        assert "needs WebGL" in note and p.is_visible("#sj-gl-note"), note
+        p.click("#tool-pin")  # the tools still work
+        for xy in ((0.4, 2.5), (1.7, 2.5)):
+            click_template(p, xy)
+        p.wait_for_function("window.shelljaxEditor.state.pins.length === 1", timeout=10_000)
+        shoot_2d = colour_pixels(p, "view2d", (0x1F, 0x77, 0xB4))  # pin 1's colour
+        assert shoot_2d > 20
+        assert not errors, errors
+    finally:
+        p.close()
