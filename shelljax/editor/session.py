@@ -93,7 +93,8 @@ class Session:
         # refused message's error goes only to its reply, so a new page shows no old one)
         self.sim_error: str | None = None
         self.compiling = False  # the helper is compiling a new kind of scene's kernels
-        self.checking = False  # the settled shape's checks are running
+        self.checking = 0  # how many settled shapes' checks are running
+        self._checkers: list[threading.Thread] = []
         self.iteration = 0  # Newton iterations since the last edit
         self.info_id = 0  # bumps when the solver's phase or checks change (frame events)
         # the settled shape's checks (Result.intersection_free, stable, min_eigenvalue)
@@ -484,20 +485,25 @@ class Session:
             self.stats = {**self.stats, "status": res.status}
             self.stats.update(energy=res.energy, grad_norm=res.grad_norm)
             settled = scene is self.scene and res.status in STOP
-            if settled and not self.check_settled:
+            if settled:
                 self.settled = True
+                self.checking += self.check_settled
             self.info_id += 1
             self.changed.notify_all()
+            background = self._stop is not None
         if settled and self.check_settled:
-            self._check(scene, res, topo)
+            # the checks take seconds on a large sheet (an eigenvalue solve): under run()
+            # they go to their own thread, so the next edit's frames do not wait for them
+            if background:
+                t = threading.Thread(target=self._check, args=(scene, res, topo), daemon=True)
+                self._checkers = [c for c in self._checkers if c.is_alive()] + [t]
+                t.start()
+            else:
+                self._check(scene, res, topo)
         return moved[0]
 
     def _check(self, scene: Scene, res, topo: int) -> None:
         """The settled shape's checks (:meth:`Model.check`), published unless an edit came."""
-        with self._lock:
-            self.checking = True
-            self.info_id += 1
-            self.changed.notify_all()
         try:
             scene.compile().check(res)
             checks = {
@@ -508,10 +514,9 @@ class Session:
         except (SceneError, MeshError, ValueError, ArithmeticError) as e:
             checks = {"error": user_message(str(e))}
         with self._lock:
-            self.checking = False
-            if self.topology == topo and scene is self.scene:
+            self.checking -= 1
+            if self.topology == topo and scene is self.scene and self.settled:
                 self.checks = checks
-                self.settled = True
             self.info_id += 1
             self.changed.notify_all()
 
@@ -537,6 +542,8 @@ class Session:
             # return only when no thread is inside XLA: exiting the interpreter while one
             # is aborts the process
             builder.join()
+            for t in self._checkers:
+                t.join()
 
     def _build(self, stop: threading.Event) -> None:
         tried = None
@@ -589,9 +596,7 @@ class Session:
             if self.sim_error is not None:
                 return "error"
             if self.settled:
-                return "settled"
-            if self.checking:
-                return "checking"
+                return "checking" if self.checking and self.checks is None else "settled"
             return "compiling" if self.compiling else "solving"
 
     # ------------------------------------------------------------------ serialisation

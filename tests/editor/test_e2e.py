@@ -384,7 +384,7 @@ def test_status_says_settled_with_the_residual_and_the_checks(editor):
         if session.settled:
             break
         page.wait_for_timeout(100)
-    assert session.settled and session.checks is not None
+    assert session.settled  # the checks follow in their own thread
     page.wait_for_function(
         "document.getElementById('sj-status').textContent.includes('intersection-free')",
         timeout=30_000,

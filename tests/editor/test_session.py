@@ -448,3 +448,22 @@ def test_the_shape_is_saved_with_the_scene_and_is_the_start_when_reopened(tmp_pa
     t = small(root=tmp_path)
     assert ok(t, {"type": "load", "scene": data})["result"]["stored_shape"] is False
     np.testing.assert_array_equal(t.x, t.scene.initial_state())
+
+
+def test_the_phase_says_compiling_while_a_new_kind_of_scene_compiles():
+    s = small()
+    asm = s.scene.drag(3, (0.0, 0.0, 1.0)).compile().assembler  # a kind not compiled yet
+    seen = []
+    energy = asm.energy
+
+    def spy(x):  # what a frame sent now would say
+        seen.append(s.frame()["phase"])
+        return energy(x)
+
+    asm.energy = spy
+    info = s.info_id
+    s._warm_up(asm)
+    assert seen == ["compiling"] and s.frame()["phase"] == "solving" and s.info_id >= info + 2
+    seen.clear()
+    s._warm_up(asm)  # compiled already: no compiling phase
+    assert seen == []
