@@ -388,11 +388,14 @@ def test_event_stream_tells_when_the_solver_settles(tmp_path):
         c.request("GET", "/api/events?token=" + srv.token)
         r = c.getresponse()
 
+        deadline = time.monotonic() + 60
+
         def next_frame():
-            while True:
+            while time.monotonic() < deadline:  # keep-alives come every second
                 line = r.fp.readline()
                 if line.startswith(b"event: frame"):
                     return json.loads(r.fp.readline().split(b"data: ", 1)[1])
+            raise AssertionError("no frame event saying so within 60 s")
 
         assert next_frame()["phase"] == "solving"
         while not session.settled:
