@@ -115,6 +115,8 @@ SCHEMA: dict[str, dict] = {
     "cut_polyline": {"points": (_points, False), "snap": (_bool, False)},
     "material": {k: (_num, False) for k in ("lam", "mu", "kb", "kp", "density")},
     "gravity": {"on": (_bool, True)},
+    # contact on/off: self-contact barrier, a table at z = 0 (library defaults for dhat)
+    "contact": {"self": (_bool, False), "ground": (_bool, False)},
     "bending": {"model": (_choice("hinge", "midedge"), True)},
     "undo": {},
     "redo": {},

@@ -325,6 +325,16 @@ class Session:
     def _op_gravity(self, m):
         self._commit(self.scene.with_gravity(m["on"]))
 
+    def _op_contact(self, m):
+        s = self.scene
+        if "self" in m and m["self"] != (s.self_contact is not None):
+            s = s.with_self_contact(m["self"])
+        if "ground" in m and m["ground"] != (s.ground is not None):
+            s = s.with_ground(0.0 if m["ground"] else None)
+        if s is self.scene:
+            return
+        self._commit(s)
+
     def _op_bending(self, m):
         self._commit(self._call("with_bending", m["model"]))
 
@@ -674,6 +684,8 @@ class Session:
                 "fixed": [n for n, _ in s.fixed],
                 "material": {k: getattr(s.material, k) for k in MATERIAL_KEYS},
                 "gravity": s.gravity,
+                "self_contact": s.self_contact is not None,
+                "ground": s.ground is not None,
                 "bending": s.bending,
                 "cut_preview": list(self.cut_preview),
                 "polyline_preview": [list(p) for p in self.polyline_preview],

@@ -608,6 +608,18 @@ def test_the_shape_is_saved_and_reopened_as_it_was(editor):
     assert not errors, errors
 
 
+def test_contact_checkboxes_switch_the_scene(editor):
+    page, session, _, _, errors = editor
+    show(page, session, sj.Scene.rectangle(nx=4, ny=6))
+    page.check("#self-contact")
+    page.wait_for_function("window.shelljaxEditor.state.self_contact === true", timeout=10_000)
+    assert session.scene.self_contact is not None and session.scene.ground is None
+    page.uncheck("#self-contact")
+    page.wait_for_function("window.shelljaxEditor.state.self_contact === false", timeout=10_000)
+    assert session.scene.self_contact is None
+    assert not errors, errors
+
+
 def test_a_lost_webgl_context_is_reported_and_recovered(editor):
     page, session, _, shots, errors = editor
     show(page, session, sj.Scene.rectangle(nx=4, ny=6))

@@ -467,3 +467,18 @@ def test_the_phase_says_compiling_while_a_new_kind_of_scene_compiles():
     seen.clear()
     s._warm_up(asm)  # compiled already: no compiling phase
     assert seen == []
+
+
+def test_contact_switches_on_and_off_as_undo_steps():
+    s = small()
+    ok(s, {"type": "contact", "self": True})
+    assert s.scene.self_contact is not None and s.state()["self_contact"]
+    ok(s, {"type": "contact", "ground": True})
+    assert s.scene.ground is not None and s.scene.ground.height == 0.0 and s.state()["ground"]
+    v = s.version
+    ok(s, {"type": "contact", "self": True})  # no change: no undo step
+    assert s.version == v
+    ok(s, {"type": "contact", "self": False, "ground": False})
+    assert s.scene.self_contact is None and s.scene.ground is None
+    ok(s, {"type": "undo"})
+    assert s.scene.self_contact is not None and s.scene.ground is not None

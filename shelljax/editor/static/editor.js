@@ -311,12 +311,17 @@ export function mount(root, transport, options = {}) {
     sliders.append(el("label", { class: "sj-slider" }, el("span", {}, label + " ", out), inp));
   }
   const grav = el("input", { id: "gravity", type: "checkbox", onchange: () => op({ type: "gravity", on: grav.checked }) });
+  const selfC = el("input", { id: "self-contact", type: "checkbox", onchange: () => op({ type: "contact", self: selfC.checked }) });
+  const table = el("input", { id: "ground", type: "checkbox", onchange: () => op({ type: "contact", ground: table.checked }) });
   const bend = el("select", { id: "bending", onchange: () => op({ type: "bending", model: bend.value }) },
     el("option", { value: "hinge", text: "hinge" }), el("option", { value: "midedge", text: "mid-edge" }));
   const mesh = el("input", { id: "show-mesh", type: "checkbox", onchange: () => { ed.showMesh = mesh.checked; ed.dirty = true; } });
   mesh.checked = true;
   const physics = el("fieldset", {}, el("legend", { text: "model" }),
-    el("label", {}, grav, " gravity"), el("label", {}, " bending ", bend), el("label", {}, mesh, " mesh"),
+    el("label", {}, grav, " gravity"),
+    el("label", { title: "self-contact: the sheet does not pass through itself" }, selfC, " self-contact"),
+    el("label", { title: "a table at z = 0 the sheet rests on" }, table, " table"),
+    el("label", {}, " bending ", bend), el("label", {}, mesh, " mesh"),
     btn("reset", "Reset shape", "restart the simulation from the flat sheet", () => op({ type: "reset" })),
     btn("fit-view", "Fit view", "re-centre both views on the sheet", () => { if (ed.state) fit2d(); if (ed.x) ed.cam.fit(ed.x); ed.dirty = true; }));
   const pathIn = el("input", { id: "file-path", type: "text", placeholder: "scene.json", style: "width:130px" });
@@ -454,7 +459,7 @@ export function mount(root, transport, options = {}) {
       se.inp.value = String(Math.log10(Math.max(s.material[k], 1e-12) / se.base));
       se.out.textContent = fmt(s.material[k]);
     }
-    grav.checked = s.gravity; bend.value = s.bending;
+    grav.checked = s.gravity; bend.value = s.bending; selfC.checked = s.self_contact; table.checked = s.ground;
     document.getElementById("undo") && (history.querySelector("#undo").disabled = !s.can_undo);
     history.querySelector("#redo").disabled = !s.can_redo;
     cutLabel();
