@@ -51,7 +51,7 @@ class EditorWidget(anywidget.AnyWidget):
         self.session = session if session is not None else Session(scene)
         self._stop = threading.Event()
         self._period = 1.0 / max_rate
-        self._sent = (-1, -1)  # (version, frame) last sent
+        self._sent = (-1, -1, -1)  # (version, frame, solver info) last sent
         self._topology = -1  # the sheet the page has
         self._send_lock = threading.Lock()
         self.on_msg(self._on_msg)
@@ -68,7 +68,7 @@ class EditorWidget(anywidget.AnyWidget):
             return
         if content.get("kind") == "hello":
             with self._send_lock:
-                self._sent, self._topology = (-1, -1), -1
+                self._sent, self._topology = (-1, -1, -1), -1
             self._send_updates()
         elif content.get("kind") == "op":
             reply = self.session.handle(content.get("msg"))
@@ -82,21 +82,21 @@ class EditorWidget(anywidget.AnyWidget):
     def _send_updates_locked(self) -> None:
         s = self.session
         with s.changed:
-            v, f = s.version, s.frame_id
+            v, f, i = s.version, s.frame_id, s.info_id
         if v != self._sent[0]:
             with s.changed:  # one lock: the sheet goes with its own topology
                 st = s.state(sheet=s.topology != self._topology)
             self._topology = st["topology"]
             self.send({"kind": "state", "state": st})
-        if (v, f) != self._sent:
+        if (v, f, i) != self._sent:  # also when only the phase changed (settled, checks)
             self.send({"kind": "frame", "frame": s.frame()})
-        self._sent = (v, f)
+        self._sent = (v, f, i)
 
     def _push(self) -> None:
         s = self.session
         while not self._stop.is_set():
             with s.changed:
-                if (s.version, s.frame_id) == self._sent:
+                if (s.version, s.frame_id, s.info_id) == self._sent:
                     s.changed.wait(0.5)
             if self.comm is not None:
                 self._send_updates()

@@ -29,3 +29,27 @@ def test_widget_applies_ops_and_pushes_state_and_frames():
         assert len(w.session.scene.pins) == 1
     finally:
         w.close()
+
+
+def test_widget_tells_the_page_when_the_solver_settles():
+    from shelljax.editor import EditorWidget
+
+    w = EditorWidget(sj.Scene.rectangle(nx=3, ny=4), simulate=False)
+    sent = []
+    w.send = lambda content, buffers=None: sent.append(content)
+    try:
+        w._on_msg(w, {"kind": "hello"}, [])
+        s = w.session
+        real, pending = s._check, []
+        s._check = lambda *args: pending.append(args)  # held back, as in its own thread
+        while not s.settled:
+            s.step()
+        w._send_updates()
+        assert sent[-1]["frame"]["phase"] == "checking"
+        sent.clear()
+        real(*pending[0])  # the checks end: no new positions, no design change
+        w._send_updates()
+        frames = [m["frame"] for m in sent if m["kind"] == "frame"]
+        assert frames and frames[-1]["phase"] == "settled" and frames[-1]["checks"]
+    finally:
+        w.close()
