@@ -478,10 +478,10 @@ def serve(
     open_browser: bool = True,
 ) -> int:
     """Run the editor until Ctrl-C (``shelljax edit``): open ``path`` (see :func:`open_design`)."""
-    x, what = None, ""
+    x, what, opts = None, "", {}
     if scene is None:
-        scene, path, x, what = open_design(path)
-    session = Session(scene, path=path)
+        scene, path, x, what, opts = open_design(path)
+    session = Session(scene, path=path, solve_options=opts)
     if x is not None:
         session.start_from(x)
     srv = EditorServer(session, host, port).start()
@@ -500,7 +500,12 @@ def serve(
 
 
 def open_design(arg) -> tuple:
-    """What ``shelljax edit ARG`` opens: (scene or None, save path, stored shape or None, note).
+    """What ``shelljax edit ARG`` opens.
+
+    Returns:
+        (scene or None, save path, stored shape (n, 3) or None, a note for the user,
+        the file's solver options (its ``stages`` close pins from the flat sheet)).
+
 
     * an existing scene file: its scene, and its stored shape (the ``state`` record) as the
       simulation's start;
@@ -515,7 +520,7 @@ def open_design(arg) -> tuple:
     from ..designs import BUILDERS, design
 
     if arg is None:
-        return None, None, None, ""
+        return None, None, None, "", {}
     p = Path(arg)
     name = DESIGN_ALIASES.get(p.name, p.name)
     if not p.exists() and p.suffix == "" and name in BUILDERS:
@@ -523,8 +528,10 @@ def open_design(arg) -> tuple:
         if mine.exists():
             p = mine
         else:
-            return design(name)[0], mine, None, f"packaged design {name}; Save writes {mine}"
+            scene, opts = design(name)
+            return scene, mine, None, f"packaged design {name}; Save writes {mine}", opts
     if p.exists():
-        scene, _, x = load_with_options(p, with_state=True)
-        return scene, p, x, f"opened {p}" + (" with its stored shape" if x is not None else "")
-    return None, p, None, ""
+        scene, opts, x = load_with_options(p, with_state=True)
+        note = f"opened {p}" + (" with its stored shape" if x is not None else "")
+        return scene, p, x, note, opts
+    return None, p, None, "", {}

@@ -60,6 +60,10 @@ class Session:
             (default: ``path``'s directory, else the current directory).
         iterations: most Newton iterations per :meth:`step` (each one is a frame).
         max_step: largest nodal displacement of one Newton step (keeps big drags stable).
+        solve_options: the scene file's solver options (``shelljax.io.SOLVE_OPTIONS``),
+            saved back with the scene; their ``stages`` (default 5) are the closing
+            stages (:meth:`Model.close`) of a solve from the flat sheet with pins or drags
+            (at the start, after *Reset shape*, a load without a stored shape).
     """
 
     def __init__(
@@ -69,6 +73,7 @@ class Session:
         root: str | Path | None = None,
         iterations: int = 20,
         max_step: float = 0.1,
+        solve_options: dict | None = None,
     ):
         self._lock = threading.RLock()
         self.changed = threading.Condition(self._lock)
@@ -100,6 +105,11 @@ class Session:
         # the settled shape's checks (Result.intersection_free, stable, min_eigenvalue)
         self.checks: dict | None = None
         self.check_settled = True  # run Model.check once the solver has settled
+        # closing stages for solves from the flat sheet (a scene file's "stages" option)
+        self.solve_options = dict(solve_options or {})
+        self.close_iter = 400  # most Newton iterations per closing stage
+        self.close_from_flat = True  # x is the flat sheet: the next solve closes in stages
+        self.closing = False
         self._ready: Scene | None = None
         self._in_use: Scene | None = None  # the scene step() iterates on
         self._warm: set = set()  # kinds of scenes whose kernels are compiled
@@ -310,9 +320,7 @@ class Session:
         self._check_buildable(scene)
         self._commit(scene)
         # a FOLD file's folded form is the start state; otherwise the flat sheet
-        self.x = np.array(x0, dtype=float) if x0 is not None else scene.initial_state()
-        self.frame_id += 1
-        self._unsettle()
+        self.start_from(x0)
         out = {"n_nodes": scene.sheet.n_nodes, "n_creases": len(scene.creases)}
         if caught:
             out["warnings"] = [str(w.message) for w in caught]
@@ -350,13 +358,12 @@ class Session:
 
     def _op_reset(self, m):
         """Restart the simulation from the flat sheet (the design is unchanged)."""
-        self.x = self.scene.initial_state()
-        self.frame_id += 1
-        self._unsettle()
+        self.start_from(None)
 
     def _op_save(self, m):
         # the shape goes with the design: reopened, it is the solve's start
-        path = save(self.scene, self._file(m.get("path"), default=self.path), state=self.x)
+        path = self._file(m.get("path"), default=self.path)
+        path = save(self.scene, path, solve=self.solve_options or None, state=self.x)
         self.path = path
         self.version += 1
         self.changed.notify_all()
@@ -364,19 +371,26 @@ class Session:
 
     def _op_load(self, m):
         if "scene" in m:  # the file's content, sent by the page
-            scene, _, x = from_dict(m["scene"], with_state=True)
+            scene, opts, x = from_dict(m["scene"], with_state=True)
         else:
             path = self._file(m.get("path"), default=self.path)
-            scene, _, x = load_with_options(path, with_state=True)
+            scene, opts, x = load_with_options(path, with_state=True)
             self.path = path
         self._check_buildable(scene)
         self._commit(scene)
+        self.solve_options = opts  # the design's own (its stages, as sj.solve uses them)
         self.start_from(x)
         return {"n_nodes": scene.sheet.n_nodes, "stored_shape": x is not None}
+
+    @property
+    def stages(self) -> int:
+        """Closing stages of a solve from the flat sheet (the file's ``stages``, else 5)."""
+        return int(self.solve_options.get("stages", 5))
 
     def start_from(self, x) -> None:
         """Solve on from positions x (n, 3) (a stored shape), or the flat sheet if None."""
         with self._lock:
+            self.close_from_flat = x is None
             self.x = self.scene.initial_state() if x is None else np.array(x, dtype=float)
             for n, p in self.scene.fixed:
                 self.x[n] = p
@@ -446,10 +460,20 @@ class Session:
                 self._in_use = scene
                 self.changed.notify_all()  # the helper may build the next one
             x, topo = self.x.copy(), self.topology
+            # from the flat sheet, pins and drags close in stages (Model.solve's close,
+            # as sj.solve does): a plain solve from flat may reach another shape
+            close = self.close_from_flat and scene is self.scene and bool(scene.pins or scene.drags)
+            self.close_from_flat = False
+            self.closing = close
         t = [time.perf_counter()]
         moved = [False]
+        stopped = [False]  # once a frame asked to stop, later stages publish nothing
 
         def publish(_it, xi, rec) -> bool:
+            stopped[0] = stopped[0] or _publish(xi, rec)
+            return stopped[0]
+
+        def _publish(xi, rec) -> bool:
             with self._lock:
                 if self.topology != topo:
                     return True
@@ -471,18 +495,24 @@ class Session:
         try:
             # the scene's model: the same physics (contact included) as sj.solve; a moved
             # drag target reuses the pattern and kernels of the model cache
-            res = scene.compile().solve(
-                x,
+            opts = dict(
                 check=False,  # frames: the checks run once settled (not per burst)
-                max_iter=self.iterations,
                 max_step=self.max_step,
                 hessian=HESSIAN,
                 gtol=1e-7,
                 rtol=0.0,
                 callback=publish,
             )
+            model = scene.compile()
+            if close:
+                res = model.solve(
+                    x, close=True, stages=self.stages, max_iter=self.close_iter, **opts
+                )
+            else:
+                res = model.solve(x, close=False, max_iter=self.iterations, **opts)
         except (SceneError, MeshError, ValueError) as e:
             with self._lock:
+                self.closing = False
                 self.sim_error = user_message(f"simulation: {e}")
                 self.settled = True
                 self.version += 1  # re-send the state: the page shows the error
@@ -490,6 +520,7 @@ class Session:
                 self.changed.notify_all()
             return False
         with self._lock:
+            self.closing = False
             if self.topology != topo:
                 return moved[0]
             self.stats = {**self.stats, "status": res.status}
@@ -624,6 +655,9 @@ class Session:
                 "info": self.info_id,
                 "iteration": self.iteration,
                 "status": self.stats.get("status"),
+                # closing stages from the flat sheet: this stage (from 0) of ``stages``
+                "stage": self.stats.get("stage") if self.closing else None,
+                "stages": self.stages if self.closing else None,
                 "checks": self.checks,
                 "energy": _num(self.stats.get("energy")),
                 "grad_norm": _num(self.stats.get("grad_norm")),

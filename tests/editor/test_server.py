@@ -341,16 +341,16 @@ def test_edit_a_packaged_design_by_name(tmp_path, monkeypatch):
 
     monkeypatch.chdir(tmp_path)
     want = sj.designs.design("crown")[0]
-    scene, path, x, note = open_design("crown")
+    scene, path, x, note, _ = open_design("crown")
     assert scene.pins == want.pins and scene.drags == want.drags and x is None
     assert path == Path("crown.json") and "packaged design crown" in note
-    scene, path, _, _ = open_design("animal")
-    assert len(scene.drags) == 28 and path.name == "animal_head.json"
+    scene, path, _, _, opts = open_design("animal")
+    assert len(scene.drags) == 28 and path.name == "animal_head.json" and opts["stages"] == 3
     # once saved there, the name opens the user's file, with its stored shape
     s = Session(want, path=tmp_path / "crown.json")
     s.x[:, 2] += 0.25
     assert s.handle({"type": "save"})["ok"]
-    scene, path, x, note = open_design("crown")
+    scene, path, x, note, _ = open_design("crown")
     assert path.resolve() == tmp_path / "crown.json" and "stored shape" in note
     np.testing.assert_allclose(x, s.x)
     assert open_design("elsewhere/new.json")[0] is None  # a new file: the default sheet

@@ -482,3 +482,39 @@ def test_contact_switches_on_and_off_as_undo_steps():
     assert s.scene.self_contact is None and s.scene.ground is None
     ok(s, {"type": "undo"})
     assert s.scene.self_contact is not None and s.scene.ground is not None
+
+
+def test_from_the_flat_sheet_pins_close_in_stages_as_sj_solve_does(tmp_path):
+    from shelljax.demos import DEMOS
+
+    scene, _ = DEMOS["tube"]()  # flat: plain Newton folds a figure-eight (0.365)
+    s = Session(scene, root=tmp_path, solve_options={"stages": 4})
+    assert s.stages == 4
+    stages = set()
+    notify = s.changed.notify_all
+
+    def spy():  # every published frame notifies: what would a page get now?
+        f = s.frame()
+        if f["stage"] is not None:
+            stages.add(f["stage"])
+            assert f["stages"] == 4
+        notify()
+
+    s.changed.notify_all = spy
+    for _ in range(200):
+        s.step()
+        if s.settled:
+            break
+    assert s.settled and stages == {0, 1, 2, 3}
+    ref = sj.solve(scene, check=False, stages=4, max_step=0.1)
+    plain = sj.solve(scene, check=False, close=False, max_step=0.1)
+    # the round tube of the library's own solve, not the plain solve's figure-eight
+    assert sj.energy(scene, s.x) == pytest.approx(ref.energy, rel=1e-4)
+    assert plain.energy > 2 * ref.energy
+    ok(s, {"type": "save", "path": "tube.json"})  # the design's options go with it
+    assert json.loads((tmp_path / "tube.json").read_text())["solve"] == {"stages": 4}
+    ok(s, {"type": "material", "kb": 0.0009})  # an edit goes on from the shape: no stages
+    stages.clear()
+    while not s.settled:
+        s.step()
+    assert stages == set()

@@ -734,6 +734,9 @@ export function mount(root, transport, options = {}) {
     const g = i.grad_norm == null ? "–" : i.grad_norm.toExponential(1);
     if (i.phase === "compiling") return "compiling the physics of this new kind of scene (a few seconds, once)…";
     if (i.phase === "error") return "stopped: see the message above";
+    if (i.phase === "solving" && i.stage != null) {
+      return `closing pins and drags from the flat sheet: stage ${i.stage + 1} of ${i.stages}, iteration ${i.iteration || 0}, residual |g| ${g}`;
+    }
     if (i.phase === "solving") return `solving… iteration ${i.iteration || 0}, residual |g| ${g}`;
     const words = STATUS_WORDS[i.status] || i.status || "";
     if (i.phase === "checking") return `settled, residual |g| ${g} (${words}); checking intersections and stability…`;
