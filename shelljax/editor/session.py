@@ -29,6 +29,7 @@ import numpy as np
 
 from ..assembly import capacity
 from ..cut import node_path
+from ..export import principal_stretches
 from ..history import History
 from ..io import SceneFileError, from_dict, load_with_options, save
 from ..mesh import MeshError
@@ -110,6 +111,7 @@ class Session:
         self.close_iter = 400  # most Newton iterations per closing stage
         self.close_from_flat = True  # x is the flat sheet: the next solve closes in stages
         self.closing = False
+        self.show_stretch = False  # frames carry each triangle's stretch (the page colours it)
         self._ready: Scene | None = None
         self._in_use: Scene | None = None  # the scene step() iterates on
         self._warm: set = set()  # kinds of scenes whose kernels are compiled
@@ -342,6 +344,13 @@ class Session:
         if s is self.scene:
             return
         self._commit(s)
+
+    def _op_view(self, m):
+        """What the frames carry for the page's views (no design change, no undo step)."""
+        if "stretch" in m:
+            self.show_stretch = m["stretch"]
+        self.info_id += 1  # a frame with (or without) the stretch goes out now
+        self.changed.notify_all()
 
     def _op_bending(self, m):
         self._commit(self._call("with_bending", m["model"]))
@@ -662,7 +671,20 @@ class Session:
                 "energy": _num(self.stats.get("energy")),
                 "grad_norm": _num(self.stats.get("grad_norm")),
                 "ms": _num(self.stats.get("ms", float("nan"))),
+                **self._stretch(),
             }
+
+    def _stretch(self) -> dict:
+        """``stretch``: base64 float32 (m,), each triangle's largest deviation of a principal
+        stretch from 1 (:func:`shelljax.export.principal_stretches`); when asked for."""
+        if not self.show_stretch or self.x.shape != (self.scene.sheet.n_nodes, 3):
+            return {}
+        lo, hi = principal_stretches(self.scene, self.x)
+        dev = np.maximum(hi - 1.0, 1.0 - lo)
+        return {
+            "stretch": base64.b64encode(dev.astype("<f4").tobytes()).decode("ascii"),
+            "stretch_max": _num(dev.max(initial=0.0)),
+        }
 
     def state(self, sheet: bool = True) -> dict:
         """The design as JSON-able data (sheet, pins, drags, material, tools' state).

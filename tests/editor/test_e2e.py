@@ -620,6 +620,43 @@ def test_contact_checkboxes_switch_the_scene(editor):
     assert not errors, errors
 
 
+def red_pixels(page, cid) -> int:
+    import matplotlib.image as mpimg
+
+    r = page.evaluate(
+        "(() => { const e = window.shelljaxEditor; e.dirty = true; return e.renders; })()"
+    )
+    page.wait_for_function(f"window.shelljaxEditor.renders > {r}", timeout=10_000)
+    img = (mpimg.imread(io.BytesIO(page.screenshot()), format="png")[..., :3] * 255).astype(int)
+    b = page.locator(f"#{cid}").bounding_box()
+    c = img[int(b["y"]) : int(b["y"] + b["height"]), int(b["x"]) : int(b["x"] + b["width"])]
+    return int(((c[..., 0] > 110) & (c[..., 1] < 90) & (c[..., 2] < 90)).sum())
+
+
+def test_stretch_colours_the_3d_sheet(editor):
+    page, session, _, shots, errors = editor
+    scene = sj.Scene.rectangle(nx=4, ny=6).with_material(lam=0.05, mu=0.05)
+    scene = scene.fix([0, 34], [(-0.6, -0.6, 0.0), (2.7, 3.6, 0.0)])  # pulled apart
+    show(page, session, scene)
+    assert red_pixels(page, "view3d") < 50
+    page.check("#show-stretch")
+    page.wait_for_function(
+        "document.getElementById('sj-status').textContent.includes('stretch up to')",
+        timeout=10_000,
+    )
+    assert session.show_stretch
+    page.wait_for_timeout(300)
+    shoot(page, shots, "14-stretch")
+    assert red_pixels(page, "view3d") > 500
+    page.uncheck("#show-stretch")
+    page.wait_for_function(
+        "!document.getElementById('sj-status').textContent.includes('stretch up to')",
+        timeout=10_000,
+    )
+    assert red_pixels(page, "view3d") < 50
+    assert not errors, errors
+
+
 def test_a_lost_webgl_context_is_reported_and_recovered(editor):
     page, session, _, shots, errors = editor
     show(page, session, sj.Scene.rectangle(nx=4, ny=6))

@@ -518,3 +518,20 @@ def test_from_the_flat_sheet_pins_close_in_stages_as_sj_solve_does(tmp_path):
     while not s.settled:
         s.step()
     assert stages == set()
+
+
+def test_frames_carry_the_stretch_when_asked():
+    s = small()
+    assert "stretch" not in s.frame()
+    ok(s, {"type": "view", "stretch": True})
+    f = s.frame()
+    dev = np.frombuffer(base64.b64decode(f["stretch"]), "<f4")
+    # the start: nearly flat (a slight bump), nearly unstretched
+    assert dev.shape == (s.scene.sheet.n_triangles,) and f["stretch_max"] < 1e-3
+    s.x[7] += [0.0, 0.0, 0.3]  # lift a node: its triangles stretch
+    lo, hi = sj.export.principal_stretches(s.scene, s.x)
+    dev = np.frombuffer(base64.b64decode(s.frame()["stretch"]), "<f4")
+    np.testing.assert_allclose(dev, np.maximum(hi - 1, 1 - lo), rtol=1e-6)
+    assert dev.max() > 0.01 and not s.history.can_undo
+    ok(s, {"type": "view", "stretch": False})
+    assert "stretch" not in s.frame()

@@ -116,12 +116,17 @@ function bary2(p, a, b, c) {
 }
 
 // ------------------------------------------------------------------ WebGL renderer
-const VS = `attribute vec3 p; attribute vec3 n; uniform mat4 mvp; uniform float ps; varying vec3 vn;
-void main(){ vn = n; gl_PointSize = ps; gl_Position = mvp * vec4(p, 1.0); }`;
-const FS_SHADE = `precision mediump float; varying vec3 vn; uniform vec3 light, front, back;
+const VS = `attribute vec3 p; attribute vec3 n; attribute vec3 c; uniform mat4 mvp; uniform float ps;
+varying vec3 vn; varying vec3 vc;
+void main(){ vn = n; vc = c; gl_PointSize = ps; gl_Position = mvp * vec4(p, 1.0); }`;
+// useCol 1: the per-vertex colour (stretch) on both sides instead of the paper colours
+const FS_SHADE = `precision mediump float; varying vec3 vn; varying vec3 vc; uniform vec3 light, front, back;
+uniform float useCol;
 void main(){ vec3 m = normalize(vn); float d = 0.45 + 0.55 * abs(dot(m, light));
-  gl_FragColor = vec4((gl_FrontFacing ? front : back) * d, 1.0); }`;
+  gl_FragColor = vec4(mix(gl_FrontFacing ? front : back, vc, useCol) * d, 1.0); }`;
 const FS_FLAT = `precision mediump float; uniform vec4 color; void main(){ gl_FragColor = color; }`;
+// stretch colour: paper where a triangle keeps its lengths, red at STRETCH_RED and beyond
+const STRETCH_RED = 0.05;
 
 class Renderer3D {
   constructor(canvas) {
@@ -137,7 +142,8 @@ class Renderer3D {
     this.uint = gl.getExtension("OES_element_index_uint");
     this.shade = this.program(VS, FS_SHADE);
     this.flat = this.program(VS, FS_FLAT);
-    this.buf = { pos: gl.createBuffer(), nrm: gl.createBuffer(), tri: gl.createBuffer(), edge: gl.createBuffer(), tmp: gl.createBuffer() };
+    this.buf = { pos: gl.createBuffer(), nrm: gl.createBuffer(), col: gl.createBuffer(), tri: gl.createBuffer(), edge: gl.createBuffer(), tmp: gl.createBuffer() };
+    this.hasCol = false;
     this.nTri = 0; this.nEdge = 0;
     gl.enable(gl.DEPTH_TEST);
   }
@@ -150,8 +156,9 @@ class Renderer3D {
     }
     gl.linkProgram(p);
     const loc = (n) => gl.getUniformLocation(p, n);
-    return { p, aP: gl.getAttribLocation(p, "p"), aN: gl.getAttribLocation(p, "n"), mvp: loc("mvp"), ps: loc("ps"),
-      light: loc("light"), front: loc("front"), back: loc("back"), color: loc("color") };
+    return { p, aP: gl.getAttribLocation(p, "p"), aN: gl.getAttribLocation(p, "n"), aC: gl.getAttribLocation(p, "c"),
+      mvp: loc("mvp"), ps: loc("ps"), light: loc("light"), front: loc("front"), back: loc("back"), color: loc("color"),
+      useCol: loc("useCol") };
   }
   setTopology(tris, n) {
     const gl = this.gl, T = n > 65535 ? Uint32Array : Uint16Array;
@@ -181,6 +188,11 @@ class Renderer3D {
     gl.bindBuffer(gl.ARRAY_BUFFER, this.buf.nrm); gl.bufferData(gl.ARRAY_BUFFER, nr, gl.DYNAMIC_DRAW);
     this.n = n;
   }
+  setColors(rgbs) {  // (n*3,) per-vertex colours, or null: the paper colours
+    const gl = this.gl;
+    this.hasCol = !!rgbs;
+    if (rgbs) { gl.bindBuffer(gl.ARRAY_BUFFER, this.buf.col); gl.bufferData(gl.ARRAY_BUFFER, rgbs, gl.DYNAMIC_DRAW); }
+  }
   resize() {
     const c = this.canvas, r = window.devicePixelRatio || 1;
     const w = Math.max(1, Math.round(c.clientWidth * r)), h = Math.max(1, Math.round(c.clientHeight * r));
@@ -200,11 +212,16 @@ class Renderer3D {
     gl.uniform3f(s.front, 0.96, 0.93, 0.85); gl.uniform3f(s.back, 0.78, 0.86, 0.95);
     gl.bindBuffer(gl.ARRAY_BUFFER, this.buf.pos); gl.enableVertexAttribArray(s.aP); gl.vertexAttribPointer(s.aP, 3, gl.FLOAT, false, 0, 0);
     gl.bindBuffer(gl.ARRAY_BUFFER, this.buf.nrm); gl.enableVertexAttribArray(s.aN); gl.vertexAttribPointer(s.aN, 3, gl.FLOAT, false, 0, 0);
+    gl.uniform1f(s.useCol, this.hasCol ? 1 : 0);
+    if (this.hasCol && s.aC >= 0) {
+      gl.bindBuffer(gl.ARRAY_BUFFER, this.buf.col); gl.enableVertexAttribArray(s.aC); gl.vertexAttribPointer(s.aC, 3, gl.FLOAT, false, 0, 0);
+    }
     gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, this.buf.tri);
     gl.enable(gl.POLYGON_OFFSET_FILL); gl.polygonOffset(1, 1);
     gl.drawElements(gl.TRIANGLES, this.nTri, this.itype, 0);
     gl.disable(gl.POLYGON_OFFSET_FILL);
     gl.disableVertexAttribArray(s.aN);
+    if (s.aC >= 0) gl.disableVertexAttribArray(s.aC);
     s = this.flat; gl.useProgram(s.p); gl.uniformMatrix4fv(s.mvp, false, mvp);
     gl.bindBuffer(gl.ARRAY_BUFFER, this.buf.pos); gl.enableVertexAttribArray(s.aP); gl.vertexAttribPointer(s.aP, 3, gl.FLOAT, false, 0, 0);
     if (showMesh) this.drawIdx(gl.LINES, this.edgeIdx, [0.45, 0.42, 0.35, 0.5]);
@@ -311,6 +328,7 @@ export function mount(root, transport, options = {}) {
     sliders.append(el("label", { class: "sj-slider" }, el("span", {}, label + " ", out), inp));
   }
   const grav = el("input", { id: "gravity", type: "checkbox", onchange: () => op({ type: "gravity", on: grav.checked }) });
+  const stretchBox = el("input", { id: "show-stretch", type: "checkbox", onchange: () => op({ type: "view", stretch: stretchBox.checked }) });
   const selfC = el("input", { id: "self-contact", type: "checkbox", onchange: () => op({ type: "contact", self: selfC.checked }) });
   const table = el("input", { id: "ground", type: "checkbox", onchange: () => op({ type: "contact", ground: table.checked }) });
   const bend = el("select", { id: "bending", onchange: () => op({ type: "bending", model: bend.value }) },
@@ -322,6 +340,7 @@ export function mount(root, transport, options = {}) {
     el("label", { title: "self-contact: the sheet does not pass through itself" }, selfC, " self-contact"),
     el("label", { title: "a table at z = 0 the sheet rests on" }, table, " table"),
     el("label", {}, " bending ", bend), el("label", {}, mesh, " mesh"),
+    el("label", { title: "colour the 3D sheet by stretch: paper where lengths are kept, red at 5 % and more" }, stretchBox, " stretch"),
     btn("reset", "Reset shape", "restart the simulation from the flat sheet", () => op({ type: "reset" })),
     btn("fit-view", "Fit view", "re-centre both views on the sheet", () => { if (ed.state) fit2d(); if (ed.x) ed.cam.fit(ed.x); ed.dirty = true; }));
   const pathIn = el("input", { id: "file-path", type: "text", placeholder: "scene.json", style: "width:130px" });
@@ -470,6 +489,15 @@ export function mount(root, transport, options = {}) {
     if (s.error) showError(s.error);  // the simulation's own error (a refused edit's is in its reply)
     ed.dirty = true;
   }
+  function stretchColors(dev, n) {  // per-triangle stretch (m,) -> per-vertex rgb (n*3,), max of its triangles
+    const v = new Float32Array(n), out = new Float32Array(3 * n), tris = ed.state.triangles;
+    for (let k = 0; k < tris.length; k++) for (const i of tris[k]) v[i] = Math.max(v[i], dev[k]);
+    for (let i = 0; i < n; i++) {
+      const t = Math.min(v[i] / STRETCH_RED, 1);
+      out[3 * i] = 0.96 - 0.11 * t; out[3 * i + 1] = 0.93 - 0.83 * t; out[3 * i + 2] = 0.85 - 0.75 * t;
+    }
+    return out;
+  }
   function onFrame(f) {
     if (!ed.state || f.n !== ed.state.vertices.length || f.topology !== ed.state.topology) return;
     const x = decodeF32(f.x);
@@ -484,6 +512,7 @@ export function mount(root, transport, options = {}) {
     if (gl3 && ed.pendingTopo) gl3.setTopology(ed.state.triangles, f.n);
     ed.pendingTopo = false;
     if (gl3) gl3.setPositions(x);
+    if (gl3) gl3.setColors(f.stretch ? stretchColors(decodeF32(f.stretch), f.n) : null);
     if (!ed.camFitted) { ed.cam.fit(x); ed.camFitted = true; }
     ed.dirty3 = true;  // positions change only the 3D view
   }
@@ -805,7 +834,8 @@ export function mount(root, transport, options = {}) {
       const i = ed.info || {}, s = ed.state;
       status.textContent = s ? `${s.vertices.length} nodes · ${s.triangles.length} triangles · ${s.pins.length} pins · ` +
         `${s.drags.length} drags · ${ed.fps.toFixed(1)} frames/s · E ${i.energy == null ? "–" : i.energy.toPrecision(5)} · ` +
-        phaseText(i) + `${status.dataset.note ? " · " + status.dataset.note : ""}` : "connecting…";
+        phaseText(i) + (i.stretch_max != null ? ` · stretch up to ${(100 * i.stretch_max).toFixed(2)} %` : "") +
+        `${status.dataset.note ? " · " + status.dataset.note : ""}` : "connecting…";
     }
     requestAnimationFrame(loop);
   }
