@@ -132,7 +132,13 @@ SCHEMA: dict[str, dict] = {
         "edge_length": (_num, False),
         "unit_mm": (_num, False),
     },
-    "export_template": {"path": (_str, False), "format": (_choice("svg", "pdf"), False)},
+    "export_template": {
+        "path": (_str, False),
+        "format": (_choice("svg", "pdf"), False),
+        "fold_hints": (_bool, False),
+        "glue_tabs": (_bool, False),
+        "paper": (_str, False),
+    },
 }
 
 

@@ -9,7 +9,9 @@ Routes:
   changes, ``frame`` events (positions) while the simulation runs.
 * ``POST /api/op``: one message (JSON, ``Content-Type: application/json``); the reply
   is ``{"ok": ..., "error"?: ..., "result"?: ...}``.
-* ``GET /api/scene.json``: the current scene file (download).
+* ``GET /api/scene.json``: the current scene file, with its shape (download);
+  ``GET /api/template.pdf`` / ``.svg`` (``?fold_hints=1&glue_tabs=1&paper=A4``): the
+  printable template (download).
 
 Safety (the editor is for the user who started it, on this machine):
 
@@ -217,6 +219,8 @@ class _Handler(BaseHTTPRequestHandler):
             self._events()
         elif path == "/api/scene.json":
             self._download()
+        elif path in ("/api/template.pdf", "/api/template.svg"):
+            self._template(path.rsplit(".", 1)[1])
         else:
             self._error(HTTPStatus.NOT_FOUND, "not found")
 
@@ -251,6 +255,31 @@ class _Handler(BaseHTTPRequestHandler):
         with tempfile.TemporaryDirectory() as d, s._lock:
             body = save(s.scene, Path(d) / "scene.json", state=s.x).read_bytes()
         self._send(200, body, extra=[("Content-Disposition", 'attachment; filename="scene.json"')])
+
+    def _template(self, fmt: str):
+        """The printable template as a download (``?fold_hints=1&glue_tabs=1&paper=A4``)."""
+        import tempfile
+
+        q = parse_qs(urlsplit(self.path).query)
+        opts = {k: q.get(k, ["0"])[0] == "1" for k in ("fold_hints", "glue_tabs")}
+        if "paper" in q:
+            opts["paper"] = q["paper"][0][:40]
+        with tempfile.TemporaryDirectory() as d:
+            try:
+                files = self.server.session.export_template(Path(d) / f"template.{fmt}", opts)
+            except (ValueError, NotImplementedError) as e:
+                self._error(HTTPStatus.BAD_REQUEST, str(e))
+                return
+            if len(files) != 1:
+                self._error(
+                    HTTPStatus.CONFLICT,
+                    f"the template has {len(files)} pages: download it as PDF (one file)",
+                )
+                return
+            body = Path(files[0]).read_bytes()
+        ctype = "application/pdf" if fmt == "pdf" else "image/svg+xml"
+        name = f"template.{fmt}"
+        self._send(200, body, ctype, [("Content-Disposition", f'attachment; filename="{name}"')])
 
     def _events(self):
         """Server-Sent Events: ``state`` on design changes, ``frame`` on new positions."""

@@ -407,15 +407,28 @@ class Session:
             self._unsettle()
 
     def _op_export_template(self, m):
+        fmt = m.get("format", "svg")
+        stem = self.path.stem if self.path else "scene"
+        path = self._file(m.get("path"), default=self.root / f"{stem}_template.{fmt}")
+        files = self.export_template(path, m)
+        return {"path": ", ".join(str(f) for f in files), "pages": files.pages}
+
+    def export_template(self, path: Path, options: dict):
+        """Write the printable template of the current design (``shelljax.export_template``).
+
+        ``options``: ``fold_hints`` (the folds of the current shape and the creases),
+        ``glue_tabs``, ``paper`` (a name of ``PAPER_SIZES``), as in the message.
+        """
         try:
             from ..template import export_template
         except ImportError:
             raise NotImplementedError("this shelljax has no template export yet") from None
-        fmt = m.get("format", "svg")
-        stem = self.path.stem if self.path else "scene"
-        path = self._file(m.get("path"), default=self.root / f"{stem}_template.{fmt}")
-        files = export_template(self.scene, path, x=self.x)
-        return {"path": ", ".join(str(f) for f in files)}
+        with self._lock:
+            scene, x = self.scene, self.x.copy()
+        kw = {k: options[k] for k in ("fold_hints", "glue_tabs", "paper") if k in options}
+        with warnings.catch_warnings():  # a template shrunk to fit says so in its notes
+            warnings.simplefilter("ignore")
+            return export_template(scene, path, x=x, **kw)
 
     def _call(self, name: str, *args) -> Scene:
         """``scene.name(*args)``, or a clear error if this shelljax lacks the operation."""

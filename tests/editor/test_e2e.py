@@ -657,6 +657,20 @@ def test_stretch_colours_the_3d_sheet(editor):
     assert not errors, errors
 
 
+def test_the_template_downloads_from_the_page_with_its_options(editor):
+    page, session, _, _, errors = editor
+    show(page, session, sj.Scene.rectangle(nx=4, ny=6))
+    page.check("#fold-hints")
+    page.check("#glue-tabs")
+    page.select_option("#export-format", "pdf")
+    href = page.get_attribute("#download-template", "href")
+    assert "template.pdf" in href and "fold_hints=1" in href and "glue_tabs=1" in href
+    r = page.request.get(page.url.split("?")[0].rstrip("/") + href)
+    assert r.status == 200 and r.body().startswith(b"%PDF")
+    assert "template.pdf" in r.headers["content-disposition"]
+    assert not errors, errors
+
+
 def test_a_lost_webgl_context_is_reported_and_recovered(editor):
     page, session, _, shots, errors = editor
     show(page, session, sj.Scene.rectangle(nx=4, ny=6))

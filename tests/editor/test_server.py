@@ -407,3 +407,13 @@ def test_event_stream_tells_when_the_solver_settles(tmp_path):
         c.close()
     finally:
         srv.stop()
+
+
+def test_the_template_downloads_with_its_options(server):
+    status, ctype, body = request(server, "GET", "/api/template.pdf?glue_tabs=1")
+    assert status == 200 and ctype == "application/pdf" and body.startswith(b"%PDF")
+    status, ctype, body = request(server, "GET", "/api/template.svg?fold_hints=1")
+    assert status == 200 and ctype == "image/svg+xml" and b"<svg" in body
+    status, _, body = request(server, "GET", "/api/template.pdf?paper=B9")
+    assert status == 400 and b"paper" in body
+    assert request(server, "GET", "/api/template.pdf", token=False)[0] == 403

@@ -535,3 +535,25 @@ def test_frames_carry_the_stretch_when_asked():
     assert dev.max() > 0.01 and not s.history.can_undo
     ok(s, {"type": "view", "stretch": False})
     assert "stretch" not in s.frame()
+
+
+def test_export_template_with_fold_hints_and_glue_tabs(tmp_path):
+    s = small(root=tmp_path)
+    ok(s, {"type": "add_pin", **PIN})
+    s.x[:, 2] = 0.6 * np.abs(s.scene.sheet.vertices[:, 0] - 1.05)  # folded along x = 1.05
+    plain = ok(s, {"type": "export_template", "format": "svg", "path": "plain.svg"})
+    hinted = ok(
+        s,
+        {
+            "type": "export_template",
+            "format": "svg",
+            "path": "hinted.svg",
+            "fold_hints": True,
+            "glue_tabs": True,
+        },
+    )
+    assert plain["result"]["pages"] == hinted["result"]["pages"] == 1
+    a, b = (tmp_path / "plain.svg").read_text(), (tmp_path / "hinted.svg").read_text()
+    assert len(b) > len(a)  # the fold line is drawn
+    r = s.handle({"type": "export_template", "paper": "B9"})
+    assert not r["ok"] and "paper" in r["error"]

@@ -60,6 +60,9 @@ export function httpTransport(base = "", token = pageToken()) {
       return () => es.close();
     },
     download: base + "/api/scene.json" + q,
+    templateUrl(fmt, o) {
+      return base + "/api/template." + fmt + q + "&fold_hints=" + (o.fold_hints ? 1 : 0) + "&glue_tabs=" + (o.glue_tabs ? 1 : 0);
+    },
   };
 }
 
@@ -351,7 +354,14 @@ export function mount(root, transport, options = {}) {
     try { await op({ type: "load", scene: JSON.parse(await f.text()) }); } catch (e) { showError(String(e)); }
     upload.value = "";
   });
-  const fmtSel = el("select", { id: "export-format" }, el("option", { value: "svg", text: "SVG" }), el("option", { value: "pdf", text: "PDF" }));
+  const foldHints = el("input", { id: "fold-hints", type: "checkbox" });
+  const glueTabs = el("input", { id: "glue-tabs", type: "checkbox" });
+  const exportOptions = () => ({ fold_hints: foldHints.checked, glue_tabs: glueTabs.checked });
+  // the template straight to this computer (served page only)
+  const tplLink = el("a", { id: "download-template", text: "Download template", title: "the printable template, as chosen (SVG: one page only)" });
+  const updateTplLink = () => { if (transport.templateUrl) tplLink.href = transport.templateUrl(fmtSel.value, exportOptions()); };
+  for (const e of [foldHints, glueTabs]) e.addEventListener("change", updateTplLink);
+  const fmtSel = el("select", { id: "export-format", onchange: () => updateTplLink() }, el("option", { value: "svg", text: "SVG" }), el("option", { value: "pdf", text: "PDF" }));
   const files = el("fieldset", {}, el("legend", { text: "file" }), pathIn,
     btn("save", "Save", "save the scene file", () => op(withPath({ type: "save" })).then(okSaid("saved"))),
     btn("load", "Load", "load the scene file", () => op(withPath({ type: "load" }))),
@@ -364,8 +374,12 @@ export function mount(root, transport, options = {}) {
     }),
     el("label", { title: "mesh edge length for the import (empty: a FOLD file's own faces)" }, "h ", importH),
     ...(transport.download ? [el("a", { id: "download", href: transport.download, download: "scene.json", text: "Download" })] : []),
-    btn("export", "Export template", "write the printable template", () =>
-      op({ type: "export_template", format: fmtSel.value }).then(okSaid("wrote"))), fmtSel);
+    btn("export", "Export template", "write the printable template beside the scene file", () =>
+      op({ type: "export_template", format: fmtSel.value, ...exportOptions() }).then(okSaid("wrote"))), fmtSel,
+    el("label", { title: "mark mountain and valley folds (of the current shape and the creases)" }, foldHints, " fold hints"),
+    el("label", { title: "glue tabs next to pins near an edge" }, glueTabs, " glue tabs"),
+    ...(transport.templateUrl ? [tplLink] : []));
+  updateTplLink();
   const history = el("fieldset", {}, el("legend", { text: "edit" }),
     btn("undo", "Undo", "Ctrl+Z", () => op({ type: "undo" })), btn("redo", "Redo", "Ctrl+Y", () => op({ type: "redo" })));
   const c2 = el("canvas", { id: "view2d", tabindex: "0" }), c3 = el("canvas", { id: "view3d", tabindex: "0" });
