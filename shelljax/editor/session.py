@@ -6,8 +6,11 @@ stacks. :meth:`Session.handle` applies one validated message (see
 :mod:`shelljax.editor.protocol`) by calling the library's scene operations; a refused
 operation returns ``{"ok": False, "error": ...}`` and leaves the session unchanged.
 :meth:`Session.step` runs a few Newton iterations warm-started from the previous ``x``
-(the continuous simulation); :meth:`Session.state` and :meth:`Session.frame` serialise
-the design and the positions for the page.
+(the continuous simulation; from the flat sheet pins and drags close in stages, as
+``sj.solve`` does); :meth:`Session.state` and :meth:`Session.frame` serialise the design
+and the positions for the page, the frame with the solver's phase (compiling, solving,
+checking, settled, error), and once settled the result's checks (``Model.check``).
+Refused messages' errors are in the page's terms (:func:`user_message`).
 
 Thread safety: every public method takes the session lock, except that the Newton
 iterations in :meth:`step` run outside it, on a snapshot, so edits never wait for the
@@ -550,7 +553,7 @@ class Session:
             settled = scene is self.scene and res.status in STOP
             if settled:
                 self.settled = True
-                self.checking += self.check_settled
+                self.checking += int(self.check_settled)
             self.info_id += 1
             self.changed.notify_all()
             background = self._stop is not None
