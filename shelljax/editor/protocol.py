@@ -99,6 +99,9 @@ SCHEMA: dict[str, dict] = {
     "drag": {"node": (_int, True), "target": (_vec(3), True)},
     "release": {"node": (_int, True), "keep": (_bool, False), "target": (_vec(3), False)},
     "release_all": {},
+    # one drag by its number in the state's drags (from 0): remove it, or (un)hold it
+    "release_drag": {"drag": (_int, True)},
+    "drag_permanent": {"drag": (_int, True), "permanent": (_bool, False)},
     "add_pin": {"a": (_handle, True), "b": (_handle, True)},
     "move_pin": {**_PIN, "center": (_vec(2), True)},
     "rotate_pin": {**_PIN, "angle": (_num, True)},
@@ -112,7 +115,11 @@ SCHEMA: dict[str, dict] = {
     "cut_polyline": {"points": (_points, False), "snap": (_bool, False)},
     "material": {k: (_num, False) for k in ("lam", "mu", "kb", "kp", "density")},
     "gravity": {"on": (_bool, True)},
+    # contact on/off: self-contact barrier, a table at z = 0 (library defaults for dhat)
+    "contact": {"self": (_bool, False), "ground": (_bool, False)},
     "bending": {"model": (_choice("hinge", "midedge"), True)},
+    # what the frames carry for the views (not a design change)
+    "view": {"stretch": (_bool, False)},
     "undo": {},
     "redo": {},
     "reset": {},
@@ -125,7 +132,13 @@ SCHEMA: dict[str, dict] = {
         "edge_length": (_num, False),
         "unit_mm": (_num, False),
     },
-    "export_template": {"path": (_str, False), "format": (_choice("svg", "pdf"), False)},
+    "export_template": {
+        "path": (_str, False),
+        "format": (_choice("svg", "pdf"), False),
+        "fold_hints": (_bool, False),
+        "glue_tabs": (_bool, False),
+        "paper": (_str, False),
+    },
 }
 
 

@@ -12,7 +12,9 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 import shelljax as sj
@@ -139,7 +141,7 @@ def test_ops_apply_and_bad_requests_are_refused(server):
     assert op(server, {"type": "shell", "cmd": "rm"})[0] == 400
     assert op(server, {"type": "flip_pin", "pin": 3, "handle": "a"}) == (
         200,
-        {"ok": False, "error": "no pin 3: the scene has 1 pins"},
+        {"ok": False, "error": "no pin 4: the scene has 1 pins"},  # numbered as on the page
     )
     status, _, _ = request(server, "POST", "/api/op", "type=undo", {"Content-Type": "text/plain"})
     assert status == 415
@@ -332,3 +334,86 @@ def test_cli_edit_prints_the_url_and_serves(tmp_path):
     finally:
         p.terminate()
         p.wait(timeout=30)
+
+
+def test_edit_a_packaged_design_by_name(tmp_path, monkeypatch):
+    from shelljax.editor.server import open_design
+
+    monkeypatch.chdir(tmp_path)
+    want = sj.designs.design("crown")[0]
+    scene, path, x, note, _ = open_design("crown")
+    assert scene.pins == want.pins and scene.drags == want.drags and x is None
+    assert path == Path("crown.json") and "packaged design crown" in note
+    scene, path, _, _, opts = open_design("animal")
+    assert len(scene.drags) == 28 and path.name == "animal_head.json" and opts["stages"] == 3
+    # once saved there, the name opens the user's file, with its stored shape
+    s = Session(want, path=tmp_path / "crown.json")
+    s.x[:, 2] += 0.25
+    assert s.handle({"type": "save"})["ok"]
+    scene, path, x, note, _ = open_design("crown")
+    assert path.resolve() == tmp_path / "crown.json" and "stored shape" in note
+    np.testing.assert_allclose(x, s.x)
+    assert open_design("elsewhere/new.json")[0] is None  # a new file: the default sheet
+
+
+def test_cli_edit_crown_serves_the_packaged_design(tmp_path):
+    p = subprocess.Popen(
+        [sys.executable, "-m", "shelljax.cli", "edit", "crown", "--port", "0", "--no-browser"],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    try:
+        line = p.stdout.readline()
+        m = re.search(r"editor at http://127\.0\.0\.1:(\d+)/\?token=([\w-]+)", line)
+        assert m, line
+        assert "packaged design crown" in p.stdout.readline()
+        c = http.client.HTTPConnection("127.0.0.1", int(m[1]), timeout=60)
+        c.request("GET", "/api/state", headers={"X-Shelljax-Token": m[2]})
+        st = json.loads(c.getresponse().read())
+        assert len(st["pins"]) == 2 and len(st["drags"]) == 14 and len(st["fixed"]) == 3
+        assert st["path"].endswith("crown.json")
+    finally:
+        p.terminate()
+        p.wait(timeout=30)
+
+
+def test_event_stream_tells_when_the_solver_settles(tmp_path):
+    """A settled solver changes no positions and no design: a frame event still says so."""
+    session = Session(sj.Scene.rectangle(nx=3, ny=4), path=tmp_path / "d.json")
+    srv = EditorServer(session, simulate=False).start()
+    try:
+        host, port = srv.server_address[:2]
+        c = http.client.HTTPConnection(host, port, timeout=10)
+        c.request("GET", "/api/events?token=" + srv.token)
+        r = c.getresponse()
+
+        deadline = time.monotonic() + 60
+
+        def next_frame():
+            while time.monotonic() < deadline:  # keep-alives come every second
+                line = r.fp.readline()
+                if line.startswith(b"event: frame"):
+                    return json.loads(r.fp.readline().split(b"data: ", 1)[1])
+            raise AssertionError("no frame event saying so within 60 s")
+
+        assert next_frame()["phase"] == "solving"
+        while not session.settled:
+            session.step()
+        f = next_frame()
+        while f["phase"] != "settled":
+            f = next_frame()
+        assert f["settled"] and f["checks"]["intersection_free"] is True
+        c.close()
+    finally:
+        srv.stop()
+
+
+def test_the_template_downloads_with_its_options(server):
+    status, ctype, body = request(server, "GET", "/api/template.pdf?glue_tabs=1")
+    assert status == 200 and ctype == "application/pdf" and body.startswith(b"%PDF")
+    status, ctype, body = request(server, "GET", "/api/template.svg?fold_hints=1")
+    assert status == 200 and ctype == "image/svg+xml" and b"<svg" in body
+    status, _, body = request(server, "GET", "/api/template.pdf?paper=B9")
+    assert status == 400 and b"paper" in body
+    assert request(server, "GET", "/api/template.pdf", token=False)[0] == 403
