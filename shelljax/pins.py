@@ -21,7 +21,7 @@ import numpy as np
 
 from .mesh import MeshError, Sheet, SurfacePoint
 
-__all__ = ["Handle", "Pin", "locate_handle", "handle_corners"]
+__all__ = ["Handle", "Pin", "locate_handle", "handle_corners", "glued_regions"]
 
 
 @dataclass(frozen=True)
@@ -117,3 +117,27 @@ def locate_handle(
         w = np.clip(sheet._barycentric(t, c), 0.0, None)
         out.append(SurfacePoint(t, tuple(float(v) for v in w / w.sum())))
     return corners, out
+
+
+def glued_regions(sheet: Sheet, pins) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per pin, the (m,) masks of triangles around its handles a and b that it glues.
+
+    A triangle is in a handle's region when its centroid lies within the handle size
+    plus 1.5 mean edge lengths of the handle's centre (template coordinates): the
+    layers a pin pulls together at a point. Contact between the two regions of one
+    pin is not modelled (the pin overrides it) and their crossing is not reported as
+    an intersection.
+    """
+    if not pins:
+        return []
+    v = sheet.vertices
+    tc = v[sheet.triangles].mean(1)
+    h = float(np.linalg.norm(np.diff(v[sheet.edges], axis=1)[:, 0], axis=1).mean())
+    out = []
+    for pin in pins:
+        near = [
+            np.linalg.norm(tc - np.asarray(end.center), axis=1) < end.size + 1.5 * h
+            for end in (pin.a, pin.b)
+        ]
+        out.append((near[0], near[1]))
+    return out

@@ -45,6 +45,7 @@ import scipy.sparse.linalg as spla
 
 from .contact_geometry import intersecting_triangle_pairs
 from .newton import Result
+from .pins import glued_regions
 
 __all__ = [
     "Settled",
@@ -227,8 +228,8 @@ def self_intersections(
     (glued overlaps without contact coincide and cross at round-off level), keeping
     transversal penetrations.
 
-    Pairs of triangles around the two handles of one pin (within the handle size plus
-    1.5 mean edge lengths) are glued layers, pulled together at a point; their crossing
+    Pairs of triangles around the two handles of one pin
+    (:func:`shelljax.pins.glued_regions`) are glued layers, pulled together at a point; their crossing
     at round-off level is not a penetration and is left out unless ``glued``.
     """
     T = np.asarray(scene.sheet.triangles)
@@ -239,15 +240,9 @@ def self_intersections(
         nrm /= np.linalg.norm(nrm, axis=1)[:, None]
         c = np.abs(np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]]))
         pairs = pairs[c < np.cos(np.radians(min_angle))]
-    if scene.pins and len(pairs) and not glued:
-        v = scene.sheet.vertices
-        tc = v[T].mean(1)
-        h = float(np.linalg.norm(np.diff(v[scene.sheet.edges], axis=1)[:, 0], axis=1).mean())
+    if len(pairs) and not glued:
         at_pin = np.zeros(len(pairs), bool)
-        for pin in scene.pins:
-            r = pin.a.size + 1.5 * h
-            na = np.linalg.norm(tc - pin.a.center, axis=1) < r
-            nb = np.linalg.norm(tc - pin.b.center, axis=1) < r
+        for na, nb in glued_regions(scene.sheet, scene.pins):
             at_pin |= (na[pairs[:, 0]] & nb[pairs[:, 1]]) | (nb[pairs[:, 0]] & na[pairs[:, 1]])
         pairs = pairs[~at_pin]
     return np.asarray(pairs, np.int64).reshape(-1, 2)
