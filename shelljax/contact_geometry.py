@@ -7,8 +7,8 @@ kernels), so the host and the kernels classify closest features identically.
 
 * distances: :func:`pt_distance2` (point–triangle), :func:`ee_distance2`
   (segment–segment), each returning (squared distance, closest-feature case);
-* broad phase: :func:`point_triangle_pairs`, :func:`edge_edge_pairs` (``cKDTree`` over
-  nodes / edge midpoints / triangle centroids with bounding spheres, then exact
+* broad phase: :func:`point_triangle_pairs`, :func:`edge_edge_pairs` (a grid hash of
+  the primitives' boxes, :func:`box_pairs`, static or swept over a step, then exact
   distances), filtered by the node-pair keys of :func:`exclusion_keys`;
 * CCD: :func:`pt_toi`, :func:`ee_toi` (roots of the coplanarity cubic of linear
   trajectories), combined into the conservative line-search bound :func:`safe_step`;
@@ -40,6 +40,7 @@ __all__ = [
     "ee_distance2",
     "exclusion_keys",
     "mesh_edges",
+    "box_pairs",
     "point_triangle_pairs",
     "edge_edge_pairs",
     "pt_toi",
@@ -224,10 +225,68 @@ def _excluded(keys: np.ndarray, excluded: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- broad phase
-def _box_gap2(lo1, hi1, lo2, hi2) -> np.ndarray:
-    """(P,) squared distance between axis-aligned boxes [lo1, hi1] and [lo2, hi2] (P, 3)."""
-    g = np.maximum(np.maximum(lo2 - hi1, lo1 - hi2), 0.0)
-    return np.einsum("ij,ij->i", g, g)
+def box_pairs(lo_a, hi_a, lo_b=None, hi_b=None) -> np.ndarray:
+    """(P, 2) index pairs [i, j] whose closed boxes [lo_a[i], hi_a[i]] and [lo_b[j],
+    hi_b[j]] (each (N, 3)) overlap; without b, pairs i < j of a with itself. Unordered.
+
+    Boxes up to twice the median size go through a ``cKDTree`` of their centres in the
+    max-norm (radius: the largest such half-extents), so a few large boxes (nodes moving
+    far in a step) do not widen every query; each large box is tested against all
+    boxes directly.
+    """
+    same = lo_b is None
+    if same:
+        lo_b, hi_b = lo_a, hi_a
+    na, nb = len(lo_a), len(lo_b)
+    if not na or not nb:
+        return np.zeros((0, 2), np.int64)
+    ha, hb = 0.5 * (hi_a - lo_a), 0.5 * (hi_b - lo_b)
+    ca, cb = lo_a + ha, lo_b + hb
+    sa, sb = ha.max(1), hb.max(1)
+    lim = 2.0 * float(np.median(np.concatenate([sa, sb])))
+    small_a, small_b = np.flatnonzero(sa <= lim), np.flatnonzero(sb <= lim)
+    found = []
+    if len(small_a) and len(small_b):
+        r = float(sa[small_a].max() + sb[small_b].max()) * (1 + 1e-12)
+        ta = cKDTree(ca[small_a])
+        if same:
+            ij = ta.query_pairs(r, p=np.inf, output_type="ndarray").astype(np.int64)
+            found.append(small_a[ij])
+        else:
+            m = ta.sparse_distance_matrix(cKDTree(cb[small_b]), r, p=np.inf, output_type="ndarray")
+            found.append(np.stack([small_a[m["i"]], small_b[m["j"]]], axis=1).astype(np.int64))
+    for big, lo1, hi1, lo2, hi2, flip in (
+        (np.flatnonzero(sa > lim), lo_a, hi_a, lo_b, hi_b, False),
+        (np.flatnonzero(sb > lim), lo_b, hi_b, lo_a, hi_a, True),
+    ):
+        if same and flip:
+            break  # a is b: the big boxes of a met every box already
+        for k in big:
+            js = np.flatnonzero(np.all((lo1[k] <= hi2) & (lo2 <= hi1[k]), axis=1))
+            pk = np.stack([np.full(len(js), k), js], axis=1)
+            found.append(pk[:, ::-1] if flip else pk)
+    if not found:
+        return np.zeros((0, 2), np.int64)
+    ij = np.concatenate(found)
+    if len(found) > 1:  # a big box's pairs may repeat others
+        if same:
+            ij = np.sort(ij, axis=1)
+            ij = ij[ij[:, 0] != ij[:, 1]]
+        key = np.unique(ij[:, 0] * nb + ij[:, 1])
+        ij = np.stack([key // nb, key % nb], axis=1)
+    i, j = ij[:, 0], ij[:, 1]
+    hit = np.all((lo_a[i] <= hi_b[j]) & (lo_b[j] <= hi_a[i]), axis=1)
+    return np.stack([i[hit], j[hit]], axis=1)
+
+
+def _swept_boxes(x, dx, prims, pad):
+    """Boxes (lo, hi) (N, 3) of primitives (N, k) over the step x → x + dx, padded."""
+    c = x[prims]
+    lo, hi = c.min(1), c.max(1)
+    if dx is not None:
+        e = (x + dx)[prims]
+        lo, hi = np.minimum(lo, e.min(1)), np.maximum(hi, e.max(1))
+    return lo - pad, hi + pad
 
 
 def point_triangle_pairs(
@@ -236,50 +295,50 @@ def point_triangle_pairs(
     radius: float,
     excluded: np.ndarray,
     nodes: np.ndarray | None = None,
+    dx: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Node–triangle pairs closer than ``radius`` at x (n, 3), and their distances.
 
-    Broad phase: a ``cKDTree`` over the nodes and one over triangle centroids, queried
-    with ``radius + max bounding-sphere radius``; narrow phase: exact distances.
-    ``excluded``: keys from :func:`exclusion_keys`; ``nodes``: the nodes that may touch
-    (default: every node of a triangle). Returns (pairs (P, 2) [node, triangle] sorted,
-    distances (P,)).
+    Broad phase: :func:`box_pairs` on the nodes' and triangles' boxes padded by
+    ``radius / 2``; narrow phase: exact distances. With ``dx`` (n, 3) the boxes are swept
+    over the step x → x + dx and every pair that may come within ``radius`` on it is
+    returned (with its distance at x, not filtered). ``excluded``: keys from
+    :func:`exclusion_keys`; ``nodes``: the nodes that may touch (default: every node of
+    a triangle). Returns (pairs (P, 2) [node, triangle] sorted, distances (P,)).
     """
     x = np.asarray(x, float)
     tri = np.asarray(triangles, np.int64).reshape(-1, 3)
     n = len(x)
     if nodes is None:
         nodes = np.unique(tri)
-    if len(tri) == 0 or len(nodes) == 0 or not radius > 0:
+    if len(tri) == 0 or len(nodes) == 0 or not radius >= 0:
         return np.zeros((0, 2), np.int64), np.zeros(0)
-    corners = x[tri]  # (m, 3, 3)
-    cen = corners.mean(1)
-    rho = np.sqrt(((corners - cen[:, None]) ** 2).sum(-1)).max(1)
-    near = cKDTree(x[nodes]).sparse_distance_matrix(
-        cKDTree(cen), radius + float(rho.max()), output_type="ndarray"
+    near = box_pairs(
+        *_swept_boxes(x, dx, nodes[:, None], 0.5 * radius),
+        *_swept_boxes(x, dx, tri, 0.5 * radius),
     )
-    i, t = nodes[near["i"]].astype(np.int64), near["j"].astype(np.int64)
-    keep = near["v"] - rho[t] < radius  # bounding sphere within reach
-    i, t = i[keep], t[keep]
-    keep = _box_gap2(x[i], x[i], corners.min(1)[t], corners.max(1)[t]) < radius * radius
-    i, t = i[keep], t[keep]
+    i, t = nodes[near[:, 0]], near[:, 1]
     hit = _excluded(i[:, None] * n + tri[t], excluded)
     i, t = i[~hit], t[~hit]
     s, _ = pt_distance2(x[i], *np.moveaxis(x[tri[t]], 1, 0))
     d = np.sqrt(np.maximum(s, 0.0))
-    keep = d < radius
+    keep = d < radius if dx is None else np.ones(len(d), bool)
     pairs = np.stack([i[keep], t[keep]], axis=1)
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))
     return pairs[order], d[keep][order]
 
 
 def edge_edge_pairs(
-    x: np.ndarray, edges: np.ndarray, radius: float, excluded: np.ndarray
+    x: np.ndarray,
+    edges: np.ndarray,
+    radius: float,
+    excluded: np.ndarray,
+    dx: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Edge–edge pairs closer than ``radius`` at x (n, 3), and their distances.
 
-    Broad phase: a ``cKDTree`` over edge midpoints, pairs within ``radius + 2·max
-    half-length``, kept where the bounding spheres are within reach; narrow phase:
+    Broad phase: :func:`box_pairs` on the edges' boxes padded by ``radius / 2`` (swept
+    over x → x + dx with ``dx``, as in :func:`point_triangle_pairs`); narrow phase:
     exact segment distances. ``edges`` (E, 2); ``excluded``: keys from
     :func:`exclusion_keys` (any endpoint pair excluded excludes the pair; this covers
     edges sharing a node). Returns (pairs (P, 2) [edge, edge], first < second, sorted,
@@ -288,27 +347,17 @@ def edge_edge_pairs(
     x = np.asarray(x, float)
     e = np.asarray(edges, np.int64).reshape(-1, 2)
     n = len(x)
-    if len(e) < 2 or not radius > 0:
+    if len(e) < 2 or not radius >= 0:
         return np.zeros((0, 2), np.int64), np.zeros(0)
-    p, q = x[e[:, 0]], x[e[:, 1]]
-    mid = 0.5 * (p + q)
-    half = 0.5 * np.sqrt(((q - p) ** 2).sum(1))
-    ij = cKDTree(mid).query_pairs(radius + 2.0 * float(half.max()), output_type="ndarray")
-    if not len(ij):
-        return np.zeros((0, 2), np.int64), np.zeros(0)
-    i, j = ij[:, 0].astype(np.int64), ij[:, 1].astype(np.int64)
-    lo, hi = np.minimum(p, q), np.maximum(p, q)
-    # the boxes' distance is a lower bound of the segments': a cheap cut before the
-    # exact distances (most candidates of two close layers are apart in the plane)
-    keep = _box_gap2(lo[i], hi[i], lo[j], hi[j]) < radius * radius
-    i, j = i[keep], j[keep]
+    ij = box_pairs(*_swept_boxes(x, dx, e, 0.5 * radius))
+    i, j = ij[:, 0], ij[:, 1]
     keys = (e[i][:, :, None] * n + e[j][:, None, :]).reshape(-1, 4)
     hit = _excluded(keys, excluded)
     i, j = i[~hit], j[~hit]
     s, _ = ee_distance2(x[e[i, 0]], x[e[i, 1]], x[e[j, 0]], x[e[j, 1]])
     d = np.sqrt(np.maximum(s, 0.0))
-    keep = d < radius
-    pairs = np.sort(np.stack([i[keep], j[keep]], axis=1), axis=1)
+    keep = d < radius if dx is None else np.ones(len(d), bool)
+    pairs = np.stack([i[keep], j[keep]], axis=1)
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))
     return pairs[order], d[keep][order]
 
@@ -454,14 +503,16 @@ def safe_step(
     edges: np.ndarray | None = None,
     fraction: float = 0.8,
     reach: float = np.inf,
+    pad: float = 0.0,
+    candidates: dict | None = None,
 ) -> float:
     """Largest α in (0, 1] such that the step ``x + α dx`` provably crosses no contact.
 
     Ground (``ground = (free node ids, height)``): exact, per node
     ``α·(-dz) <= fraction·(z - height)``. Self-contact (``triangles``, ``excluded``;
     with ``edges`` also edge–edge): every node–triangle and edge–edge pair that could
-    touch within the step (distance < 2α max|dx|) gets the larger of two bounds, each
-    sufficient:
+    come within ``pad`` on the step (their boxes, swept over it and padded, overlap)
+    gets the larger of two bounds, each sufficient:
 
     * Lipschitz: a pair at distance d closes by at most α times its relative corner
       speed (:func:`_rel_speed`); α keeps ``1 - fraction`` of d;
@@ -469,7 +520,10 @@ def safe_step(
       (:func:`pt_toi`, :func:`ee_toi`; not used for pairs that start coplanar).
 
     CCD runs only on the pairs whose Lipschitz bound is below the α found so far.
-    ``reach`` caps α·max|dx| first (keeps the search local).
+    ``reach`` caps α·max|dx| first (keeps the search local). A ``candidates`` dict
+    receives the swept step (``"sweep"``, (n, 3)) and the pairs that may come within
+    ``pad`` on it (``"pt"``, ``"ee"``): every pair within ``pad`` at any point of the
+    step is among them (the solver's next active set is found there).
     """
     x = np.asarray(x, float)
     dx = np.asarray(dx, float).reshape(x.shape)
@@ -488,14 +542,19 @@ def safe_step(
     if not vmax > 0:
         return max(alpha, 0.0)
     alpha = min(alpha, reach / vmax)
-    radius = 2.0 * alpha * vmax
     excluded = np.zeros(0, np.int64) if excluded is None else excluded
     jobs = []
-    pairs, d = point_triangle_pairs(x, triangles, radius, excluded, nodes=nodes)
+    # pairs whose boxes swept over the step stay apart cannot touch on it
+    sweep = alpha * dx
+    pairs, d = point_triangle_pairs(x, triangles, pad, excluded, nodes=nodes, dx=sweep)
     if len(pairs):
         jobs.append(("pt", pairs, d, pairs[:, :1], triangles[pairs[:, 1]]))
+    if candidates is not None:
+        candidates.update(sweep=sweep, pt=pairs, ee=np.zeros((0, 2), np.int64))
     if edges is not None and len(edges):
-        epairs, ed = edge_edge_pairs(x, edges, radius, excluded)
+        epairs, ed = edge_edge_pairs(x, edges, pad, excluded, dx=sweep)
+        if candidates is not None:
+            candidates["ee"] = epairs
         if len(epairs):
             jobs.append(("ee", epairs, ed, edges[epairs[:, 0]], edges[epairs[:, 1]]))
     for kind, pr, dist, a, b in jobs:
@@ -619,16 +678,8 @@ def _coplanar_overlap(A, B):
 
 def _triangle_candidates(x: np.ndarray, tri: np.ndarray) -> np.ndarray:
     """(K, 2) triangle pairs (i < j) sharing no vertex whose bounding boxes overlap."""
-    corners = x[tri]
-    lo, hi = corners.min(1), corners.max(1)
-    cen = 0.5 * (lo + hi)
-    half = 0.5 * np.sqrt(((hi - lo) ** 2).sum(1))
-    ij = cKDTree(cen).query_pairs(2.0 * float(half.max()) * (1 + 1e-12), output_type="ndarray")
-    if not len(ij):
-        return np.zeros((0, 2), np.int64)
-    i, j = ij[:, 0].astype(np.int64), ij[:, 1].astype(np.int64)
-    box = np.all((lo[i] <= hi[j]) & (lo[j] <= hi[i]), axis=1)
-    i, j = i[box], j[box]
+    ij = box_pairs(*_swept_boxes(x, None, tri, 0.0))
+    i, j = ij[:, 0], ij[:, 1]
     share = (tri[i][:, :, None] == tri[j][:, None, :]).any((1, 2))
     pairs = np.stack([i[~share], j[~share]], axis=1)
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]

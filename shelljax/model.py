@@ -253,7 +253,8 @@ class Model:
     ) -> tuple[Result, list[Result]]:
         """Solve closing the pins (and drags) in ``stages`` solves.
 
-        Stage k gives every pin spring the rest length ``s·gap(x0)`` and every drag the
+        Stage k gives every pin spring the rest length ``s·gap(x0) + (1 - s)·rest`` (rest:
+        the scene's, 0 or d̂ with self-contact) and every drag the
         target ``goal + s·(start - goal)``, ``s = 1 - k/stages``, and starts from the
         previous stage's shape; stages before the last stop at ``|g| <= stage_gtol``.
         The last stage (s = 0) is the scene itself. Unless given, ``switch_patience`` is
@@ -277,6 +278,7 @@ class Model:
         if pins is not None:
             d = np.einsum("ek,ekc->ec", np.asarray(pins.params["w"]), x[pins.idx])
             gap = np.linalg.norm(d, axis=1)
+            rest = np.asarray(P["pin_rest"])  # the scene's own (0, or d̂ with self-contact)
         if drags is not None:
             start = np.einsum("ek,ekc->ec", np.asarray(drags.params["w"]), x[drags.idx])
             goal = np.asarray(P["drag_targets"])
@@ -298,7 +300,7 @@ class Model:
             s = 1.0 - k / stages
             change = {}
             if pins is not None:
-                change["pin_rest"] = s * gap
+                change["pin_rest"] = s * gap + (1.0 - s) * rest
             if drags is not None:
                 change["drag_targets"] = goal + s * (start - goal)
             m = self.with_params(change) if s > 0 else self

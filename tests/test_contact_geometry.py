@@ -192,3 +192,32 @@ def test_ipctk_agrees_with_the_numpy_fallback():
     )
     ours = geo.safe_step(x, dx, triangles=tris, excluded=ex, nodes=np.arange(6), edges=edges)
     assert 0 < ours <= t_ipc < 0.5 + 1e-9
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_box_pairs_equal_brute_force_with_huge_and_degenerate_boxes(seed):
+    rng = np.random.default_rng(seed)
+    lo = rng.uniform(-1, 1, (300, 3))
+    size = rng.exponential(0.05, (300, 3))
+    size[:3] = 5.0  # boxes far larger than the rest coarsen the grid
+    size[3:10] = 0.0  # points
+    hi = lo + size
+    lo2, hi2 = lo[:120] + 0.03, hi[:120] + 0.03
+
+    def brute(la, ha, lb, hb):
+        ov = np.all((la[:, None] <= hb[None]) & (lb[None] <= ha[:, None]), axis=2)
+        return np.argwhere(ov)
+
+    def sort(p):
+        return p[np.lexsort((p[:, 1], p[:, 0]))]
+
+    got = sort(geo.box_pairs(lo, hi))
+    want = brute(lo, hi, lo, hi)
+    want = want[want[:, 0] < want[:, 1]]
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(sort(geo.box_pairs(lo, hi, lo2, hi2)), brute(lo, hi, lo2, hi2))
+    # boxes of one size: the tree alone
+    lo3 = lo[10:]
+    one = brute(lo3, lo3 + 0.05, lo3, lo3 + 0.05)
+    np.testing.assert_array_equal(sort(geo.box_pairs(lo3, lo3 + 0.05)), one[one[:, 0] < one[:, 1]])
+    assert geo.box_pairs(lo[:0], hi[:0], lo2, hi2).shape == (0, 2)

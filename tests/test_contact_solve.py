@@ -215,6 +215,31 @@ def test_flaps_driven_through_each_other_stay_apart():
     assert max(h["contact_pairs"] for h in r.history) > 0
 
 
+def test_active_sets_from_the_step_bound_equal_a_fresh_detection(monkeypatch):
+    """The next iterate's pairs come from the step bound's swept candidates: at every
+    iterate they equal what a fresh broad phase finds."""
+    s, x0 = _flaps()
+    sc = s.with_self_contact(dhat=0.01)
+    checked = []
+    orig = contact.ContactSolver._pairs
+
+    def spy(self, x, radius):
+        got = orig(self, x, radius)
+        if radius == self.radius and self._from_step(x) is not None:
+            cand, self._cand = self._cand, None
+            fresh = orig(self, x, radius)
+            self._cand = cand
+            for (p, d), (q, e) in zip(got, fresh, strict=True):
+                np.testing.assert_array_equal(p, q)
+                np.testing.assert_allclose(d, e, rtol=0, atol=1e-15)
+            checked.append(len(got[0][0]) + len(got[1][0]))
+        return got
+
+    monkeypatch.setattr(contact.ContactSolver, "_pairs", spy)
+    r = sj.solve(sc, x0, max_step=0.1, max_iter=60)
+    assert len(checked) >= 10 and max(checked) > 0, (len(checked), r.summary())
+
+
 def _strips():
     """Two separate strips: A (10x1 cells, 1.0 x 0.06) held flat at z = 0 along x, B
     (10x2, 1.0 x 0.2) standing in the plane x = 0.5 above A, its lower edge along y at

@@ -40,8 +40,10 @@ from ..contact_geometry import (
     EE_CASES,
     PT_CASES,
     edge_edge_pairs,
+    ee_distance2,
     exclusion_keys,
     point_triangle_pairs,
+    pt_distance2,
     safe_step,
 )
 
@@ -187,6 +189,7 @@ class ContactSolver:
         self.n_pt = self.n_ee = 0
         self._key = b""
         self._asm = base
+        self._cand = None
         if self.self_contact is None:
             return
         sc = self.self_contact
@@ -218,15 +221,50 @@ class ContactSolver:
 
     def _pairs(self, x, radius):
         """((pt pairs (P, 2), distances), (ee pairs (Q, 2), distances)) within radius;
-        pairs whose nodes are all fixed left out."""
-        pt, d = point_triangle_pairs(x, self.triangles, radius, self.excluded, nodes=self.nodes)
+        pairs whose nodes are all fixed left out.
+
+        At an iterate on the last bounded step (the usual case) the step bound's swept
+        candidates hold every such pair: only their distances are computed then.
+        """
+        no = np.zeros((0, 2), np.int64)
+        cand = self._from_step(x) if radius == self.radius else None
+        if cand is not None:
+            pt, ee = cand
+            T = self.triangles
+            s, _ = pt_distance2(x[pt[:, 0]], *np.moveaxis(x[T[pt[:, 1]]], 1, 0))
+            d = np.sqrt(np.maximum(s, 0.0))
+            pt, d = pt[d < radius], d[d < radius]
+        else:
+            pt, d = point_triangle_pairs(x, self.triangles, radius, self.excluded, nodes=self.nodes)
         moving = ~(self.fixed[pt[:, 0]] & self.fixed[self.triangles[pt[:, 1]]].all(1))
         out = [(pt[moving], d[moving])]
         if self.edges is None:
-            return out[0], (np.zeros((0, 2), np.int64), np.zeros(0))
-        ee, ed = edge_edge_pairs(x, self.edges, radius, self.excluded)
+            return out[0], (no, np.zeros(0))
+        if cand is not None:
+            e = self.edges
+            s, _ = ee_distance2(
+                x[e[ee[:, 0], 0]], x[e[ee[:, 0], 1]], x[e[ee[:, 1], 0]], x[e[ee[:, 1], 1]]
+            )
+            ed = np.sqrt(np.maximum(s, 0.0))
+            ee, ed = ee[ed < radius], ed[ed < radius]
+        else:
+            ee, ed = edge_edge_pairs(x, self.edges, radius, self.excluded)
         moving = ~self.fixed[self.edges[ee].reshape(-1, 4)].all(1)
         return out[0], (ee[moving], ed[moving])
+
+    def _from_step(self, x):
+        """The last step bound's (pt, ee) candidates if x lies in its swept boxes."""
+        if self._cand is None:
+            return None
+        x0, c = self._cand
+        if x0.shape != x.shape:
+            return None
+        tol = 1e-7 * self.radius  # the candidates were padded by this much more
+        lo = np.minimum(x0, x0 + c["sweep"]) - tol
+        hi = np.maximum(x0, x0 + c["sweep"]) + tol
+        if not np.all((x >= lo) & (x <= hi)):
+            return None
+        return c["pt"], c["ee"]
 
     def assembler(self, x):
         """The assembler for the contact sets at x (the same object while they are unchanged)."""
@@ -276,7 +314,8 @@ class ContactSolver:
         """Largest safe fraction α in (0, 1] of the step dx (see :func:`safe_step`)."""
         g = None if self.ground is None else (self.free, self.ground.height)
         sc = self.self_contact is not None
-        return safe_step(
+        cand = {} if sc else None
+        alpha = safe_step(
             x,
             dx,
             ground=g,
@@ -285,7 +324,13 @@ class ContactSolver:
             nodes=self.nodes if sc else None,
             edges=self.edges if sc else None,
             reach=self.reach if sc else np.inf,
+            # pairs that may come within the active radius (plus the tolerance of
+            # _from_step) on the step: the next iterate's active set is among them
+            pad=self.radius * (1.0 + 2e-7) if sc else 0.0,
+            candidates=cand,
         )
+        self._cand = (np.array(x, float), cand) if cand else None
+        return alpha
 
     def check(self, x) -> None:
         """Raise ``ValueError`` if x (n, 3) is not strictly feasible (a gap <= 0)."""

@@ -21,7 +21,7 @@ import numpy as np
 from ..pins import handle_corners
 from .base import Term, lift
 
-__all__ = ["energy", "residual", "prepare", "TERM"]
+__all__ = ["energy", "residual", "prepare", "glue_gap", "TERM"]
 
 
 def prepare(w0, w1, kp, rest=0.0):
@@ -102,8 +102,15 @@ def _defaults(scene):
             -1, 2, 2
         ),
         "pin_angles": np.array([[p.a.angle, p.b.angle] for p in scene.pins], float).reshape(-1, 2),
-        "pin_rest": np.zeros(3 * len(scene.pins)),
+        # with self-contact, glued layers lie one barrier distance d̂ apart (a glue layer)
+        # rather than on each other, where the barrier would hold them off the pins
+        "pin_rest": np.full(3 * len(scene.pins), glue_gap(scene)),
     }
+
+
+def glue_gap(scene) -> float:
+    """Rest length of the scene's pin springs: d̂ with self-contact, else 0 (the thesis)."""
+    return 0.0 if scene.self_contact is None else float(scene.self_contact.dhat)
 
 
 TERM = Term(
@@ -113,6 +120,6 @@ TERM = Term(
     params=_params,
     defaults=_defaults,
     reads=("rest", "kp", "pin_centers", "pin_angles", "pin_rest"),
-    fields=("pins",),
+    fields=("pins", "self_contact"),
     residual=residual,
 )
