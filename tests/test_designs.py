@@ -60,6 +60,14 @@ def test_design_is_one_a4_sheet_with_cuts_pins_and_drags(name):
     assert np.isfinite(sj.energy(scene, x))
 
 
+@pytest.mark.parametrize("name", sorted(designs.BUILDERS))
+def test_packaged_design_solves_from_flat_to_an_intersection_free_stable_shape(name):
+    scene, opts = designs.design(name)
+    res = sj.solve(scene, **opts)
+    assert res.converged, res.summary()
+    assert res.intersection_free and res.stable, res.summary()
+
+
 def test_demos_are_registered():
     assert {"crown", "animal", "boat", "boat_gravity", "tube"} <= set(DEMOS)
 

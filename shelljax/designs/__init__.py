@@ -237,8 +237,11 @@ def animal_head() -> tuple[Scene, dict]:
     # every step stays capped, so the hybrid would crawl in Gauss-Newton (800+
     # iterations at the tolerance's edge); trying the exact Hessian after 60 converges in
     # ~180 to a lower energy with the same look (docs/solver.md)
-    # closing in 3 stages (5: a self-crossing 3.54; 3 and 10: 1.698, benchmarks/RESULTS.md)
-    return s, {**SOLVE, "max_iter": 800, "switch_patience": 60, "stages": 3}
+    # closing in 10 stages: the head's closing path is chaotic (2-12 stages reach
+    # energies 1.70-8.5 depending on the machine's round-off, most of them
+    # self-crossing); 10 reached the intersection-free 1.698 on both machines measured
+    # (benchmarks/RESULTS.md)
+    return s, {**SOLVE, "max_iter": 800, "switch_patience": 60, "stages": 10}
 
 
 # ---------------------------------------------------------------------------- files
