@@ -58,6 +58,11 @@ def capacity(count: int, minimum: int = 32) -> int:
     return -(-count // step) * step
 
 
+def coarse_capacity(count: int, minimum: int = 256) -> int:
+    """Power-of-two bucket for sets whose size changes between iterates (contact)."""
+    return max(minimum, 1 << max(int(count) - 1, 0).bit_length())
+
+
 @dataclass(frozen=True, eq=False)
 class ElementSet:
     """A batch of elements of one type.
@@ -74,6 +79,10 @@ class ElementSet:
             ``x[1:] - x[0]``; derivatives are then taken with respect to those k-1
             differences and mapped back (3 fewer forward tangents: the membrane
             Hessian ~2x, the hinge's ~1.4x cheaper).
+        coarse: the set changes size between iterates (contact pairs): power-of-two
+            capacity buckets (:func:`coarse_capacity`), and the Hessian pattern's
+            capacity is sized from that bucket rather than from the pattern, so that a
+            changed pair set recompiles only when a bucket is crossed.
     """
 
     name: str
@@ -83,6 +92,7 @@ class ElementSet:
     residual: Callable | None = None
     linear: bool = False
     translation_invariant: bool = False
+    coarse: bool = False
 
     def __len__(self) -> int:
         return len(self.idx)
@@ -278,7 +288,7 @@ class Assembler:
         # Host arrays go to the device with jax.device_put: jnp.asarray of a NumPy array
         # compiles an identity kernel per new shape (~10 ms each, ~15 per assembler)
         for s in self.sets:
-            cap = capacity(len(s))
+            cap = (coarse_capacity if s.coarse else capacity)(len(s))
             params = jax.tree_util.tree_map(
                 lambda a, cap=cap: jax.device_put(
                     _pad(
@@ -326,6 +336,18 @@ class Assembler:
         # DOF-level CSR: row 3I+a holds, for each neighbour J of I in order, columns 3J..3J+2
         self.nnz = 9 * len(key)
         self.nnz_cap = capacity(self.nnz)
+        coarse = [s for s in self.sets if s.coarse and not s.linear]
+        if coarse:
+            # a bound that depends on the coarse buckets only: the fixed sets' pattern
+            # plus every node pair a full bucket of each coarse set could add
+            rows_f, cols_f = [np.arange(n)], [np.arange(n)]
+            for t in self.sets:
+                if not (t.coarse or t.linear):
+                    rows_f.append(np.repeat(t.idx, t.width, axis=1).ravel())
+                    cols_f.append(np.tile(t.idx, (1, t.width)).ravel())
+            base = len(np.unique(np.concatenate(rows_f) * n + np.concatenate(cols_f)))
+            extra = sum(coarse_capacity(len(t)) * t.width**2 for t in coarse)
+            self.nnz_cap = capacity(9 * (base + extra))
         row_len = np.repeat(3 * deg, 3)
         indptr = np.zeros(3 * n + 1, dtype=np.int64)
         np.cumsum(row_len, out=indptr[1:])

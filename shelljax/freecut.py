@@ -222,6 +222,9 @@ def free_cut(scene, points, pins: str = "raise"):
     the new edges. Raises :class:`~shelljax.scene.SceneError`.
     """
     new, line = _remeshed(scene, points, "free cut")
+    if not len(line) or not (hinge_of_edges(new.sheet, line) >= 0).any():
+        # along the border or off the sheet: cutting would only have remeshed it
+        raise SceneError("free cut refused: it runs along no interior edge of the sheet")
     try:
         return apply_cut_edges(new, line, pins=pins)
     except MeshError as e:

@@ -9,7 +9,7 @@ import pytest
 
 import shelljax as sj
 from shelljax import contact_geometry as geo
-from shelljax.assembly import capacity
+from shelljax.assembly import coarse_capacity
 from shelljax.elements import contact
 from shelljax.newton import newton
 
@@ -94,7 +94,7 @@ def test_contact_set_changes_within_a_bucket_do_not_recompile():
     for name in ("self_contact", "edge_contact"):  # both sets change, each in one bucket
         counts = [len(next(es for es in a.sets if es.name == name)) for a in asms]
         assert len(set(counts)) >= 2, (name, counts)
-        assert len({capacity(c) for c in counts}) == 1, (name, counts)
+        assert len({coarse_capacity(c) for c in counts}) == 1, (name, counts)
     assert len({a.nnz_cap for a in asms}) == 1  # and one non-zero bucket
     asms[0].evaluate(x0, "exact")
     before = sj.compile_count()

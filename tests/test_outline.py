@@ -248,6 +248,10 @@ def test_free_cut_refusals_leave_the_scene_unchanged():
     scene = sj.Scene.rectangle(2.0, 2.0, 10, 10)
     with pytest.raises(sj.SceneError, match="misses the sheet"):
         scene.cut_polyline([(5.0, 5.0), (6.0, 6.0)], snap=False)
+    for border in ([(-0.2, -1e-3), (2.2, -1e-3)], [(0.0, 0.0), (2.0, 0.0)]):
+        # just off the sheet, and along its border: nothing would be cut
+        with pytest.raises(sj.SceneError, match="no interior edge"):
+            scene.cut_polyline(border, snap=False)
     once = scene.cut([55, 56, 57, 58, 59, 60])  # a straight cut along y = 1, border to border
     with pytest.raises(sj.SceneError, match="earlier cut"):
         once.cut_polyline([(1.03, 0.5), (1.03, 1.5)], snap=False)

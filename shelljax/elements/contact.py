@@ -286,6 +286,7 @@ class ContactSolver:
                     np.concatenate([pt[:, :1], self.triangles[pt[:, 1]]], axis=1),
                     {"k": self.k[pt[:, 0]], "dhat": np.full(len(pt), self.dhat)},
                     translation_invariant=True,
+                    coarse=True,
                 )
             )
         if len(ee):
@@ -301,6 +302,7 @@ class ContactSolver:
                         "eps_x": MOLLIFIER_EPS * self.len2_rest[i] * self.len2_rest[j],
                     },
                     translation_invariant=True,
+                    coarse=True,
                 )
             )
         if not sets:
