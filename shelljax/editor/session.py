@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..assembly import capacity
-from ..cut import node_path
+from ..cut import node_path, transfer_state
 from ..export import principal_stretches
 from ..history import History
 from ..io import SceneFileError, from_dict, load_with_options, save
@@ -792,20 +792,37 @@ def _handle(d: dict) -> Handle:
 
 
 def _transfer(old: Scene, x: np.ndarray, new: Scene) -> np.ndarray:
-    """Carry positions x (n_old, 3) over to a new sheet: each new node takes the position
-    of the old node at the same rest point (a cut duplicates nodes in place)."""
+    """Carry positions x (n_old, 3) over to a new sheet.
+
+    A sheet cut along mesh edges: :func:`shelljax.cut.transfer_state` (exact: every
+    copy where its original is). A remeshed sheet (a free cut, a fold line): a new node
+    at an old node's rest point takes its position, one elsewhere (on the drawn line)
+    the old state interpolated at its rest point. An unrelated sheet (a loaded file)
+    starts flat.
+    """
     from scipy.spatial import cKDTree
 
     if old.sheet.n_nodes == new.sheet.n_nodes and np.array_equal(
         old.sheet.vertices, new.sheet.vertices
     ):
         return x.copy()
-    _, j = cKDTree(old.sheet.vertices).query(new.sheet.vertices)
-    y = np.asarray(x)[j].copy()
+    try:
+        return transfer_state(old.sheet, new.sheet, x)
+    except MeshError:
+        pass
+    dist, j = cKDTree(old.sheet.vertices).query(new.sheet.vertices)
     scale = float(np.ptp(new.sheet.vertices, axis=0).max())
-    far = np.linalg.norm(old.sheet.vertices[j] - new.sheet.vertices, axis=1) > 1e-6 * scale
-    if far.all():  # an unrelated sheet (a loaded file): start from its flat state
+    far = dist > 1e-6 * scale
+    if far.all():
         return new.initial_state()
+    y = np.asarray(x, float)[j].copy()
+    T = old.sheet.triangles
+    for i in np.flatnonzero(far):
+        try:
+            p = old.sheet.locate(new.sheet.vertices[i][None])[0]
+        except MeshError:
+            continue  # off the old sheet: the nearest old node's position
+        y[i] = np.asarray(p.weights) @ np.asarray(x, float)[T[p.triangle]]
     return y
 
 

@@ -557,3 +557,26 @@ def test_export_template_with_fold_hints_and_glue_tabs(tmp_path):
     assert len(b) > len(a)  # the fold line is drawn
     r = s.handle({"type": "export_template", "paper": "B9"})
     assert not r["ok"] and "paper" in r["error"]
+
+
+def test_an_edit_carries_the_bent_shape_over_to_the_new_sheet():
+    """A cut keeps every node where it was; a free cut's new nodes on the drawn line lie
+    on the bent sheet (interpolated), not at their nearest old node."""
+    s = small()
+    v = s.scene.sheet.vertices
+    s.x = np.column_stack([v[:, 0], np.sin(v[:, 1]), 1.0 - np.cos(v[:, 1])])  # rolled
+    old = s.scene
+    ok(s, {"type": "cut_preview", "nodes": [2, 2 + 3 * 5]})
+    ok(s, {"type": "cut"})
+    w = s.scene.sheet.vertices
+    np.testing.assert_array_equal(
+        s.x, np.column_stack([w[:, 0], np.sin(w[:, 1]), 1 - np.cos(w[:, 1])])
+    )
+    ok(s, {"type": "undo"})
+    assert s.scene.sheet.n_nodes == old.sheet.n_nodes
+    s.x = np.column_stack([v[:, 0], np.sin(v[:, 1]), 1.0 - np.cos(v[:, 1])])
+    ok(s, {"type": "cut_polyline", "points": [[0.9, -0.01], [1.27, 1.6]], "snap": False})
+    w = s.scene.sheet.vertices
+    want = np.column_stack([w[:, 0], np.sin(w[:, 1]), 1.0 - np.cos(w[:, 1])])
+    # interpolation in the old triangles: second-order close to the rolled surface
+    assert np.abs(s.x - want).max() < 0.05
