@@ -317,7 +317,9 @@ def test_a_cut_along_the_border_is_refused_and_adds_no_undo_step():
         {"type": "cut_polyline", "points": [[0.0, 0.0], [1.2, 0.0]], "snap": True},
     ):
         r = s.handle(msg)
-        assert not r["ok"] and "nothing to cut" in r["error"], (msg, r)
+        # the editor's words, or the library's own refusal of a free cut
+        said = ("nothing to cut", "runs along no interior edge")
+        assert not r["ok"] and any(w in r["error"] for w in said), (msg, r)
         assert s.scene is before and not s.history.can_undo
     ok(s, {"type": "cut", "nodes": [2, 2 + 5 * 3]})  # across the paper: cut
     assert s.scene.sheet.n_nodes > before.sheet.n_nodes and s.history.can_undo
