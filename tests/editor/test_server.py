@@ -345,7 +345,8 @@ def test_edit_a_packaged_design_by_name(tmp_path, monkeypatch):
     assert scene.pins == want.pins and scene.drags == want.drags and x is None
     assert path == Path("crown.json") and "packaged design crown" in note
     scene, path, _, _, opts = open_design("animal")
-    assert len(scene.drags) == 28 and path.name == "animal_head.json" and opts["stages"] == 3
+    stages = sj.designs.design("animal_head")[1]["stages"]  # the file's own solve options
+    assert len(scene.drags) == 28 and path.name == "animal_head.json" and opts["stages"] == stages
     # once saved there, the name opens the user's file, with its stored shape
     s = Session(want, path=tmp_path / "crown.json")
     s.x[:, 2] += 0.25
