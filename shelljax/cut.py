@@ -474,9 +474,13 @@ def cut_scene(scene, path=None, polyline=None, pins: str = "raise"):
         if e is not None:
             creases.append(type(c)(e, c.rest_angle, c.stiffness))
     # the history holds node paths (a polyline's snapped path), enough to replay the cut
+    rest = scene.rest_shape
+    if rest is not None:  # every copy rests where its original does
+        rest = tuple(rest[i] for i in info.origin.tolist())
     return replace(
         scene,
         sheet=new,
+        rest_shape=rest,
         pins=tuple(keep),
         creases=tuple(creases),
         cuts=tuple(scene.cuts) + (info.path,),

@@ -28,6 +28,7 @@ import numpy as np
 
 from .fileio import atomic_write
 from .freecut import apply_cut_edges
+from .restshape import check_printable
 
 __all__ = [
     "FOLD_THRESHOLD",
@@ -160,6 +161,7 @@ def to_fold(
     """
     from . import __version__
 
+    check_printable(scene, "crease pattern")
     sheet = scene.sheet
     asg, angle = edge_assignments(scene, x, threshold)
     has_open = bool(len(sheet.boundary_half_edges))

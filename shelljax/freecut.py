@@ -191,6 +191,12 @@ def _remeshed(scene, points, what: str):
     along them, and the template becomes the mesh (``template=None``).
     """
     old = scene.sheet
+    if scene.rest_shape is not None:
+        raise SceneError(
+            f"{what} refused: it remeshes the sheet, and a scene curved at rest has no rest "
+            "shape for new nodes; cut along mesh edges instead (Scene.cut, or "
+            "cut_polyline with snap=True)"
+        )
     try:
         sheet, line, moved = insert_polyline(old, points, [c.edge for c in scene.creases])
         drags = []

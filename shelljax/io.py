@@ -1,6 +1,6 @@
 """Scene files: versioned plain JSON, written atomically, read without executing anything.
 
-Layout (version 1)::
+Layout (version 2; a file without version-2 fields is written as version 1)::
 
     {"format": "shelljax-scene", "version": 1,
      "template": {"kind": "rectangle", "width": 2.1, ...}        # or {"kind": "mesh",
@@ -13,6 +13,7 @@ Layout (version 1)::
                 "target": [x, y, z], "permanent": false}, ...],
      "fixed": [[node, [x, y, z]], ...], "loads": [...], "creases": [...],
      "material": {"lam": 0.5, ...}, "gravity": false, ...,
+     "rest_shape": [[x, y, z], ...],        # version 2, optional: one per node (after cuts)
      "sheet_check": {"n_nodes": n, "n_triangles": m},
      "solve": {"max_step": 0.1}}            # optional solver options for ``shelljax run``
 
@@ -56,7 +57,10 @@ from .mesh import MeshError, Sheet, SurfacePoint
 __all__ = ["save", "load", "load_with_options", "to_dict", "from_dict", "SceneFileError"]
 
 FORMAT = "shelljax-scene"
-VERSION = 1
+VERSION = 2
+#: scene fields that need a version-2 reader; a scene without them is written as
+#: version 1, so older shelljax versions still read it
+_VERSION_2_FIELDS = ("rest_shape", "moments")
 SOLVE_OPTIONS = {
     "hessian": str,
     "gtol": float,
@@ -670,7 +674,8 @@ def to_dict(scene, solve: dict | None = None) -> dict:
     from .scene import Scene
 
     template, replay = _template_dict(scene)
-    out = {"format": FORMAT, "version": VERSION, "template": template}
+    version = 2 if any(getattr(scene, f) for f in _VERSION_2_FIELDS) else 1
+    out = {"format": FORMAT, "version": version, "template": template}
     if not replay and scene.cuts:
         template["cuts_applied"] = True  # the stored mesh already has the cuts
     if scene.extras:
@@ -679,7 +684,7 @@ def to_dict(scene, solve: dict | None = None) -> dict:
             "scene files (docs/elements.md); remove it (Scene.with_extra(name, None)) to save"
         )
     for f in _fields(Scene):
-        if f.name in _NOT_STORED:
+        if f.name in _NOT_STORED or (f.name in _VERSION_2_FIELDS and version < 2):
             continue
         out[f.name] = _encode(getattr(scene, f.name), f.name)
     out["sheet_check"] = {"n_nodes": scene.sheet.n_nodes, "n_triangles": scene.sheet.n_triangles}
@@ -742,10 +747,15 @@ def _from_dict(data) -> tuple:
     if data.get("format") != FORMAT:
         raise _Bad(f"expected {FORMAT!r}, got {_json_type(data.get('format'))}", "format")
     ver = _within("version", _int, data.get("version"))
-    if ver != VERSION:
+    if not 1 <= ver <= VERSION:
         raise _Bad(
-            f"this shelljax reads version {VERSION} scene files, got version {ver}", "version"
+            f"this shelljax reads version 1 to {VERSION} scene files, got version {ver}",
+            "version",
         )
+    if ver < 2:
+        for k in _VERSION_2_FIELDS:
+            if k in data:
+                raise _Bad(f"is a version-2 field, but the file says version {ver}", k)
     if "template" not in data:
         raise _Bad("missing", "template")
     hints = typing.get_type_hints(Scene)
@@ -755,7 +765,7 @@ def _from_dict(data) -> tuple:
             raise _Bad("unknown field", k)
     build, n_nodes, _, tpl, applied = _within("template", _plan_template, data["template"])
     # record counts before any record object is made
-    limits = {"pins": MAX_PINS, "cuts": MAX_CUTS}
+    limits = {"pins": MAX_PINS, "cuts": MAX_CUTS, "rest_shape": MAX_NODES}
     for k in fields:
         if isinstance(data.get(k), list):
             _within(k, _list, data[k], "a list", limits.get(k))
@@ -766,7 +776,8 @@ def _from_dict(data) -> tuple:
             f"MAX_CUT_WORK={MAX_CUT_WORK} (each replayed cut rebuilds the sheet)",
             "cuts",
         )
-    kw = {k: _within(k, _decoder(hints[k]), data[k]) for k in fields if k in data and k != "cuts"}
+    decoders = {k: _decoder(hints[k]) for k in fields} | {"rest_shape": _decode_points}
+    kw = {k: _within(k, decoders[k], data[k]) for k in fields if k in data and k != "cuts"}
     if "cuts" in data:
         kw["cuts"] = cuts
     solve = {} if data.get("solve") is None else _check_solve(data["solve"], "solve")
@@ -947,6 +958,49 @@ def _check_ground(scene, ground):
     return ground
 
 
+def _check_moments(scene, moments):
+    """Each moment as Scene.moment makes it (its nodes join a boundary edge, axis not normal)."""
+    from .scene import SceneError
+
+    out = scene
+    for i, mo in enumerate(moments):
+        try:
+            out = out.moment(list(mo.nodes), mo.axis, mo.magnitude)
+        except SceneError as e:
+            raise _Bad(str(e), i) from None
+    return out.moments
+
+
+def _decode_points(v):
+    """None, or a list of up to MAX_NODES [x, y, z] numbers as a tuple of float triples."""
+    if v is None:
+        return None
+    for i, p in enumerate(_list(v, "a list of [x, y, z] points or null", MAX_NODES)):
+        if not (isinstance(p, list) and len(p) == 3 and all(map(_is_number, p))):
+            raise _Bad(f"expected [x, y, z] numbers, got {_json_type(p)}", i)
+    return tuple((float(a), float(b), float(c)) for a, b, c in v)
+
+
+def _check_rest_shape(scene, rest):
+    """One finite 3D point per node of the rebuilt sheet, as Scene.with_rest_shape checks."""
+    from .scene import SceneError
+
+    if rest is None:
+        return None
+    n = scene.sheet.n_nodes
+    if len(rest) != n:
+        raise _Bad(f"{len(rest)} points, but the sheet has {n} nodes")
+    X = np.array(rest, dtype=float)
+    far = ~(np.abs(X) <= MAX_COORD)
+    if far.any():
+        i = int(np.argmax(far.any(axis=1)))
+        _within(i, _coords, X[i].tolist())
+    try:
+        return scene.with_rest_shape(X).rest_shape
+    except SceneError as e:
+        raise _Bad(str(e)) from None
+
+
 def _check_self_contact(scene, sc):
     if sc is not None:
         _coords([sc.dhat], "dhat")
@@ -963,6 +1017,8 @@ _CHECKS = {
     "creases": _check_creases,
     "ground": _check_ground,
     "self_contact": _check_self_contact,
+    "rest_shape": _check_rest_shape,
+    "moments": _check_moments,
 }
 
 

@@ -67,7 +67,16 @@ def structure_key(scene, stencils=None) -> bytes:
 
 
 #: scene fields that hold values a model depends on (beyond the design parameters)
-VALUE_FIELDS = ("material", "pins", "drags", "loads", "creases", "fixed", "extras")
+VALUE_FIELDS = (
+    "material",
+    "pins",
+    "drags",
+    "loads",
+    "creases",
+    "fixed",
+    "extras",
+    "moments",
+)
 
 
 def _values_key(scene, params: dict) -> bytes:
@@ -313,16 +322,59 @@ class Model:
             if r.status == "non_finite":
                 break
             x = r.x
-        final = results[-1]
-        if len(results) > 1:
-            t = 0.0
-            history = []
-            for k, r in enumerate(results):
-                for rec in r.history:
-                    history.append({**rec, "stage": k, "time": rec["time"] + t})
-                t += r.time
-            final.history, final.time = history, t
-            final.iterations = sum(r.iterations for r in results)
+        return _joined(results), results
+
+    def ramp_moments(
+        self, x0=None, *, steps: int = 8, check: bool = True, **options
+    ) -> tuple[Result, list[Result]]:
+        """Solve with the moment loads ramped up in ``steps`` stages, for large rotations.
+
+        Stage k applies ``k/steps`` of every moment and starts from the previous stage's
+        shape; before each stage every moment element's reference angle moves to its
+        current rotation, so the end may turn through any number of half turns (one
+        stage must turn it less than half a turn: :mod:`.elements.moment`). Without
+        moments this is :meth:`solve`. The result's energy is on the last stage's branch
+        of the moment potential (it differs from :meth:`energy` by multiples of
+        ``2π·magnitude`` once the end has turned past half a turn).
+
+        Args:
+            x0: (n, 3) start (default :meth:`initial_state`).
+            steps: number of stages (>= 1).
+            check: as in :meth:`solve`.
+            options: of :func:`~shelljax.newton.newton`, for every stage
+                (``switch_patience`` is 3 unless given).
+        Returns:
+            (the final result, with the iterations and history of every stage; every
+            stage's own result).
+        """
+        from .elements.base import lift
+        from .elements.moment import angle
+
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+            raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+        x = self.place_fixed(self.initial_state() if x0 is None else x0)
+        if not any(s.name == "moment" for s in self.sets):
+            res = self.solve(x, close=False, check=check, **options)
+            return res, [res]
+        full = np.asarray(self.params["moment_magnitudes"])
+        ref = np.asarray(self.params["moment_reference"])
+        # large rotations: Gauss-Newton steps (no geometric stiffness) crawl; try the
+        # exact Hessian early (the roll-up of a strip: 50 instead of 60 iterations a stage)
+        options = {"switch_patience": 3, **options}
+        results: list[Result] = []
+        for k in range(1, steps + 1):
+            m = self.with_params({"moment_magnitudes": full * k / steps, "moment_reference": ref})
+            r = m._newton(m.assembler, m.contact, x, dict(options))
+            results.append(r)
+            if r.status == "non_finite":
+                break
+            x = r.x
+            ms = next(s for s in m.sets if s.name == "moment")
+            ref = lift(angle, (0, 0), x[ms.idx], ms.params)  # the end's unwrapped rotation
+        final = _joined(results)
+        if check and final.status != "non_finite":
+            m.check(final)
+        self.last_result = final
         return final, results
 
     def check(self, res: Result) -> Result:
@@ -368,7 +420,7 @@ class Model:
         x = as_state(x, n)
         v = as_state(v, n, "v")
         xhat = x + dt * v
-        mass = self.params["density"] * self.scene.sheet.nodal_areas
+        mass = self.params["density"] * self.scene.rest_nodal_areas
         params = {"w": np.ones((n, 1)), "target": xhat, "k": mass / dt**2}
         if self._step_cache is None:
             # one inertia assembler per model (pattern built once); each step swaps targets
@@ -386,6 +438,21 @@ class Model:
             res = self._newton(asm, None, self.place_fixed(xhat), options)
         self.last_result = res
         return res.x, (res.x - x) / dt, res
+
+
+def _joined(results: list[Result]) -> Result:
+    """The last of staged results, with the iterations, history and time of every stage."""
+    final = results[-1]
+    if len(results) > 1:
+        t = 0.0
+        history = []
+        for k, r in enumerate(results):
+            for rec in r.history:
+                history.append({**rec, "stage": k, "time": rec["time"] + t})
+            t += r.time
+        final.history, final.time = history, t
+        final.iterations = sum(r.iterations for r in results)
+    return final
 
 
 class ModelCache:

@@ -25,7 +25,8 @@ from .errors import MeshError, SceneError
 from .materials import Material
 from .mesh import Sheet, SurfacePoint
 from .model import compile_scene
-from .values import Crease, Drag, Ground, Load, SelfContact, vec3
+from .restshape import triangle_areas
+from .values import Crease, Drag, Ground, Load, Moment, SelfContact, finite, vec3
 
 __all__ = [
     "BENDING_MODELS",
@@ -33,6 +34,7 @@ __all__ = [
     "Scene",
     "Drag",
     "Load",
+    "Moment",
     "Crease",
     "Ground",
     "SelfContact",
@@ -59,6 +61,10 @@ class Scene:
         self_contact: self-contact barrier (:class:`SelfContact`), or None.
         extras: ((name, value), ...) data of element types outside the built-in ones
             (read by their terms' stencil builders; see ``docs/elements.md``).
+        rest_shape: ((x, y, z), ...) per node, the 3D rest shape of a shell curved at
+            rest, or None (flat: the template is the rest shape); see
+            :meth:`with_rest_shape`.
+        moments: moment loads on boundary edges (:meth:`moment`).
 
     The physics of a scene is built in one place, :meth:`compile` (a
     :class:`~shelljax.model.Model`); every solver entry point goes through it.
@@ -78,6 +84,8 @@ class Scene:
     ground: Ground | None = None
     self_contact: SelfContact | None = None
     extras: tuple[tuple[str, object], ...] = ()
+    rest_shape: tuple[tuple[float, float, float], ...] | None = None
+    moments: tuple[Moment, ...] = ()
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -101,6 +109,85 @@ class Scene:
             "pattern": pattern,
         }
         return cls(sheet, template=tpl, **kw)
+
+    @classmethod
+    def strip(
+        cls,
+        length: float,
+        width: float,
+        nx: int,
+        ny: int,
+        pattern: str = "regular",
+        clamp: str | None = "edge",
+        **kw,
+    ) -> Scene:
+        """A strip along +x from x = 0 to ``length``, clamped at x = 0 (a cantilever).
+
+        A rotation-free shell has no rotations to fix: fixing one row of nodes holds
+        positions only (a hinged edge), and fixing two rows holds the tangent *between*
+        them. So ``clamp``:
+
+        * ``"edge"`` (exact): the template starts half a cell before the clamp line,
+          at x = -h/2 with h = length / (nx - 1/2), and the rows at x = -h/2 and h/2 are
+          fixed: the tangent is held at x = 0 and the free strip is exactly ``length``
+          long (the half cell behind the clamp line is inside the clamp);
+        * ``"rows"``: the template is [0, length] and its first two rows are fixed: the
+          tangent is held at x = h/2, half a cell inside (the free length is
+          ``length - h/2``; cantilever tips come out O(h) too stiff);
+        * None: nothing fixed.
+
+        ``nx`` cells along the template, ``ny`` across; the free end is the row at
+        ``x = length`` (``np.isclose(scene.sheet.vertices[:, 0], length)``).
+        """
+        if clamp not in ("edge", "rows", None):
+            raise SceneError(f"clamp must be 'edge', 'rows' or None, got {clamp!r}")
+        if isinstance(nx, bool) or not isinstance(nx, (int, np.integer)) or nx < 2:
+            raise SceneError(f"a strip needs nx >= 2 cells along it, got {nx!r}")
+        h = length / (nx - 0.5) if clamp == "edge" else length / nx
+        x0 = -0.5 * h if clamp == "edge" else 0.0
+        try:
+            sheet = Sheet.rectangle(length - x0, width, nx, ny, pattern, origin=(x0, 0.0))
+        except MeshError as e:
+            raise SceneError(str(e)) from None
+        scene = cls(sheet, **kw)
+        if clamp is None:
+            return scene
+        x = sheet.vertices[:, 0]
+        rows = np.flatnonzero(
+            np.isclose(x, x0, atol=1e-9 * h) | np.isclose(x, x0 + h, atol=1e-9 * h)
+        )
+        return scene.fix(rows)
+
+    @classmethod
+    def spherical_cap(
+        cls,
+        edge_length: float,
+        radius: float = 1.0,
+        polar_angle: float = np.pi / 2,
+        hole: float = 0.0,
+        **kw,
+    ) -> Scene:
+        """A scene of a spherical cap curved at rest (a hemisphere by default, pole up).
+
+        The template is the disk of radius ``radius · polar_angle`` (with a hole of
+        radius ``hole`` at the pole if > 0) meshed by :meth:`Sheet.from_outline`; the rest
+        shape (:meth:`with_rest_shape`) maps it onto the sphere by the azimuthal
+        equidistant map (template radius = arc length from the pole). The rim and the
+        hole's edge are polygons of a multiple of 4 nodes, four rim nodes at azimuths
+        0°, 90°, 180° and 270°. The cap is not developable: it has no print template.
+        """
+        rho = float(radius) * float(polar_angle)
+        loops = []
+        for r in (rho, float(hole)) if hole > 0 else (rho,):
+            k = max(8, 4 * int(round(2 * np.pi * r / edge_length / 4)))
+            a = 2 * np.pi * np.arange(k) / k
+            loops.append(r * np.column_stack([np.cos(a), np.sin(a)]))
+        sheet = Sheet.from_outline(loops[0], loops[1:], edge_length)
+        v = sheet.vertices
+        r = np.linalg.norm(v, axis=1)
+        s = np.where(r > 0, radius * np.sin(r / radius) / np.where(r > 0, r, 1.0), 1.0)
+        X = np.column_stack([v * s[:, None], radius * np.cos(r / radius)])
+        return cls(sheet, **kw).with_rest_shape(X)
 
     def _with(self, **kw) -> Scene:
         return replace(self, **kw)
@@ -135,6 +222,56 @@ class Scene:
         if model not in BENDING_MODELS:
             raise SceneError(f"unknown bending model {model!r}; use one of {BENDING_MODELS}")
         return self._with(bending=model)
+
+    def with_rest_shape(self, positions) -> Scene:
+        """New scene whose shell is curved at rest: 3D rest ``positions`` (n, 3) (None: flat).
+
+        The template (``sheet.vertices``) keeps its role for everything drawn on it
+        (pins, drags at template points, cuts, the print); the physics uses the rest
+        shape: the membrane is measured against the rest triangles' own metric, bending
+        against the rest curvature (hinge: rest dihedral angles; mid-edge: the rest
+        second fundamental form), gravity and inertia against the rest areas. So the
+        scene at ``x = positions`` has zero elastic energy and gradient. A crease's
+        ``rest_angle`` adds to the rest shape's dihedral angle there. The template is a
+        flat development of the rest shape only if their edge lengths agree; the print
+        template of any other rest shape is refused (``docs/scene.md``).
+
+        Raises:
+            SceneError: wrong shape, non-finite values or degenerate rest triangles.
+        """
+        if positions is None:
+            return self._with(rest_shape=None)
+        X = np.asarray(positions, dtype=float)
+        n = self.sheet.n_nodes
+        if X.shape != (n, 3):
+            raise SceneError(f"a rest shape must have shape ({n}, 3), got {X.shape}")
+        bad = np.flatnonzero(~np.isfinite(X).all(axis=1))
+        if len(bad):
+            raise SceneError(f"rest shape has NaN or Inf at nodes {bad[:10].tolist()}")
+        area = triangle_areas(X, self.sheet.triangles)
+        scale = max(float(np.ptp(X, axis=0).max()), 1e-300) ** 2
+        flat = np.flatnonzero(area <= 1e-14 * scale)
+        if len(flat):
+            raise SceneError(f"degenerate rest triangles (zero area): {flat[:10].tolist()}")
+        return self._with(rest_shape=tuple(map(tuple, X.tolist())))
+
+    @cached_property
+    def rest_positions(self) -> np.ndarray:
+        """(n, 3) rest positions: the rest shape, or the template at z = 0 (read-only)."""
+        if self.rest_shape is None:
+            X = np.column_stack([self.sheet.vertices, np.zeros(self.sheet.n_nodes)])
+        else:
+            X = np.array(self.rest_shape, dtype=float)
+        X.setflags(write=False)
+        return X
+
+    @cached_property
+    def rest_nodal_areas(self) -> np.ndarray:
+        """(n,) lumped rest area per node (a third of each triangle's rest area)."""
+        if self.rest_shape is None:
+            return self.sheet.nodal_areas
+        a = triangle_areas(self.rest_positions, self.sheet.triangles)
+        return np.bincount(self.sheet.triangles.ravel(), np.repeat(a / 3.0, 3), self.sheet.n_nodes)
 
     def with_ground(
         self, height: float | None = 0.0, *, dhat: float = 0.01, stiffness: float = 100.0
@@ -216,13 +353,14 @@ class Scene:
         return self._with(drags=keep)
 
     def fix(self, nodes, positions=None) -> Scene:
-        """Hold ``nodes`` fixed at ``positions`` (k, 3) (default: their rest positions, z = 0)."""
+        """Hold ``nodes`` fixed at ``positions`` (k, 3) (default: their rest positions,
+        :attr:`rest_positions`)."""
         try:
             nodes = self.sheet._check_nodes(np.atleast_1d(nodes))
         except MeshError as e:
             raise SceneError(str(e)) from None
         if positions is None:
-            pos = np.column_stack([self.sheet.vertices[nodes], np.zeros(len(nodes))])
+            pos = self.rest_positions[nodes]
         else:
             pos = np.asarray(positions, float).reshape(len(nodes), 3)
             if not np.all(np.isfinite(pos)):
@@ -248,6 +386,44 @@ class Scene:
             raise SceneError("a load needs at least one node")
         ld = Load(tuple(int(n) for n in nodes), vec3(vector, "force"))
         return self._with(loads=self.loads + (ld,))
+
+    def moment(self, nodes, axis, magnitude: float) -> Scene:
+        """Add a moment ``magnitude`` about ``axis`` (3,) on the boundary edges joining ``nodes``.
+
+        Conservative, with potential ``-magnitude · φ``: φ is the rotation about the
+        fixed axis (right-hand rule) of the triangles touching the edge (of their fibre
+        across the axis; shared by rest area, :mod:`.elements.moment`). In plane bending about the axis (an end moment on a
+        strip whose end lies along the axis) it turns with the end, i.e. the *follower*
+        end moment of the roll-up benchmark; out of that plane the axis stays fixed in
+        space. One solve follows the end within half a turn of its start; for larger
+        rotations ramp it with :meth:`Model.ramp_moments` (``docs/scene.md``).
+
+        Raises:
+            SceneError: unknown nodes, no boundary edge between them, a bad axis or
+                magnitude, or an axis normal to the sheet at the edge.
+        """
+        try:
+            ids = self.sheet._check_nodes(np.atleast_1d(nodes))
+        except MeshError as e:
+            raise SceneError(str(e)) from None
+        a = np.asarray(vec3(axis, "moment axis"))
+        if not np.linalg.norm(a) > 0:
+            raise SceneError("a moment's axis must not be zero")
+        a = a / np.linalg.norm(a)
+        mo = Moment(
+            tuple(int(n) for n in ids), tuple(float(t) for t in a), finite(magnitude, "magnitude")
+        )
+        new = self._with(moments=self.moments + (mo,))
+        idx, which, _ = elements.moment.stencil(new)  # refuses nodes joining no edge
+        tri = self.rest_positions[idx[which == len(self.moments)]]
+        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        along = np.abs(n @ a) / np.linalg.norm(n, axis=1)
+        if along.max() > 1 - 1e-9:
+            raise SceneError(
+                "a moment's axis must not be normal to the sheet at its edge (the rotation "
+                "about it is then undefined)"
+            )
+        return new
 
     def crease(self, edge, rest_angle: float = 0.0, stiffness: float = 1.0) -> Scene:
         """Give an interior edge (node pair) a rest angle and/or stiffness factor (fold lines)."""
@@ -332,10 +508,15 @@ class Scene:
     def initial_state(self, curvature: float = 0.05) -> np.ndarray:
         """(n, 3) the slightly curved flat sheet (see :meth:`Sheet.flat_state`), fixed nodes placed.
 
+        A scene curved at rest starts at its rest shape (``curvature`` is ignored).
+
         With a ground, the sheet starts lifted to ``d̂`` above it (outside the barrier's
         band: contact solves need a strictly feasible start).
         """
-        x = self.sheet.flat_state(curvature)
+        if self.rest_shape is None:
+            x = self.sheet.flat_state(curvature)
+        else:
+            x = np.array(self.rest_positions)
         if self.ground is not None:
             x[:, 2] += max(0.0, self.ground.height + self.ground.dhat - x[:, 2].min())
         for n, p in self.fixed:

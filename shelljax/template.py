@@ -48,6 +48,7 @@ from .export import check_state
 from .fileio import atomic_write
 from .fold import FOLD_THRESHOLD, edge_assignments
 from .pins import handle_corners, locate_handle
+from .restshape import check_printable
 
 __all__ = ["PAPER_SIZES", "TemplateFiles", "TemplateScaleWarning", "export_template"]
 
@@ -832,7 +833,9 @@ def export_template(
     Raises:
         ValueError: unknown suffix, paper or fit, non-positive scale, bad ``x``, paper
             too small for its margins.
+        SceneError: a rest shape with no flat development (:func:`~.restshape.check_printable`).
     """
+    check_printable(scene)
     path = Path(path)
     fmt = path.suffix.lower().lstrip(".")
     if fmt not in ("pdf", "svg", "png"):

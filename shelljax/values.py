@@ -17,6 +17,7 @@ __all__ = [
     "Drag",
     "Load",
     "Crease",
+    "Moment",
     "Ground",
     "SelfContact",
     "Status",
@@ -116,6 +117,24 @@ class Load:
 
     nodes: tuple[int, ...]
     vector: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Moment:
+    """A moment ``magnitude`` about the unit ``axis`` (3,) on the boundary edges joining
+    ``nodes`` (see :meth:`Scene.moment`): conservative, potential ``-magnitude · φ`` with φ
+    the rotation of the edges' triangles about the fixed axis."""
+
+    nodes: tuple[int, ...]
+    axis: tuple[float, float, float]
+    magnitude: float
+
+    def __post_init__(self):
+        a = np.asarray(self.axis, dtype=float)
+        if a.shape != (3,) or not np.all(np.isfinite(a)) or abs(np.linalg.norm(a) - 1) > 1e-9:
+            raise SceneError(f"a moment's axis must be a unit 3-vector, got {self.axis!r}")
+        if not np.isfinite(self.magnitude):
+            raise SceneError(f"a moment's magnitude must be finite, got {self.magnitude!r}")
 
 
 @dataclass(frozen=True)

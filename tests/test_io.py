@@ -49,10 +49,65 @@ def test_round_trip_is_exact(tmp_path):
 
 
 def test_every_scene_field_is_written():
-    d = to_dict(_full_scene())
     names = {f.name for f in dataclasses.fields(sj.Scene)} - {"sheet", "extras"}
-    assert names <= set(d)
+    # a scene without version-2 fields is a version-1 file (older readers read it)
+    d = to_dict(_full_scene())
+    v2 = {"rest_shape", "moments"}
+    assert names - v2 <= set(d) and not v2 & set(d)
     assert d["format"] == "shelljax-scene" and d["version"] == 1
+    d = to_dict(_curved_scene().moment([0, 1], (0, 1, 0), 0.1))
+    assert names <= set(d) and d["version"] == 2
+
+
+def _curved_scene():
+    s = _full_scene()
+    v = s.sheet.vertices
+    return s.with_rest_shape(np.column_stack([v, 0.1 * np.sin(v[:, 0]) * v[:, 1]]))
+
+
+def test_rest_shape_round_trips_exactly(tmp_path):
+    s = _curved_scene().cut([5, 6, 7])
+    assert s.sheet.n_nodes > _full_scene().sheet.n_nodes  # the cut copied nodes
+    back = sj.load(sj.save(s, tmp_path / "c.json"))
+    _assert_same_scene(s, back)
+    x = _x(s)
+    assert sj.energy(back, x) == sj.energy(s, x)
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d.update(version=1), "rest_shape: is a version-2 field"),
+        (lambda d: d["rest_shape"].pop(), "rest_shape: 34 points, but the sheet has 35 nodes"),
+        (lambda d: d["rest_shape"][3].pop(), r"rest_shape\[3\]: expected \[x, y, z\] numbers"),
+        (lambda d: d["rest_shape"][2].__setitem__(1, "a"), r"rest_shape\[2\]: expected"),
+        (
+            lambda d: d["rest_shape"][4].__setitem__(2, 1e300),
+            r"rest_shape\[4\]\[2\]: 1e\+300 is beyond",
+        ),
+        (
+            lambda d: d.update(rest_shape=[[0.0, 0.0, 0.0]] * 35),
+            "rest_shape: degenerate rest triangles",
+        ),
+        (lambda d: d.update(rest_shape=5), "rest_shape: expected a list of"),
+    ],
+)
+def test_bad_rest_shapes_are_refused_by_name(tmp_path, edit, message):
+    d = to_dict(_curved_scene())
+    edit(d)
+    with pytest.raises(sj.SceneFileError, match=message):
+        from_dict(json.loads(json.dumps(d)))
+
+
+def test_rest_shape_size_is_limited(monkeypatch):
+    from shelljax import io
+
+    s = sj.Scene.rectangle(nx=2, ny=2)
+    d = to_dict(s.with_rest_shape(s.initial_state()))
+    monkeypatch.setattr(io, "MAX_NODES", 10)  # the 9-node template fits, 11 points do not
+    d["rest_shape"] += [[0.0, 0.0, 0.0]] * 2
+    with pytest.raises(sj.SceneFileError, match="rest_shape: 11 items, more than the limit of 10"):
+        from_dict(d)
 
 
 def test_explicit_mesh_template_round_trips(tmp_path):
@@ -106,7 +161,7 @@ def test_truncated_and_garbage_files(tmp_path):
 @pytest.mark.parametrize(
     "edit, message",
     [
-        (lambda d: d.update(version=2), "version 1 scene files, got version 2"),
+        (lambda d: d.update(version=3), "version 1 to 2 scene files, got version 3"),
         (lambda d: d.update(version="1"), "version: expected an integer"),
         (lambda d: d.update(format="other"), "format: expected 'shelljax-scene'"),
         (lambda d: d.pop("template"), "template: missing"),

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..assembly import ElementSet
-from . import contact, gravity, ground, hinge, load, membrane, midedge, pin, spring
+from . import contact, gravity, ground, hinge, load, membrane, midedge, moment, pin, spring
 from .base import Term, lift, tracing
 
 __all__ = [
@@ -31,6 +31,7 @@ __all__ = [
     "load",
     "membrane",
     "midedge",
+    "moment",
     "pin",
     "spring",
 ]
@@ -43,14 +44,18 @@ TERMS: list[Term] = [
     pin.TERM,
     spring.TERM,
     load.TERM,
+    moment.TERM,
     gravity.TERM,
     ground.TERM,
 ]
 
 
 def design_defaults(scene) -> dict[str, np.ndarray]:
-    """The scene's design parameters: ``rest`` (n, 2) and every term's defaults."""
+    """The scene's design parameters: ``rest`` (n, 2), ``rest_shape`` (n, 3) when the
+    scene is curved at rest (:meth:`Scene.with_rest_shape`), and every term's defaults."""
     out = {"rest": np.array(scene.sheet.vertices)}
+    if scene.rest_shape is not None:
+        out["rest_shape"] = np.array(scene.rest_shape, dtype=np.float64)
     for t in TERMS:
         for k, v in t.defaults(scene).items():
             out.setdefault(k, v)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ..restshape import triangle_frame
 from . import membrane
 from .base import Term, lift
 
@@ -24,12 +25,20 @@ def prepare(rest, density, g):
     return {"mass": density * area, "g": g}
 
 
+def prepare_curved(rest, density, g):
+    """:func:`prepare` for a 3D rest triangle (3, 3) (its own area)."""
+    return prepare(triangle_frame(rest), density, g)
+
+
 def energy(x, p):
     """Potential energy of the lumped masses; x: (3, 3)."""
     return -p["mass"] * jnp.dot(p["g"], jnp.mean(x, axis=0))
 
 
 def _params(scene, idx, P, xp):
+    if "rest_shape" in P:
+        rest = xp.asarray(P["rest_shape"])
+        return lift(prepare_curved, (0, None, None), rest[idx], P["density"], xp.asarray(P["g"]))
     rest = xp.asarray(P["rest"])
     return lift(prepare, (0, None, None), rest[idx], P["density"], xp.asarray(P["g"]))
 
@@ -45,6 +54,7 @@ TERM = Term(
     stencil=lambda scene: stencil(scene.sheet) if scene.gravity else None,
     params=_params,
     defaults=_defaults,
-    reads=("rest", "density", "g"),
+    reads=("rest", "rest_shape", "density", "g"),
+    fields=("rest_shape",),
     linear=True,
 )

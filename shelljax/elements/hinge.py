@@ -18,6 +18,7 @@ __all__ = [
     "energy",
     "residual",
     "prepare",
+    "prepare_curved",
     "stencil",
     "dihedral_angle",
     "hinge_of_edges",
@@ -70,6 +71,20 @@ def prepare(rest, kb, stiffness=1.0, rest_angle=0.0):
     return {"weight": kb * stiffness * 3.0 * jnp.dot(e0, e0) / area, "rest_angle": rest_angle}
 
 
+def prepare_curved(rest, kb, stiffness=1.0, rest_angle=0.0):
+    """:func:`prepare` for a 3D rest stencil (4, 3): the weight from the rest triangles'
+    own edge length and areas, and the rest angle ``θ̄ = θ(rest) + rest_angle`` (a crease
+    folds the curved rest shape further)."""
+    e0 = rest[1] - rest[0]
+    n1 = _cross(e0, rest[2] - rest[0])
+    n2 = _cross(rest[3] - rest[0], e0)
+    area = 0.5 * (jnp.sqrt(jnp.dot(n1, n1)) + jnp.sqrt(jnp.dot(n2, n2)))
+    return {
+        "weight": kb * stiffness * 3.0 * jnp.dot(e0, e0) / area,
+        "rest_angle": dihedral_angle(rest) + rest_angle,
+    }
+
+
 def residual(x, p):
     """(1,) residual ``sqrt(w)(θ - θ̄)`` with ``energy = r²``."""
     return (jnp.sqrt(p["weight"]) * (dihedral_angle(x) - p["rest_angle"]))[None]
@@ -116,9 +131,10 @@ def bending_defaults(scene) -> dict:
 
 
 def _params(scene, idx, P, xp):
-    rest = xp.asarray(P["rest"])
+    curved = "rest_shape" in P
+    rest = xp.asarray(P["rest_shape"] if curved else P["rest"])
     return lift(
-        prepare,
+        prepare_curved if curved else prepare,
         (0, None, 0, 0),
         rest[idx],
         P["kb"],
@@ -133,7 +149,8 @@ TERM = Term(
     stencil=lambda scene: stencil(scene.sheet) if scene.bending == "hinge" else None,
     params=_params,
     defaults=bending_defaults,
-    reads=("rest", "kb", "hinge_stiffness", "rest_angle"),
+    reads=("rest", "rest_shape", "kb", "hinge_stiffness", "rest_angle"),
+    fields=("rest_shape",),
     residual=residual,
     translation_invariant=True,
 )

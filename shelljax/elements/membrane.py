@@ -8,9 +8,10 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ..restshape import triangle_frame
 from .base import Term, lift
 
-__all__ = ["energy", "residual", "prepare", "stencil", "TERM"]
+__all__ = ["energy", "residual", "prepare", "prepare_curved", "stencil", "TERM"]
 
 
 def prepare(rest, lam, mu):
@@ -25,6 +26,11 @@ def prepare(rest, lam, mu):
     det = Dm[0, 0] * Dm[1, 1] - Dm[0, 1] * Dm[1, 0]
     Dm_inv = jnp.array([[Dm[1, 1], -Dm[0, 1]], [-Dm[1, 0], Dm[0, 0]]]) / det
     return {"Dm_inv": Dm_inv, "area": 0.5 * det, "lam": lam, "mu": mu}
+
+
+def prepare_curved(rest, lam, mu):
+    """:func:`prepare` for a 3D rest triangle (3, 3): measured against its own metric."""
+    return prepare(triangle_frame(rest), lam, mu)
 
 
 def green_strain(x, p):
@@ -56,6 +62,9 @@ def stencil(sheet) -> np.ndarray:
 
 
 def _params(scene, idx, P, xp):
+    if "rest_shape" in P:  # curved at rest: the 3D rest triangles' metric
+        rest = xp.asarray(P["rest_shape"])
+        return lift(prepare_curved, (0, None, None), rest[idx], P["lam"], P["mu"])
     rest = xp.asarray(P["rest"])
     return lift(prepare, (0, None, None), rest[idx], P["lam"], P["mu"])
 
@@ -71,7 +80,8 @@ TERM = Term(
     stencil=lambda scene: stencil(scene.sheet),
     params=_params,
     defaults=_defaults,
-    reads=("rest", "lam", "mu"),
+    reads=("rest", "rest_shape", "lam", "mu"),
+    fields=("rest_shape",),
     residual=residual,
     translation_invariant=True,
 )

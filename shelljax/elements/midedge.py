@@ -43,6 +43,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ..restshape import develop_patch
 from .base import Term, lift
 from .hinge import bending_defaults, dihedral_angle
 
@@ -50,6 +51,7 @@ __all__ = [
     "energy",
     "residual",
     "prepare",
+    "prepare_curved",
     "stencil",
     "edge_angles",
     "shape_operator",
@@ -173,6 +175,17 @@ def prepare(rest, has, D, nu, rest_angles=None, stiffness=None):
     }
 
 
+def prepare_curved(rest, has, D, nu, rest_angles=None, stiffness=None):
+    """:func:`prepare` for a 3D rest stencil (6, 3): the curvature map from the stencil
+    developed flat (:func:`shelljax.restshape.develop_patch`, intrinsic to the rest shape)
+    and rest angles ``θ̄ᵢ = θᵢ(rest) + rest_anglesᵢ``, so the energy measures
+    ``II - II̅`` against the rest shape's own second fundamental form."""
+    has = jnp.asarray(has, dtype=rest.dtype)
+    extra = jnp.zeros(3, dtype=rest.dtype) if rest_angles is None else rest_angles
+    theta = edge_angles(rest) * has + extra
+    return prepare(develop_patch(rest, has), has, D, nu, theta, stiffness)
+
+
 def shape_operator(x, rest, has, nu=0.0):
     """(2, 2) second fundamental form of one stencil x (6, 3) in the rest frame (diagnostics)."""
     d, G = curvature_map(rest, jnp.asarray(has, dtype=rest.dtype), nu)
@@ -226,13 +239,15 @@ def stencil(sheet) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _params(scene, idx, P, xp):
     _, has, hid = stencil(scene.sheet)
-    rest = xp.asarray(P["rest"])
+    curved = "rest_shape" in P
+    rest = xp.asarray(P["rest_shape"] if curved else P["rest"])
     D, nu = rigidity(P["kb"], P["lam"], P["mu"])
     h = np.maximum(hid, 0)
     inner = hid >= 0
     ra = xp.where(inner, xp.asarray(P["rest_angle"])[h], 0.0)
     st = xp.where(inner, xp.asarray(P["hinge_stiffness"])[h], 1.0)
-    return lift(prepare, (0, 0, None, None, 0, 0), rest[idx], xp.asarray(has), D, nu, ra, st)
+    f = prepare_curved if curved else prepare
+    return lift(f, (0, 0, None, None, 0, 0), rest[idx], xp.asarray(has), D, nu, ra, st)
 
 
 TERM = Term(
@@ -241,6 +256,7 @@ TERM = Term(
     stencil=lambda scene: stencil(scene.sheet)[0] if scene.bending == "midedge" else None,
     params=_params,
     defaults=bending_defaults,
-    reads=("rest", "kb", "lam", "mu", "hinge_stiffness", "rest_angle"),
+    reads=("rest", "rest_shape", "kb", "lam", "mu", "hinge_stiffness", "rest_angle"),
+    fields=("rest_shape",),
     residual=residual,
 )
