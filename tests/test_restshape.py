@@ -1,6 +1,9 @@
 """Curved rest shapes: zero energy at rest, the rest metric and curvature, the rest
 geometry helpers, cuts, files and the print template's refusal."""
 
+import sys
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -213,23 +216,16 @@ def test_print_template_refuses_rest_shapes_without_a_flat_development(tmp_path)
 
 
 def _pinched_hemisphere(h):
-    """A hemisphere (R = 1) with its hole's edge (18° from the pole... 0.3 of arc) held and
-    four alternating radial point loads at the rim; the radial displacement at a load."""
-    sc = sj.Scene.spherical_cap(h, hole=0.3, bending="midedge").with_material(kb=0.05)
-    v = sc.sheet.vertices
-    r = np.linalg.norm(v, axis=1)
-    sc = sc.fix(np.flatnonzero(np.abs(r - 0.3) < 1e-9))
-    rim = np.flatnonzero(np.abs(r - np.pi / 2) < 1e-9)
-    at = []
-    for k, t in enumerate((0.0, np.pi / 2, np.pi, 1.5 * np.pi)):
-        d = np.array([np.cos(t), np.sin(t), 0.0])
-        i = rim[np.argmin(np.linalg.norm(v[rim] - np.pi / 2 * d[:2], axis=1))]
-        sc = sc.force([i], 0.001 * (-1) ** (k + 1) * d)  # in at 0° and 180°, out at 90°, 270°
-        at.append(i)
+    """Radial displacement under an inward load of the pinched hemisphere (R = 1, hole edge
+    held, four alternating rim loads; ``benchmarks/bench_curved.py``)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_curved import pinched_hemisphere
+
+    sc, i = pinched_hemisphere(h)
     X = sc.rest_positions
     res = sc.compile().solve(X, check=False, gtol=1e-6)
     assert res.status.converged
-    return -(res.x[at[0]] - X[at[0]])[0]
+    return -(res.x[i] - X[i])[0]
 
 
 def test_pinched_hemisphere_converges_with_refinement():
