@@ -234,3 +234,15 @@ def test_pinched_hemisphere_converges_with_refinement():
     assert u[-1] > 0  # the load pushes in
     assert err[0] > 2 * err[1] > 4 * err[2]  # at least first order, from far off
     assert err[2] < 0.03 * u[-1]
+
+
+def test_self_contact_ignores_what_is_already_close_at_rest():
+    """A cylinder wrapped almost shut: its two edges are within d̂ at rest, which is no
+    contact (as the two lips of a cut), so the shell rests at its rest shape."""
+    sc = sj.Scene.rectangle(2 * np.pi * 0.5 - 0.004, 0.4, 24, 3).with_self_contact(dhat=0.01)
+    X = cylinder(sc.sheet.vertices, 0.5)
+    curved = sc.with_rest_shape(X).fix([0])
+    res = curved.compile().solve(X, check=False)
+    assert res.status.converged and np.abs(res.x - X).max() < 1e-9
+    # the barrier's stiffness per node is scaled by the rest area (default κ = 100)
+    assert curved.compile().contact.k.sum() == pytest.approx(100.0 * curved.rest_nodal_areas.sum())

@@ -44,6 +44,7 @@ from ..contact_geometry import (
     point_triangle_pairs,
     safe_step,
 )
+from ..restshape import triangle_areas
 
 __all__ = [
     "barrier",
@@ -193,11 +194,12 @@ class ContactSolver:
         n = sheet.n_nodes
         self.dhat = sc.dhat
         self.radius = (1.0 + margin) * sc.dhat
-        self.k = sc.stiffness * sheet.nodal_areas
+        self.k = sc.stiffness * scene.rest_nodal_areas
         self.edges = np.asarray(sheet.edges, np.int64) if edge_edge else None
-        # pairs already within d̂ in the flat template (the two lips of a cut) are not in
-        # contact with each other: their node pairs join the 1-ring exclusions
-        rest = np.column_stack([sheet.vertices, np.zeros(n)])
+        # pairs already within d̂ at rest (the two lips of a cut; parts of a curved rest
+        # shape) are not in contact with each other: their node pairs join the 1-ring
+        # exclusions
+        rest = np.asarray(scene.rest_positions)
         ring = exclusion_keys(n, sheet.edges)
         close, _ = point_triangle_pairs(rest, self.triangles, sc.dhat, ring)
         extra = [np.column_stack([np.repeat(close[:, 0], 3), self.triangles[close[:, 1]].ravel()])]
@@ -207,7 +209,8 @@ class ContactSolver:
             a, b = e[eclose[:, 0]], e[eclose[:, 1]]
             extra.append(np.column_stack([np.repeat(a, 2, axis=1).ravel(), np.tile(b, 2).ravel()]))
             et = np.asarray(sheet.edge_triangles)
-            area3 = np.where(et >= 0, sheet.areas[np.maximum(et, 0)], 0.0).sum(1) / 3.0
+            areas = triangle_areas(rest, self.triangles)
+            area3 = np.where(et >= 0, areas[np.maximum(et, 0)], 0.0).sum(1) / 3.0
             self.k_edge = sc.stiffness * area3
             self.len2_rest = ((rest[e[:, 1]] - rest[e[:, 0]]) ** 2).sum(1)
         self.excluded = exclusion_keys(n, sheet.edges, np.concatenate(extra))

@@ -25,7 +25,7 @@ def _stencil(scene):
 def _params(scene, idx, P, xp):
     gr, free = scene.ground, idx[:, 0]
     return {
-        "k": gr.stiffness * scene.sheet.nodal_areas[free],
+        "k": gr.stiffness * scene.rest_nodal_areas[free],
         "height": np.full(len(free), gr.height),
         "dhat": np.full(len(free), gr.dhat),
     }
