@@ -12,15 +12,20 @@ layers 1.5 d̂ apart; the packaged crown solved) it times, per call:
 * ``intersect``: the self-intersection test, ours vs ``ipctk.has_intersections``;
 
 and, with ``--solves``, contact-on vs contact-off solves of a freely bending 20x30 sheet
-and of the tube demo (nothing within d̂: the cost of having contact switched on).
+and of the tube demo (nothing within d̂: the cost of having contact switched on); with
+``--stack`` (alone: the geometry rows are skipped) the contact stress test of
+tests/test_contact_stack.py at a larger size: a strip folded into ten creased layers
+1.5 d̂ apart, the bottom held, the top pressed down (iterations, time, compiles, max
+contact pairs, min gap, status, intersection-free).
 
-Run: ``PYTHONPATH=. python benchmarks/bench_contact.py [--solves]``.
+Run: ``PYTHONPATH=. python benchmarks/bench_contact.py [--solves] [--stack]``.
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -159,8 +164,46 @@ def solve_rows() -> list[str]:
     return rows
 
 
+def stack_rows(sizes=((4, 2), (8, 4)), max_iter: int = 60) -> list[str]:
+    """Ten pressed folded layers (tests/test_contact_stack.py) per (nx, ny) cells a layer."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    from test_contact_stack import pressed_stack
+
+    rows = []
+    for nx, ny in sizes:
+        s, x0, layer = pressed_stack(10, nx, ny)
+        sc = s.with_self_contact(dhat=2 * DHAT)
+        tri = s.sheet.triangles
+        bad = []
+        cb = lambda i, x, rec, bad=bad, tri=tri: (
+            bad.append(i) if len(geo.intersecting_triangle_pairs(x, tri)) else None
+        )
+        c0, t0 = sj.compile_count(), time.perf_counter()
+        r = sj.solve(sc, x0, max_step=0.1, max_iter=max_iter, callback=cb)
+        t = time.perf_counter() - t0
+        (pt, d), (ee, ed) = ContactSolver(sc, sc.assembler)._pairs(r.x, 2 * sc.self_contact.dhat)
+        gap = min(d.min(initial=np.inf), ed.min(initial=np.inf))
+        pairs = max(h["contact_pairs"] for h in r.history)
+        rows.append(
+            f"| 10 layers of {nx}x{ny} ({s.sheet.n_nodes} nodes) | {r.iterations} | {t:.1f} s "
+            f"({sj.compile_count() - c0} compiles) | {pairs} | {gap:.2e} | {r.status} "
+            f"(|g| {r.grad_norm:.2g}) | {len(bad)} of {r.iterations} |"
+        )
+        print(rows[-1], flush=True)
+    return rows
+
+
 def main(argv: list[str]) -> None:
     print(f"load {open('/proc/loadavg').read().split()[:3]}, ipctk {geo.HAVE_IPCTK}")
+    if "--stack" in argv:
+        print(
+            "| stack | iterations | time | max pairs | min gap | status | intersecting iterates |"
+            "\n|---|---|---|---|---|---|---|"
+        )
+        stack_rows()
+        print(f"load {open('/proc/loadavg').read().split()[:3]}")
+        if "--solves" not in argv:
+            return
     print("| state | operation | ours | ipctk |\n|---|---|---|---|")
     for nx, ny in ((20, 30), (60, 90)):
         scene, x, upper = folded(nx, ny)
