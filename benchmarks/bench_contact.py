@@ -164,7 +164,7 @@ def solve_rows() -> list[str]:
     return rows
 
 
-def stack_rows(sizes=((4, 2), (8, 4)), max_iter: int = 60) -> list[str]:
+def stack_rows(sizes=((4, 2), (8, 4)), max_iter: int = 25) -> list[str]:
     """Ten pressed folded layers (tests/test_contact_stack.py) per (nx, ny) cells a layer."""
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
     from test_contact_stack import pressed_stack
@@ -187,7 +187,7 @@ def stack_rows(sizes=((4, 2), (8, 4)), max_iter: int = 60) -> list[str]:
         rows.append(
             f"| 10 layers of {nx}x{ny} ({s.sheet.n_nodes} nodes) | {r.iterations} | {t:.1f} s "
             f"({sj.compile_count() - c0} compiles) | {pairs} | {gap:.2e} | {r.status} "
-            f"(|g| {r.grad_norm:.2g}) | {len(bad)} of {r.iterations} |"
+            f"(grad {r.grad_norm:.2g}) | {len(bad)} of {r.iterations} |"
         )
         print(rows[-1], flush=True)
     return rows

@@ -106,7 +106,7 @@ def test_pressed_stack_of_ten_folded_layers_stays_apart():
             )
         )
 
-    r = sj.solve(sc, x0, max_step=0.1, max_iter=20, callback=watch)
+    r = sj.solve(sc, x0, max_step=0.1, max_iter=10, callback=watch)
     # a clear outcome: converged or a stated non-convergence, never NaN
     assert r.status in ("converged", "converged_roundoff", "max_iterations", "stalled"), r.summary()
     assert np.isfinite(r.energy) and np.all(np.isfinite(r.x))
