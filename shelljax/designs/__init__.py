@@ -237,11 +237,12 @@ def animal_head() -> tuple[Scene, dict]:
     # every step stays capped, so the hybrid would crawl in Gauss-Newton (800+
     # iterations at the tolerance's edge); trying the exact Hessian after 60 converges in
     # ~180 to a lower energy with the same look (docs/solver.md)
-    # closing in 10 stages: the head's closing path is chaotic (2-12 stages reach
-    # energies 1.70-8.5 depending on the machine's round-off, most of them
-    # self-crossing); 10 reached the intersection-free 1.698 on both machines measured
-    # (benchmarks/RESULTS.md)
-    return s, {**SOLVE, "max_iter": 800, "switch_patience": 60, "stages": 10}
+    # closing in 5 stages: the head's closing path is chaotic (2-20 stages reach energies
+    # 1.70-15.6 depending on the machine's round-off and the linear solver, most of them
+    # self-crossing); on this machine 5 stages reach the intersection-free 1.7211 with
+    # both PARDISO and SuperLU (10: 1.698 with PARDISO, a self-crossing 5.34 with
+    # SuperLU; benchmarks/RESULTS.md)
+    return s, {**SOLVE, "max_iter": 800, "switch_patience": 60, "stages": 5}
 
 
 # ---------------------------------------------------------------------------- files
