@@ -4,15 +4,19 @@ Oracles and finite-difference helpers live in :mod:`oracles` (NumPy only); pytes
 default import mode puts this directory on ``sys.path``, so tests ``import oracles``.
 
 JAX's compilation cache goes to a temporary directory (removed at exit), never the
-user's cache, for the subprocesses tests start (CLI runs, sweep workers share it); set
-``SHELLJAX_TEST_CACHE_DIR`` to keep one across runs instead. This process itself does
-not use it: after a few thousand compilations in one process, XLA's executable
-(de)serialisation aborted the interpreter twice on 2026-12-18 (``Fatal Python error:
-Aborted`` in ``put_executable_and_time`` / ``get_executable_and_time``, not reproducible
-in a test run alone), and a suite must not die of it.
+user's cache, for this process and the subprocesses tests start; set
+``SHELLJAX_TEST_CACHE_DIR`` to keep one across runs instead.
+
+After each test module JAX's in-memory compilation caches are cleared: every compiled
+XLA CPU executable holds ~6 memory maps, and the whole suite in one process compiles
+enough kernels to pass Linux's ``vm.max_map_count`` (65530), where XLA crashed
+(segmentation fault or abort in compile or cache (de)serialisation at ~75 % of the
+suite, 2026-12-18). Kernels a later module needs again come back from the persistent
+cache.
 """
 
 import atexit
+import gc
 import os
 import shutil
 import tempfile
@@ -23,18 +27,21 @@ else:
     os.environ["SHELLJAX_CACHE_DIR"] = tempfile.mkdtemp(prefix="shelljax-test-cache-")
     atexit.register(shutil.rmtree, os.environ["SHELLJAX_CACHE_DIR"], ignore_errors=True)
 
+import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import shelljax  # noqa: E402, F401  (enables jax_enable_x64 before any test builds arrays)
-from shelljax import _config  # noqa: E402
-
-_config.configure()  # the set-up runs now (not at the first jax import), then:
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_compilation_cache", False)
 
 FD_STEPS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_kernels():
+    """Free the module's compiled executables (and their memory maps) when it ends."""
+    yield
+    jax.clear_caches()
+    gc.collect()
 
 
 @pytest.fixture
