@@ -119,7 +119,8 @@ def test_hybrid_ends_at_round_off_instead_of_crawling():
     # back to Gauss-Newton's linear tail until the iteration limit
     r = sj.solve(_corners_together(), gtol=1e-13, rtol=0.0, max_iter=300, close=False)
     assert r.status == "converged_roundoff", r.summary()
-    assert r.iterations < 100 and r.grad_norm < 1e-9
+    # the round-off floor of |g| here is ~1e-9 (1.8e-9 seen with PARDISO's threads)
+    assert r.iterations < 100 and r.grad_norm < 1e-8
 
 
 def test_unreachable_tolerance_stops_as_stalled_or_round_off():
