@@ -166,6 +166,14 @@ def _dot(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.multiply(a, b).sum())
 
 
+def _at_roundoff(gn: float, slope: float, e: float, tol: float, g0: float) -> bool:
+    """Whether a solve that can no longer decrease its energy sits at round-off: the
+    gradient within 1e3 of the tolerance, or the whole predicted decrease of the last
+    step (``-slope``) below the energy's round-off with the gradient down 1e4 from the
+    start (its floor depends on the linear solver: ~1e-9 here with PARDISO or SuperLU)."""
+    return gn <= 1e3 * tol or (-slope <= 1e-11 * max(abs(e), 1.0) and gn <= 1e-4 * g0)
+
+
 def newton(
     asm,
     x0: np.ndarray,
@@ -198,8 +206,10 @@ def newton(
     energy, stiff pins (kp 1e6) in 83 instead of > 800; but the crown and a kp 1e4 sheet
     end in other, higher-energy minima, so it is off by default.
     A solve whose energy and best gradient norm both stop improving for
-    ``stall_window`` iterations (0: never) ends as ``converged_roundoff`` when the
-    gradient is within 1e3 of the tolerance, else as ``stalled`` (not converged).
+    ``stall_window`` iterations (0: never) ends as ``converged_roundoff`` when it is at
+    round-off (the gradient within 1e3 of the tolerance, or down 1e4 from the start with
+    the last step's predicted decrease below the energy's round-off), else as
+    ``stalled`` (not converged).
 
     ``contact``: a :class:`~shelljax.elements.contact.ContactSolver` (or anything with
     its ``assembler(x)``, ``step_limit(x, d)`` and ``check(x)``): the assembler is
@@ -330,10 +340,8 @@ def newton(
                 and np.abs(gn_new).max() < gn
             ):
                 xn, alpha, accepted = x + d, 1.0, True
-            elif gn <= 1e3 * tol or (-slope <= 1e-11 * max(abs(e), 1.0) and gn <= 1e-4 * g0):
-                # round-off level (the whole predicted decrease is below the energy's
-                # round-off, the gradient down 1e4 from the start): going back to GN
-                # would only crawl
+            elif _at_roundoff(gn, slope, e, tol, g0):
+                # going back to GN would only crawl
                 status = Status.CONVERGED_ROUNDOFF
                 break
             elif mode == "exact" and hessian == "hybrid":
@@ -383,7 +391,8 @@ def newton(
             and it - best_at >= stall_window
             and history[-stall_window - 1]["energy"] - e <= 1e-12 * max(abs(e), 1.0)
         ):
-            status = Status.CONVERGED_ROUNDOFF if rec["grad_norm"] <= 1e3 * tol else Status.STALLED
+            at_floor = _at_roundoff(rec["grad_norm"], slope, e, tol, g0)
+            status = Status.CONVERGED_ROUNDOFF if at_floor else Status.STALLED
             break
         if verbose:
             print(

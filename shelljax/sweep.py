@@ -768,18 +768,19 @@ def _executor(executor, workers, retries):
     if isinstance(executor, str) and executor in ("serial", "processes"):
         return executor, None, False
     if isinstance(executor, str):
+        # an unknown name is a typo whether or not Dask is installed: say so first
+        if not (executor == "dask" or "://" in executor or ":" in executor):
+            raise ValueError(
+                f"unknown executor {executor!r}: use 'serial', 'processes', 'dask', a "
+                "dask.distributed.Client or a scheduler address such as 'tcp://host:8786'"
+            )
         try:
             import dask.distributed  # noqa: F401
         except ImportError:
             raise ImportError(
                 f'executor={executor!r} needs Dask: pip install "shelljax[sweep]"'
             ) from None
-        if executor == "dask" or "://" in executor or ":" in executor:
-            return "dask", None, True
-        raise ValueError(
-            f"unknown executor {executor!r}: use 'serial', 'processes', 'dask', a "
-            "dask.distributed.Client or a scheduler address such as 'tcp://host:8786'"
-        )
+        return "dask", None, True
     try:
         from dask.distributed import Client
     except ImportError:

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import shelljax as sj
+from shelljax.linsolve import available_backends
 from shelljax.newton import STATUS
 
 PLAIN = sj.Scene.rectangle(1.0, 1.5, 2, 3)
@@ -114,12 +115,21 @@ def test_iteration_limit_is_reported():
     assert np.all(np.isfinite(r.x))
 
 
-def test_hybrid_ends_at_round_off_instead_of_crawling():
+@pytest.mark.parametrize("linear_solver", [b for b in available_backends() if b != "auto"])
+def test_hybrid_ends_at_round_off_instead_of_crawling(linear_solver):
     # a tolerance below round-off: the hybrid must stop (converged_roundoff), not fall
-    # back to Gauss-Newton's linear tail until the iteration limit
-    r = sj.solve(_corners_together(), gtol=1e-13, rtol=0.0, max_iter=300, close=False)
+    # back to Gauss-Newton's linear tail until the iteration limit or call it stalled
+    r = sj.solve(
+        _corners_together(),
+        gtol=1e-13,
+        rtol=0.0,
+        max_iter=300,
+        close=False,
+        linear_solver=linear_solver,
+    )
     assert r.status == "converged_roundoff", r.summary()
-    # the round-off floor of |g| here is ~1e-9 (1.8e-9 seen with PARDISO's threads)
+    # the round-off floor of |g| here is ~1e-9 (1.8e-9 with PARDISO, 9e-10 with SuperLU,
+    # whose Gauss-Newton tail takes 2^-26 steps until the stall window ends it)
     assert r.iterations < 100 and r.grad_norm < 1e-8
 
 

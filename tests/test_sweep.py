@@ -332,3 +332,13 @@ def test_the_pin_sweep_example_writes_its_table_and_plot(tmp_path):
     assert (tmp_path / "sweep_pins.png").stat().st_size > 0
     assert len((tmp_path / "sweep_pins.csv").read_text().splitlines()) == 3
     assert len(list((tmp_path / "records").glob("*.json"))) == 3
+
+
+def test_a_dask_executor_without_dask_says_what_to_install(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import raises ImportError
+    with pytest.raises(ImportError, match=r"needs Dask: pip install \"shelljax\[sweep\]\""):
+        sweep(SCENE, [{"kb": 1e-3}], executor="dask", progress=False)
+    with pytest.raises(ValueError, match="unknown executor 'threads'"):
+        sweep(SCENE, [{"kb": 1e-3}], executor="threads", progress=False)
