@@ -14,6 +14,12 @@ to ``params`` (no dense Jacobian is formed). The factorisation of ``H`` is cache
 equilibrium, so several backward passes at one x* (``jax.jacrev``, several losses)
 factorise once.
 
+Auxiliary unknowns (``"midedge_dof"``'s edge angles, :mod:`shelljax.model`): the
+custom VJP is taken of the full state X* (n + a, 3), which the host solve returns
+and :func:`equilibrium` cuts to x* (n, 3); H, λ and the mixed term are those of the
+full system (a cotangent has zero auxiliary rows), which is the implicit derivative of
+x* with the auxiliary unknowns eliminated.
+
 Fixed nodes sit at their fixed positions and have zero sensitivity: their rows of
 ``H`` are identity and their entries of ``x̄`` are dropped.
 
@@ -127,7 +133,7 @@ class _Problem:
         check_options(**opts)
         self.options = opts
         self.cache: OrderedDict[bytes, dict] = OrderedDict()
-        self.n = scene.sheet.n_nodes
+        self.n = model.assembler.n_nodes  # rows of the full state (nodes + auxiliary)
         self.last_result = None
 
         keys_ = keys
@@ -167,12 +173,13 @@ class _Problem:
         gtol, rtol = opts.pop("gtol"), opts.pop("rtol")
         budget = opts.pop("max_iter")
         user_cb = opts.pop("callback", None)
-        g_start = float(np.abs(m.gradient(x, eliminate=True)).max())
+        X0 = m.full_state(x)
+        g_start = float(np.abs(m.assembler_at(X0).energy_gradient(X0)[1]).max())
 
         def run(xs, rtol_, cb, left):
             return m._newton(
                 m.assembler,
-                m.contact,
+                m._contact,
                 xs,
                 {**opts, "gtol": gtol, "rtol": rtol_, "max_iter": left, "callback": cb},
             )
@@ -187,19 +194,19 @@ class _Problem:
                     return True
                 return rec["grad_norm"] <= 1e4 * gtol
 
-            res = run(x, max(rtol, 1e-6), handover, budget)
+            res = run(X0, max(rtol, 1e-6), handover, budget)
             if res.status != Status.NON_FINITE:
                 res = _polish(m, res, gtol, opts.get("linear_solver", "auto"), budget)
             left = budget - res.iterations
             if not res.converged and res.status != Status.NON_FINITE and left > 0:
                 # not yet in Newton's quadratic basin: continue the robust solve closer in
                 it0 = res.iterations
-                res = run(res.x, 0.0, user_cb, left)
+                res = run(m.full_state(res.x, res.aux), 0.0, user_cb, left)
                 res.iterations += it0
                 if res.status != Status.NON_FINITE:
                     res = _polish(m, res, gtol, opts.get("linear_solver", "auto"), budget)
         else:
-            res = run(x, rtol, user_cb, budget)
+            res = run(X0, rtol, user_cb, budget)
         self.last_result = m.last_result = self.model.last_result = res
         if not res.converged and self.throw:
             raise EquilibriumError(
@@ -217,7 +224,7 @@ class _Problem:
                 GradientAccuracyWarning,
                 stacklevel=2,
             )
-        xs = np.asarray(res.x, dtype=np.float64)
+        xs = m.full_state(res.x, res.aux)  # (n + a, 3): equilibrium() cuts it to x*
         self._remember(_digest(xs, *leaves), {"model": m})
         return xs
 
@@ -311,7 +318,8 @@ def _polish(m, res, gtol: float, linear_solver: str, budget: int, max_iter: int 
     contact each step is bounded by the contact step rule and the active pairs are
     re-detected. At most ``budget - res.iterations`` steps (the caller's max_iter).
     """
-    x = res.x
+    n = m.n_nodes
+    x = m.full_state(res.x, res.aux)  # with the auxiliary unknowns (if any)
     asm = m.assembler_at(x)
     _, g, H = asm.evaluate(x, "exact")
     gn = float(np.abs(g).max())
@@ -327,8 +335,7 @@ def _polish(m, res, gtol: float, linear_solver: str, budget: int, max_iter: int 
             d = -factorize(A, linear_solver)(g.ravel()).reshape(-1, 3)
         except FactorizationError:
             break
-        if m.contact is not None:
-            d *= m.contact.step_limit(x, d)
+        d *= m.step_limit(x, d)
         for alpha in (1.0, 0.5, 0.25, 0.125):  # backtrack on |g|, not on the energy
             xn = x + alpha * d
             asm_n = m.assembler_at(xn)
@@ -339,7 +346,10 @@ def _polish(m, res, gtol: float, linear_solver: str, budget: int, max_iter: int 
         if not gnn < gn:
             break
         x, g, H, gn, asm, it = xn, gn_, Hn, gnn, asm_n, it + 1
-    res.x, res.grad_norm = x, gn
+    res.x, res.grad_norm = x[:n], gn
+    if m.n_aux:
+        res.aux = x[n:]
+        m._warm = (res.x.copy(), res.aux.copy())
     res.iterations += it
     res.energy = asm.energy(x)
     res.converged = gn <= gtol
@@ -384,6 +394,7 @@ def _rigid_null_space(model, asm: Assembler, x: np.ndarray) -> np.ndarray:
     for node in np.flatnonzero(asm.fixed):
         anchors[label[node]].append(x[node])
     scene = model.scene
+    n_real = model.n_nodes  # rows past it are auxiliary unknowns: rigid motions keep them
     if scene.drags:
         from .elements.spring import drag_stencil
 
@@ -391,11 +402,12 @@ def _rigid_null_space(model, asm: Assembler, x: np.ndarray) -> np.ndarray:
         for i, wi in zip(idx, w, strict=True):
             anchors[label[i[0]]].append(wi @ x[i])
     F = _linear_forces(model.sets, x)
-    span = float(np.ptp(x, axis=0).max()) or 1.0
+    span = float(np.ptp(x[:n_real], axis=0).max()) or 1.0
     fscale = float(np.abs(F).max())
     modes = []
     for c in range(ncomp):
         nodes = np.flatnonzero((label == c) & ~asm.fixed)
+        nodes = nodes[nodes < n_real]
         if len(nodes) == 0:
             continue
         rel = x[nodes]
@@ -453,7 +465,7 @@ def _call(fn, shape, *args):
 
 
 def _make(prob: _Problem):
-    shape = (prob.n, 3)
+    shape = (prob.n, 3)  # the full state (nodes + auxiliary unknowns)
 
     @jax.custom_vjp
     def eq(x0, leaves):
@@ -545,7 +557,7 @@ def equilibrium(scene, params: dict | None = None, x0=None, **solve_options) -> 
         raise ValueError(f"x0 must have shape ({scene.sheet.n_nodes}, 3), got {x0.shape}")
     x0 = jnp.asarray(x0, dtype=jnp.float64)
     _, eq = _problem(model, keys, solve_options)
-    return eq(x0, tuple(leaves))
+    return eq(x0, tuple(leaves))[: scene.sheet.n_nodes]
 
 
 def last_result(scene):

@@ -9,6 +9,17 @@ entry point — :func:`~shelljax.newton.solve`, :func:`~shelljax.newton.step`,
 :func:`~shelljax.adjoint.equilibrium`, the editor — simulates a scene through its
 model, so none of them can forget a term.
 
+Auxiliary unknowns. A term may need unknowns that are no node positions (the
+``"midedge_dof"`` bending model: one director angle per edge). They are *auxiliary
+nodes* after the sheet's n nodes (:func:`shelljax.elements.aux_nodes`), so the
+assembler, Newton and the adjoint work on one state X (n + a, 3) with every existing
+mechanism (pattern, kernels, fixed-node elimination, shifts); the model adds them to a
+user's x (n, 3) on the way in (:meth:`Model.full_state`: the latest solve's values when
+x is its result, else 0) and drops them on the way out (``Result.x`` is (n, 3),
+``Result.aux`` the (a, 3) rest), and :meth:`Model.energy` / :meth:`Model.gradient` of an
+x alone minimise over them first. A scene without such a term has a = 0: nothing of
+this runs.
+
 Models are cached in :data:`MODELS`, an explicit bounded LRU keyed by the scene's
 *content* (never by object identity): a scene equal in content to a cached one gets
 the same model, and one that differs only in continuous values (a drag target moved,
@@ -24,6 +35,8 @@ import threading
 from collections import OrderedDict
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from . import elements
 from .assembly import Assembler, ElementSet
@@ -122,12 +135,17 @@ class Model:
         self.last_result: Result | None = None
         self._step_cache = None
         self._problems: OrderedDict = OrderedDict()
+        self._aux_asm = None
         if _base is None:
             self.structure = structure_key(scene)
             self.sets = scene.element_sets(self.params)
-            self.assembler = Assembler(scene.sheet.n_nodes, self.sets, fixed=scene.fixed_mask)
+            self.n_aux = elements.aux_nodes(scene)
+            self._warm = None  # (x (n, 3), aux (a, 3)) of the latest solve
+            fixed = np.concatenate([scene.fixed_mask, np.zeros(self.n_aux, bool)])
+            self.assembler = Assembler(self.n_nodes + self.n_aux, self.sets, fixed=fixed)
             self._shared = _Shared()
         else:
+            self.n_aux, self._warm = _base.n_aux, _base._warm
             self.structure = _base.structure
             self._shared = _base._shared
             asm = _base.assembler
@@ -149,6 +167,10 @@ class Model:
                     sets.append(es)
             self.sets, self.assembler = sets, asm
         self.contact = ContactSolver(scene, self.assembler) if scene.has_contact else None
+        # what Newton sees of the contact: the node rows of the state only
+        self._contact = None
+        if self.contact is not None:
+            self._contact = _NodeRows(self.contact, self.n_nodes) if self.n_aux else self.contact
         self._fixed_nodes = np.array([n for n, _ in scene.fixed], dtype=np.int64)
         self._fixed_pos = np.array([p for _, p in scene.fixed], dtype=float).reshape(-1, 3)
 
@@ -184,26 +206,78 @@ class Model:
         return Model(scene, params, _base=self)
 
     # ------------------------------------------------------------------ evaluation
+    def full_state(self, x, aux=None) -> np.ndarray:
+        """The assembler's state X (n + a, 3) for x (n, 3): x with the auxiliary unknowns.
+
+        ``aux`` (a, 3) when given; else the latest solve's when x is its result, else 0
+        (for ``"midedge_dof"``: the directors at the faces' average normals). Without
+        auxiliary unknowns (a = 0): x itself.
+        """
+        x = np.asarray(x, dtype=np.float64)
+        if not self.n_aux or len(x) == self.n_nodes + self.n_aux:
+            return x
+        x = as_state(x, self.n_nodes)
+        if aux is None:
+            w = self._warm
+            aux = w[1] if w is not None and np.array_equal(w[0], x) else np.zeros((self.n_aux, 3))
+        return np.concatenate([x, np.asarray(aux, dtype=np.float64).reshape(self.n_aux, 3)])
+
+    def relaxed_state(self, x) -> np.ndarray:
+        """X (n + a, 3): x (n, 3) with the auxiliary unknowns minimising the energy there.
+
+        A Newton solve in them alone (every node held); x itself without them.
+        """
+        X = self.full_state(x)
+        if not self.n_aux:
+            return X
+        if self._aux_asm is None:
+            # same pattern and kernels, every node held: only the auxiliary rows are free
+            fixed = np.concatenate([np.ones(self.n_nodes, bool), np.zeros(self.n_aux, bool)])
+            self._aux_asm = Assembler(self.assembler.n_nodes, self.sets, fixed=fixed)
+        res = newton(self._aux_asm, X, hessian="exact", gtol=1e-13, rtol=1e-12)
+        return res.x
+
     def assembler_at(self, x) -> Assembler:
-        """The assembler at state x (n, 3): the static terms plus the contact pairs active there."""
+        """The assembler at state x (n, 3) or X (n + a, 3): the static terms plus the
+        contact pairs active there."""
         if self.contact is None:
             return self.assembler
-        return self.contact.assembler(as_state(x, self.n_nodes))
+        return self.contact.assembler(as_state(np.asarray(x)[: self.n_nodes], self.n_nodes))
 
     def energy(self, x) -> float:
-        """Total energy at x (n, 3), contact included."""
-        x = as_state(x, self.n_nodes)
-        return self.assembler_at(x).energy(x)
+        """Total energy at x (n, 3), contact included (auxiliary unknowns minimised)."""
+        X = self.relaxed_state(as_state(x, self.n_nodes))
+        return self.assembler_at(X).energy(X)
 
     def gradient(self, x, eliminate: bool = False) -> np.ndarray:
-        """(n, 3) gradient at x; fixed nodes' entries zeroed if ``eliminate``."""
-        x = as_state(x, self.n_nodes)
-        return self.assembler_at(x).energy_gradient(x, eliminate=eliminate)[1]
+        """(n, 3) gradient at x; fixed nodes' entries zeroed if ``eliminate``.
+
+        With auxiliary unknowns: of the energy minimised over them (the envelope
+        theorem: the partial gradient at their minimiser).
+        """
+        X = self.relaxed_state(as_state(x, self.n_nodes))
+        return self.assembler_at(X).energy_gradient(X, eliminate=eliminate)[1][: self.n_nodes]
 
     def hessian(self, x, mode: str = "exact", eliminate: bool = False):
-        """(3n, 3n) ``scipy.sparse.csr_matrix`` Hessian at x."""
-        x = as_state(x, self.n_nodes)
-        return self.assembler_at(x).hessian(x, mode, eliminate)
+        """(3n, 3n) ``scipy.sparse.csr_matrix`` Hessian at x.
+
+        With auxiliary unknowns: of the energy minimised over them, the Schur complement
+        ``Hxx - Hxa Haa⁻¹ Hax`` of the full Hessian (dense in the coupled nodes: meant
+        for small scenes and diagnostics; solvers use the sparse full system).
+        """
+        X = self.relaxed_state(as_state(x, self.n_nodes))
+        H = self.assembler_at(X).hessian(X, mode, eliminate)
+        if not self.n_aux:
+            return H
+        k = 3 * self.n_nodes
+        H = H.tocsc()
+        Haa = H[k:, k:]
+        # unused components of the last auxiliary node are empty rows: a tiny shift
+        shift = 1e-14 * max(float(abs(Haa.diagonal()).max()), 1e-300)
+        lu = spla.splu((Haa + shift * sp.identity(Haa.shape[0])).tocsc())
+        Hax = H[k:, :k].toarray()
+        S = H[:k, :k].toarray() - H[:k, k:] @ lu.solve(Hax)
+        return sp.csr_matrix(0.5 * (S + S.T))
 
     def initial_state(self) -> np.ndarray:
         """(n, 3) the scene's default start (:meth:`Scene.initial_state`)."""
@@ -251,7 +325,7 @@ class Model:
         if close:
             res = self.close(x, stages=stages, stage_gtol=stage_gtol, **options)[0]
         else:
-            res = self._newton(self.assembler, self.contact, x, options)
+            res = self._newton(self.assembler, self._contact, x, options)
         if check and res.status != "non_finite":
             self.check(res)
         self.last_result = res
@@ -318,7 +392,7 @@ class Model:
                 opts.update(gtol=stage_gtol, rtol=0.0)
             if user_cb is not None:
                 opts["callback"] = lambda it, xk, rec, k=k: callback(it, xk, rec, k - 1)
-            r = m._newton(m.assembler, m.contact, x, opts)
+            r = m._newton(m.assembler, m._contact, x, opts)
             done[0] += r.iterations
             results.append(r)
             if r.status == "non_finite":
@@ -366,7 +440,7 @@ class Model:
         results: list[Result] = []
         for k in range(1, steps + 1):
             m = self.with_params({"moment_magnitudes": full * k / steps, "moment_reference": ref})
-            r = m._newton(m.assembler, m.contact, x, dict(options))
+            r = m._newton(m.assembler, m._contact, x, dict(options))
             results.append(r)
             if r.status == "non_finite":
                 break
@@ -397,17 +471,40 @@ class Model:
         # transversal crossings (planes > 30° apart) count there
         angle = 0.0 if self.scene.self_contact is not None else 30.0
         res.intersection_free = not len(self_intersections(self.scene, x, min_angle=angle))
-        st = stability(self.assembler_at(x), x, self.scene.fixed_mask)
+        X = self.full_state(x, res.aux)
+        fixed = np.asarray(self.assembler.fixed, bool)
+        st = stability(self.assembler_at(X), X, fixed, aux=self.n_aux)
         res.min_eigenvalue = st.min_eigenvalue / st.scale
         res.stable = st.stable
         return res
 
-    def _newton(self, asm, contact, x, options) -> Result:
+    def _newton(self, asm, contact, x, options, aux=None) -> Result:
+        """Newton on ``asm`` from x (n, 3) (auxiliary unknowns added: :meth:`full_state`,
+        or ``aux``); the result's x is (n, 3), its ``aux`` the rest (kept as the next warm
+        start)."""
         check_options(**options)
         opts = dict(options)
         facs = self._shared.factorizers_for(opts.get("linear_solver", "auto"))
+        n = self.n_nodes
+        if self.n_aux:
+            x = self.full_state(x, aux)
+            cb = opts.get("callback")
+            if cb is not None:
+                opts["callback"] = lambda it, xk, rec: cb(it, xk[:n], rec)
         with self._shared.lock:
-            return newton(asm, x, contact=contact, factorizers=facs, **opts)
+            res = newton(asm, x, contact=contact, factorizers=facs, **opts)
+        if self.n_aux:
+            res.x, res.aux = res.x[:n], res.x[n:]
+            self._warm = (res.x.copy(), res.aux.copy())
+        return res
+
+    def step_limit(self, X, D) -> float:
+        """The contact step bound (1.0 without contact) of a step D from X, either
+        (n, 3) or with the auxiliary rows (n + a, 3)."""
+        if self.contact is None:
+            return 1.0
+        n = self.n_nodes
+        return self.contact.step_limit(np.asarray(X)[:n], np.asarray(D)[:n])
 
     def step(self, x, v, dt: float, **options) -> tuple[np.ndarray, np.ndarray, Result]:
         """One implicit-Euler step with lumped mass (density × nodal area).
@@ -429,17 +526,44 @@ class Model:
             inertia = ElementSet(
                 "inertia", spring.energy, np.arange(n)[:, None], params, spring.residual
             )
-            asm = Assembler(n, self.sets + [inertia], fixed=self.scene.fixed_mask)
+            asm = Assembler(
+                self.assembler.n_nodes, self.sets + [inertia], fixed=self.assembler.fixed
+            )
             self._step_cache = asm
         else:
             asm = self._step_cache.with_params("inertia", params)
+        # the auxiliary unknowns start from the current state's (x: the last step's result)
+        aux = self.full_state(x)[n:] if self.n_aux else None
         if self.contact is not None:
             contact = ContactSolver(self.scene, asm)
-            res = self._newton(asm, contact, self.place_fixed(x), options)
+            if self.n_aux:
+                contact = _NodeRows(contact, n)
+            res = self._newton(asm, contact, self.place_fixed(x), options, aux)
         else:
-            res = self._newton(asm, None, self.place_fixed(xhat), options)
+            res = self._newton(asm, None, self.place_fixed(xhat), options, aux)
         self.last_result = res
         return res.x, (res.x - x) / dt, res
+
+
+class _NodeRows:
+    """A :class:`ContactSolver` seen through the node rows of a state (n + a, 3):
+    contact knows nodes only; auxiliary rows neither touch nor bound a step."""
+
+    def __init__(self, contact, n: int):
+        self.inner, self.n = contact, n
+
+    @property
+    def n_pairs(self) -> int:
+        return self.inner.n_pairs
+
+    def assembler(self, x):
+        return self.inner.assembler(np.asarray(x)[: self.n])
+
+    def step_limit(self, x, d) -> float:
+        return self.inner.step_limit(np.asarray(x)[: self.n], np.asarray(d)[: self.n])
+
+    def check(self, x) -> None:
+        self.inner.check(np.asarray(x)[: self.n])
 
 
 def _joined(results: list[Result]) -> Result:

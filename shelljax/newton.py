@@ -68,6 +68,8 @@ class Result:
             freedom (free rigid motions removed), relative to the Hessian's scale
             (< 0: a saddle); None if not checked.
         stable: ``min_eigenvalue >= -tolerance``; None if not checked.
+        aux: (a, 3) the model's auxiliary unknowns at x (``"midedge_dof"``'s edge
+            angles, see :mod:`shelljax.model`); None for scenes without them.
     """
 
     x: np.ndarray
@@ -81,6 +83,7 @@ class Result:
     intersection_free: bool | None = None
     min_eigenvalue: float | None = None
     stable: bool | None = None
+    aux: np.ndarray | None = None
 
     @property
     def message(self) -> str:

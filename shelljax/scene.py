@@ -41,7 +41,7 @@ __all__ = [
     "SceneError",
 ]
 
-BENDING_MODELS = ("hinge", "midedge")
+BENDING_MODELS = ("hinge", "midedge", "midedge_dof")
 
 
 @dataclass(frozen=True, eq=False)

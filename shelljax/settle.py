@@ -133,6 +133,7 @@ def stability(
     *,
     k: int = 6,
     tol: float = 1e-9,
+    aux: int = 0,
 ) -> Stability:
     """Smallest eigenvalue of the Hessian at x on the free DOFs, rigid zero modes removed.
 
@@ -143,6 +144,8 @@ def stability(
         fixed: (n,) bool mask of fixed nodes (default: the assembler's; none for a matrix).
         k: how many of the eigenvalues nearest zero to compute (shift-invert Lanczos).
         tol: ``stable`` is ``min_eigenvalue > -tol·scale``.
+        aux: the last ``aux`` rows of x are auxiliary unknowns (:mod:`shelljax.model`),
+            not points: rigid motions leave them unchanged.
 
     Rigid modes are decided from the matrix: the rigid motions that keep the fixed
     nodes in place and that the Hessian maps to (numerically) zero are removed by
@@ -172,7 +175,9 @@ def stability(
     diag = np.abs(Hf.diagonal())
     scale = float(diag.mean()) if diag.mean() > 0 else 1.0
     # admissible rigid motions: those vanishing on the fixed DOFs
-    R = rigid_modes(x)
+    R = rigid_modes(x[: n - aux])
+    if aux:
+        R = np.concatenate([R, np.zeros((3 * aux, R.shape[1]))])
     if (~free).any():
         _, s, vt = np.linalg.svd(R[~free], full_matrices=True)
         rank = int((s > 1e-10 * max(s.max(), 1.0)).sum()) if len(s) else 0

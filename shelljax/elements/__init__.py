@@ -14,13 +14,26 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..assembly import ElementSet
-from . import contact, gravity, ground, hinge, load, membrane, midedge, moment, pin, spring
+from . import (
+    contact,
+    gravity,
+    ground,
+    hinge,
+    load,
+    membrane,
+    midedge,
+    midedge_dof,
+    moment,
+    pin,
+    spring,
+)
 from .base import Term, lift, tracing
 
 __all__ = [
     "TERMS",
     "Term",
     "element_sets",
+    "aux_nodes",
     "design_defaults",
     "lift",
     "tracing",
@@ -31,6 +44,7 @@ __all__ = [
     "load",
     "membrane",
     "midedge",
+    "midedge_dof",
     "moment",
     "pin",
     "spring",
@@ -41,6 +55,7 @@ TERMS: list[Term] = [
     membrane.TERM,
     hinge.TERM,
     midedge.TERM,
+    midedge_dof.TERM,
     pin.TERM,
     spring.TERM,
     load.TERM,
@@ -60,6 +75,19 @@ def design_defaults(scene) -> dict[str, np.ndarray]:
         for k, v in t.defaults(scene).items():
             out.setdefault(k, v)
     return out
+
+
+def aux_nodes(scene) -> int:
+    """How many auxiliary nodes the scene's terms need (0 for most scenes).
+
+    They follow the sheet's n nodes in the assembler's state (n + aux, 3); one term at a
+    time may use them (its stencils address them from node n on), so a second such term
+    is refused rather than given overlapping ids.
+    """
+    counts = [(t.name, c) for t in TERMS if t.aux is not None and (c := int(t.aux(scene)))]
+    if len(counts) > 1:
+        raise ValueError(f"terms {[n for n, _ in counts]} both need auxiliary nodes")
+    return counts[0][1] if counts else 0
 
 
 def element_sets(scene, params: dict | None = None) -> list[ElementSet]:

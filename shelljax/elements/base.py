@@ -42,6 +42,10 @@ class Term:
         fields: the scene fields ``params`` reads besides them (e.g. ``"pins"`` for
             the handles' sizes and flips); a scene differing there rebuilds the term.
         residual, linear, translation_invariant: as in :class:`ElementSet`.
+        aux: ``aux(scene) -> int``, the *auxiliary nodes* the term needs (extra unknowns
+            that are no positions, e.g. an angle per edge, three to a node); its stencils
+            address them as nodes ``n, n+1, ...`` after the sheet's n nodes. None or 0:
+            none. :class:`shelljax.model.Model` carries them (users see x (n, 3) only).
     """
 
     name: str
@@ -54,6 +58,7 @@ class Term:
     residual: Callable | None = None
     linear: bool = False
     translation_invariant: bool = False
+    aux: Callable | None = None
 
     def build(self, scene, P: dict, xp) -> ElementSet | None:
         """The term's element set for ``scene`` with design parameters ``P``, or None."""

@@ -53,6 +53,7 @@ __all__ = [
     "prepare",
     "prepare_curved",
     "stencil",
+    "face_edges",
     "edge_angles",
     "shape_operator",
     "curvature_map",
@@ -204,6 +205,14 @@ def energy(x, p):
     return r @ r
 
 
+def face_edges(sheet) -> np.ndarray:
+    """(m, 3) edge id (``sheet.edges`` row) of each triangle's edge i = (v_{i+1}, v_{i+2})."""
+    f = np.arange(sheet.n_triangles)
+    # edge i is half-edge k = i+1 (mod 3) of the triangle (t[f, k] -> t[f, k+1])
+    heid = sheet._half_edge_to_edge
+    return np.stack([heid[3 * f + (i + 1) % 3] for i in range(3)], axis=1)
+
+
 def stencil(sheet) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stencils of a sheet's triangles.
 
@@ -215,7 +224,7 @@ def stencil(sheet) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     t = np.asarray(sheet.triangles)
     m = len(t)
     he = sheet._half_edges  # (3m, 2): half-edge 3f + k runs t[f, k] -> t[f, k+1]
-    heid = sheet._half_edge_to_edge
+    fe = face_edges(sheet)
     et = sheet.edge_triangles
     hinge_of_edge = -np.ones(len(sheet.edges), dtype=np.int64)
     hinge_of_edge[sheet.hinge_edges] = np.arange(len(sheet.hinge_edges))
@@ -224,8 +233,7 @@ def stencil(sheet) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     hid = -np.ones((m, 3), dtype=np.int64)
     f = np.arange(m)
     for i in range(3):
-        # edge i = (v_{i+1}, v_{i+2}) is half-edge k = i+1 (mod 3) of the triangle
-        e = heid[3 * f + (i + 1) % 3]
+        e = fe[:, i]
         other = np.where(et[e, 0] == f, et[e, 1], et[e, 0])
         inner = other >= 0
         a, b = he[3 * f + (i + 1) % 3].T
