@@ -2,7 +2,7 @@
 
 Problem: the cantilever strip (L = 1, W = 0.1, two node rows clamped, dead tip load
 ``P L²/EI = α``) against the elastica (``bench_accuracy.elastica``), solved by Newton
-from the flat sheet. Swept: mesh size × bending model (hinge, midedge) × precision
+from the flat sheet. Swept: mesh size × bending model (hinge, midedge, midedge_dof) × precision
 (float64, float32 element kernels via ``Assembler(dtype=...)``) × Hessian treatment
 (exact, project, gauss-newton). Time to solution is the median wall time of repeated
 solves after a warm-up solve (compilation excluded, reported separately).
@@ -32,7 +32,7 @@ sys.path.insert(0, str(HERE))
 from bench_accuracy import elastica  # noqa: E402
 
 MODES = ("exact", "project", "gauss-newton")
-MODELS = ("hinge", "midedge")
+MODELS = ("hinge", "midedge", "midedge_dof")
 DTYPES = {"float64": np.float64, "float32": np.float32}
 
 
@@ -54,9 +54,11 @@ def cantilever(model: str, n: int, alpha: float, pattern: str = "regular"):
 
 def run_case(model, n, dtype, mode, alpha, ref, repeats, pattern="regular"):
     scene, x0, tip, Lf = cantilever(model, n, alpha, pattern)
+    m = scene.compile()  # its state has the auxiliary unknowns ("midedge_dof": edge angles)
     asm = sj.Assembler(
-        scene.sheet.n_nodes, scene.element_sets(), fixed=scene.fixed_mask, dtype=DTYPES[dtype]
+        m.assembler.n_nodes, scene.element_sets(), fixed=m.assembler.fixed, dtype=DTYPES[dtype]
     )
+    x0 = m.full_state(x0)
     opts = dict(hessian=mode, max_step=0.05, max_iter=300, gtol=0.0, rtol=1e-7)
     t0 = time.perf_counter()
     res = newton(asm, x0, **opts)
@@ -90,7 +92,7 @@ def plot(rows, path: Path):
     import matplotlib.pyplot as plt
 
     colors = {"exact": "tab:red", "project": "tab:green", "gauss-newton": "tab:blue"}
-    markers = {"hinge": "o", "midedge": "s"}
+    markers = {"hinge": "o", "midedge": "s", "midedge_dof": "^"}
     fig, ax = plt.subplots(figsize=(10, 5))
     for model in MODELS:
         for mode in MODES:

@@ -56,7 +56,8 @@ class Scene:
         gravity: whether gravity acts.
         template: how the original sheet was made (for scene files).
         cuts: the cut history (for scene files).
-        bending: bending model, ``"hinge"`` (thesis) or ``"midedge"`` (convergent).
+        bending: bending model, ``"hinge"`` (thesis), ``"midedge"`` or ``"midedge_dof"``
+            (convergent on every mesh; see :meth:`with_bending`).
         ground: a table the sheet rests on (:class:`Ground`), or None.
         self_contact: self-contact barrier (:class:`SelfContact`), or None.
         extras: ((name, value), ...) data of element types outside the built-in ones
@@ -213,11 +214,22 @@ class Scene:
         return self._with(gravity=bool(on))
 
     def with_bending(self, model: str) -> Scene:
-        """New scene with bending model ``"hinge"`` (thesis, default) or ``"midedge"``.
+        """New scene with bending model ``model`` (one of :data:`BENDING_MODELS`).
 
-        ``"midedge"`` is the convergent plate model of :mod:`shelljax.elements.midedge`
-        (D = 6·kb, ν = λ/(λ+2μ)): exact plate energies on every pattern; solutions converge
-        on the regular and equilateral patterns, not yet on "alternating" (``docs/accuracy.md``).
+        * ``"hinge"`` (default): the thesis' discrete shells; fast, but its rigidity and
+          Poisson ratio depend on the mesh, and solutions do not converge to a plate.
+        * ``"midedge"``: a rotation-free plate model (:mod:`shelljax.elements.midedge`;
+          D = 6·kb, ν = λ/(λ+2μ)): exact energies on every pattern, convergent solutions
+          (O(h²)) on the regular and equilateral patterns only, not on "alternating",
+          Delaunay meshes or near cuts.
+        * ``"midedge_dof"`` (the recommended accurate model): mid-edge bending with one
+          director angle per edge (:mod:`shelljax.elements.midedge_dof`, same D and ν):
+          constant-curvature states are discrete equilibria on every mesh, and solutions
+          converge (O(h) or better) on every pattern and on jittered Delaunay meshes. The
+          edge angles are carried inside the model (``Result.x`` stays (n, 3)); an
+          iteration costs ~2–3x the hinge's (``benchmarks/RESULTS.md``).
+
+        See ``docs/accuracy.md`` for which to use when.
         """
         if model not in BENDING_MODELS:
             raise SceneError(f"unknown bending model {model!r}; use one of {BENDING_MODELS}")

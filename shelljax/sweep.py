@@ -111,7 +111,7 @@ def edit(scene, **p):
     * ``"pin<i>.a"`` / ``"pin<i>.b"``: (x, y) new template centre of a pin handle
       (:meth:`Scene.move_pin`); ``"pin<i>.a.angle"``: rotate that handle by an angle in
       radians (:meth:`Scene.rotate_pin`);
-    * ``gravity`` (bool), ``bending`` (``"hinge"`` or ``"midedge"``).
+    * ``gravity`` (bool), ``bending`` (``"hinge"``, ``"midedge"`` or ``"midedge_dof"``).
 
     Raises:
         ValueError: an unknown key (naming it); SceneError from the scene's operations.

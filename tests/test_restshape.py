@@ -43,7 +43,7 @@ SCENES = {
 }
 
 
-@pytest.mark.parametrize("bending", ["hinge", "midedge"])
+@pytest.mark.parametrize("bending", ["hinge", "midedge", "midedge_dof"])
 @pytest.mark.parametrize("shape", [cylinder, sphere, lambda v: cylinder(v[:, ::-1], 0.7)])
 @pytest.mark.parametrize("mesh", list(SCENES))
 def test_shell_at_rest_has_zero_energy_and_gradient(mesh, shape, bending):
@@ -66,7 +66,7 @@ def test_shell_at_rest_has_zero_energy_and_gradient(mesh, shape, bending):
 def test_flat_rest_shape_is_the_template():
     """A rest shape equal to the template (rotated in space) gives the template's energies."""
     rng = np.random.default_rng(1)
-    for bending in ("hinge", "midedge"):
+    for bending in ("hinge", "midedge", "midedge_dof"):
         sc = sj.Scene.rectangle(1.0, 1.0, 4, 5, "alternating").with_bending(bending)
         sc = sc.crease(sc.sheet.edges[sc.sheet.hinge_edges][7], 0.3)
         Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))

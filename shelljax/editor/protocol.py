@@ -117,7 +117,7 @@ SCHEMA: dict[str, dict] = {
     "gravity": {"on": (_bool, True)},
     # contact on/off: self-contact barrier, a table at z = 0 (library defaults for dhat)
     "contact": {"self": (_bool, False), "ground": (_bool, False)},
-    "bending": {"model": (_choice("hinge", "midedge"), True)},
+    "bending": {"model": (_choice("hinge", "midedge", "midedge_dof"), True)},
     # what the frames carry for the views (not a design change)
     "view": {"stretch": (_bool, False)},
     "undo": {},

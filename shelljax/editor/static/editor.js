@@ -335,7 +335,8 @@ export function mount(root, transport, options = {}) {
   const selfC = el("input", { id: "self-contact", type: "checkbox", onchange: () => op({ type: "contact", self: selfC.checked }) });
   const table = el("input", { id: "ground", type: "checkbox", onchange: () => op({ type: "contact", ground: table.checked }) });
   const bend = el("select", { id: "bending", onchange: () => op({ type: "bending", model: bend.value }) },
-    el("option", { value: "hinge", text: "hinge" }), el("option", { value: "midedge", text: "mid-edge" }));
+    el("option", { value: "hinge", text: "hinge" }), el("option", { value: "midedge", text: "mid-edge" }),
+    el("option", { value: "midedge_dof", text: "mid-edge + edge DOFs" }));
   const mesh = el("input", { id: "show-mesh", type: "checkbox", onchange: () => { ed.showMesh = mesh.checked; ed.dirty = true; } });
   mesh.checked = true;
   const physics = el("fieldset", {}, el("legend", { text: "model" }),

@@ -1,0 +1,94 @@
+"""Cost of the bending models: one Newton iteration of a 60x90 sheet per model.
+
+For ``"hinge"``, ``"midedge"`` and ``"midedge_dof"`` (edge angles as auxiliary nodes):
+the model's assembler (pattern, kernels), a few Gauss–Newton and exact Newton
+iterations from a slightly perturbed bent state of a clamped sheet (the wall time of
+each iteration from the solver's history: evaluate, factorise, solve, line search), and
+the evaluate alone. Prints a Markdown table with the machine and load.
+
+    python benchmarks/bench_bending_cost.py [--grid 60 90] [--iterations 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_speed import machine  # noqa: E402
+
+import shelljax as sj  # noqa: E402
+from shelljax.newton import newton  # noqa: E402
+
+MODELS = ("hinge", "midedge", "midedge_dof")
+
+
+def run(model: str, nx: int, ny: int, iterations: int) -> dict:
+    scene = sj.Scene.rectangle(1.0, 1.5, nx, ny).with_bending(model)
+    v = scene.sheet.vertices
+    scene = scene.fix(np.where(v[:, 1] < 1e-9)[0]).force(
+        np.where(v[:, 1] > 1.5 - 1e-9)[0], (0.0, 0.0, -1e-4)
+    )
+    t = time.perf_counter()
+    m = scene.compile()
+    t_build = time.perf_counter() - t
+    rng = np.random.default_rng(0)
+    x = np.column_stack([v, 0.05 * v[:, 1] ** 2]) + 1e-4 * rng.normal(size=(len(v), 3))
+    X = m.full_state(m.place_fixed(x))
+    asm = m.assembler
+    row = {"model": model, "dofs": 3 * asm.n_nodes, "nnz": asm.nnz, "build_s": t_build}
+    for mode in ("gauss-newton", "exact"):
+        t = time.perf_counter()
+        asm.evaluate(X, mode)  # compile
+        row[f"compile:{mode}"] = time.perf_counter() - t
+        walls = []
+        for _ in range(5):
+            t = time.perf_counter()
+            asm.evaluate(X, mode)
+            walls.append(time.perf_counter() - t)
+        row[f"evaluate:{mode}"] = 1e3 * float(np.median(walls))
+        newton(asm, X, hessian=mode, max_iter=1)  # the linear solver's analysis
+        r = newton(asm, X, hessian=mode, max_iter=iterations, gtol=0.0, rtol=0.0)
+        dt = np.diff([0.0] + [h["time"] for h in r.history])
+        row[f"iteration:{mode}"] = 1e3 * float(np.median(dt)) if len(dt) else float("nan")
+    return row
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--grid", type=int, nargs=2, default=(60, 90))
+    ap.add_argument("--iterations", type=int, default=6)
+    ap.add_argument("--models", nargs="*", default=list(MODELS), choices=MODELS)
+    args = ap.parse_args(argv)
+    nx, ny = args.grid
+    print(f"Machine: {machine()}\n")
+    print(f"{nx}x{ny} sheet, clamped edge, tip load; median wall ms\n")
+    cols = "| model | DOFs | nnz | GN evaluate | GN iteration | exact evaluate | exact iteration |"
+    print(cols + "\n|" + "---|" * 7)
+    rows = []
+    for model in args.models:
+        r = run(model, nx, ny, args.iterations)
+        rows.append(r)
+        print(
+            f"| {model} | {r['dofs']} | {r['nnz']} | {r['evaluate:gauss-newton']:.1f} | "
+            f"{r['iteration:gauss-newton']:.1f} | {r['evaluate:exact']:.1f} | "
+            f"{r['iteration:exact']:.1f} |",
+            flush=True,
+        )
+    base = rows[0]
+    for r in rows[1:]:
+        print(
+            f"\n{r['model']} / {base['model']}: GN iteration "
+            f"{r['iteration:gauss-newton'] / base['iteration:gauss-newton']:.2f}x, exact "
+            f"{r['iteration:exact'] / base['iteration:exact']:.2f}x",
+            end="",
+        )
+    print()
+
+
+if __name__ == "__main__":
+    main()
