@@ -387,3 +387,22 @@ def test_equilibrium_gradient_matches_finite_differences():
             fds.append(float(ep - em) / (2 * h * scale))
         assert abs(an) > 0
         assert min(abs(f - an) for f in fds) < 1e-5 * abs(an), (key, an, fds)
+
+
+def test_contact_fixed_nodes_and_time_steps_see_nodes_only():
+    """A sheet held at its centre sags onto a table; implicit steps carry the angles on."""
+    sc = _scene("alternating", 6, 6).with_gravity(True).with_ground(-0.2)
+    v = sc.sheet.vertices
+    sc = sc.fix(np.where(np.linalg.norm(v - 0.5, axis=1) < 0.2)[0])
+    m = sc.compile()
+    res = m.solve()
+    assert res.converged and res.intersection_free and res.stable
+    assert res.x.shape == (sc.sheet.n_nodes, 3)
+    assert -0.2 < res.x[:, 2].min() < -0.19  # on the table (within d̂), not through it
+    x, vel = res.x, np.zeros_like(res.x)
+    vel[:, 2] = 0.5  # thrown up: steps move it, and the angles follow from the last step
+    for _ in range(2):
+        x1, vel, r = m.step(x, vel, 0.01)
+        assert r.converged and r.x.shape == x.shape and r.aux.shape == (m.n_aux, 3)
+        assert np.abs(x1 - x).max() > 1e-4
+        x = x1
