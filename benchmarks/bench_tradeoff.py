@@ -156,6 +156,8 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="*", help="cells along the strip")
     ap.add_argument("--pattern", default="regular")
     ap.add_argument("--modes", nargs="*", default=list(MODES), choices=MODES)
+    ap.add_argument("--models", nargs="*", default=list(MODELS), choices=MODELS)
+    ap.add_argument("--dtypes", nargs="*", default=list(DTYPES), choices=list(DTYPES))
     ap.add_argument("--out", default=str(HERE / "results"))
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -163,9 +165,9 @@ def main(argv=None):
     ns = args.sizes or ((10, 20) if args.quick else (10, 20, 40, 80))
     ref = elastica(args.alpha)[1]
     rows = []
-    for model in MODELS:
+    for model in args.models:
         for n in ns:
-            for dtype in DTYPES:
+            for dtype in args.dtypes:
                 for mode in args.modes:
                     r = run_case(model, n, dtype, mode, args.alpha, ref, args.repeats, args.pattern)
                     rows.append(r)

@@ -227,7 +227,7 @@ class Scene:
           constant-curvature states are discrete equilibria on every mesh, and solutions
           converge (O(h) or better) on every pattern and on jittered Delaunay meshes. The
           edge angles are carried inside the model (``Result.x`` stays (n, 3)); an
-          iteration costs ~2–3x the hinge's (``benchmarks/RESULTS.md``).
+          iteration costs 4-8x the hinge's at 60x90 (``benchmarks/RESULTS.md``).
 
         See ``docs/accuracy.md`` for which to use when.
         """
