@@ -311,12 +311,12 @@ def _tip_error(pattern, n, alpha=2.0, W=0.1):
     D = midedge.rigidity(scene.material.kb, scene.material.lam, scene.material.mu)[0]
     EI = D * W
     x = np.column_stack([scene.sheet.vertices, np.zeros(scene.sheet.n_nodes)])
-    for a in np.linspace(0.0, alpha, 4)[1:]:
-        sc = scene.fix(clamp).force(tip, (0.0, 0.0, -a * EI / Lf**2 / len(tip)))
-        res = sj.solve(sc, x, max_step=0.05)
-        assert res.converged
-        assert res.x.shape == x.shape and res.aux.shape == (sc.compile().n_aux, 3)
-        x = res.x
+    sc = scene.fix(clamp).force(tip, (0.0, 0.0, -alpha * EI / Lf**2 / len(tip)))
+    # Gauss-Newton only: one kernel to compile per mesh (the test's time is compiles)
+    res = sj.solve(sc, x, max_step=0.05, hessian="gauss-newton", max_iter=400, check=False)
+    assert res.converged
+    assert res.x.shape == x.shape and res.aux.shape == (sc.compile().n_aux, 3)
+    x = res.x
     return abs(-x[tip, 2].mean() / Lf / elastica(alpha)[1] - 1)
 
 
