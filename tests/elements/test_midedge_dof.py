@@ -406,3 +406,17 @@ def test_contact_fixed_nodes_and_time_steps_see_nodes_only():
         assert r.converged and r.x.shape == x.shape and r.aux.shape == (m.n_aux, 3)
         assert np.abs(x1 - x).max() > 1e-4
         x = x1
+
+
+def test_selectable_and_kept_in_scene_files(tmp_path):
+    from shelljax import io
+
+    scene = sj.Scene.rectangle(1.0, 1.0, 3, 3)
+    assert set(sj.BENDING_MODELS) == {"hinge", "midedge", "midedge_dof"}
+    dof = scene.with_bending("midedge_dof")
+    names = {e.name for e in dof.element_sets()}
+    assert "midedge_dof" in names and not names & {"hinge", "midedge"}
+    io.save(dof, tmp_path / "s.json")
+    assert io.load(tmp_path / "s.json").bending == "midedge_dof"
+    with pytest.raises(sj.SceneError, match="bending model"):
+        scene.with_bending("midedge_dofs")
