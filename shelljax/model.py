@@ -102,11 +102,14 @@ def _values_key(scene, params: dict) -> bytes:
 
 
 class _Shared:
-    """What models of one structure share: linear-solver factorizers and their lock."""
+    """What models of one structure share: linear-solver factorizers and their lock, and
+    the latest solve's auxiliary unknowns (a warm start valid for every model of the
+    structure: :meth:`Model.full_state` uses it only where x is that solve's result)."""
 
     def __init__(self):
         self.lock = threading.RLock()  # a factorisation must not serve two solves at once
         self.factorizers: dict[str, dict] = {}
+        self.warm = None  # (x (n, 3), aux (a, 3)) of the latest solve
 
     def factorizers_for(self, linear_solver: str) -> dict:
         f = self.factorizers.get(linear_solver)
@@ -140,12 +143,11 @@ class Model:
             self.structure = structure_key(scene)
             self.sets = scene.element_sets(self.params)
             self.n_aux = elements.aux_nodes(scene)
-            self._warm = None  # (x (n, 3), aux (a, 3)) of the latest solve
             fixed = np.concatenate([scene.fixed_mask, np.zeros(self.n_aux, bool)])
             self.assembler = Assembler(self.n_nodes + self.n_aux, self.sets, fixed=fixed)
             self._shared = _Shared()
         else:
-            self.n_aux, self._warm = _base.n_aux, _base._warm
+            self.n_aux = _base.n_aux
             self.structure = _base.structure
             self._shared = _base._shared
             asm = _base.assembler
@@ -175,6 +177,14 @@ class Model:
         self._fixed_pos = np.array([p for _, p in scene.fixed], dtype=float).reshape(-1, 3)
 
     # ------------------------------------------------------------------ structure
+    @property
+    def _warm(self):
+        return self._shared.warm
+
+    @_warm.setter
+    def _warm(self, value) -> None:
+        self._shared.warm = value
+
     @property
     def n_nodes(self) -> int:
         return self.scene.sheet.n_nodes

@@ -345,6 +345,12 @@ def test_model_carries_the_edge_angles_and_energy_minimises_them(rng):
     res = m.solve(np.column_stack([v, np.zeros(len(v))]))
     assert res.converged and res.x.shape == (sh.n_nodes, 3)
     assert np.abs(res.aux).max() > 0
+    # warm start: a solve from the result continues from its angles (also on a model of
+    # the same structure with other values); any other start has them at 0
+    assert m.solve(res.x).iterations == 0
+    other = m.with_params({"kb": np.float64(2 * sc.material.kb)})
+    np.testing.assert_array_equal(other.full_state(res.x)[sh.n_nodes :], res.aux)
+    assert not other.full_state(res.x + 1e-3)[sh.n_nodes :].any()
     # energy/gradient of x alone minimise over the angles: at the equilibrium they
     # reproduce the solve's energy and a zero free gradient (envelope theorem)
     assert m.energy(res.x) == pytest.approx(res.energy, rel=1e-9, abs=1e-15)
