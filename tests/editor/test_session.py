@@ -188,6 +188,18 @@ def test_material_gravity_bending():
     assert not s.handle({"type": "bending", "model": "plate"})["ok"]
 
 
+def test_drag_with_the_edge_director_model():
+    """ "midedge_dof" carries edge angles inside its model: the editor sees nodes only."""
+    s = small()
+    ok(s, {"type": "bending", "model": "midedge_dof"})
+    target = np.array([1.0, 0.2, 0.6])
+    ok(s, {"type": "drag", "node": 3, "target": target.tolist()})
+    d0 = np.linalg.norm(s.x[3] - target)
+    assert s.step()
+    assert s.x.shape == (s.scene.sheet.n_nodes, 3)
+    assert np.all(np.isfinite(s.x)) and np.linalg.norm(s.x[3] - target) < d0 - 0.05
+
+
 def test_save_and_load_round_trip(tmp_path):
     s = small(path=tmp_path / "design.json")
     ok(s, {"type": "add_pin", **PIN})
