@@ -85,12 +85,17 @@ def test_stencil_addresses_one_angle_per_edge_shared_by_its_two_faces():
 
 
 def test_other_models_have_no_auxiliary_unknowns():
+    from shelljax.assembly import compile_count
+
+    before = compile_count("midedge_dof")
     for model in ("hinge", "midedge"):
         m = sj.Scene.rectangle(1.0, 1.0, 3, 3).with_bending(model).compile()
         assert m.n_aux == 0 and m.assembler.n_nodes == m.n_nodes
         assert all(e.name != "midedge_dof" for e in m.sets)
         res = m.solve(np.column_stack([m.scene.sheet.vertices, np.zeros(m.n_nodes)]))
         assert res.aux is None
+        assert m.full_state(res.x) is not None and m.full_state(res.x).shape == res.x.shape
+    assert compile_count("midedge_dof") == before  # nothing of the new model compiled
 
 
 # ---------------------------------------------------------------------------- element
