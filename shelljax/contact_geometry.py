@@ -38,6 +38,8 @@ __all__ = [
     "EE_CASES",
     "pt_distance2",
     "ee_distance2",
+    "pt_distances",
+    "ee_distances",
     "exclusion_keys",
     "mesh_edges",
     "box_pairs",
@@ -289,6 +291,22 @@ def _swept_boxes(x, dx, prims, pad):
     return lo - pad, hi + pad
 
 
+def pt_distances(x: np.ndarray, pairs: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Distances (P,) of node–triangle ``pairs`` (P, 2) [node, triangle] at x (n, 3)."""
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    abc = x[np.asarray(triangles, np.int64)[pairs[:, 1]]]
+    s, _ = pt_distance2(x[pairs[:, 0]], *np.moveaxis(abc, 1, 0))
+    return np.sqrt(np.maximum(s, 0.0))
+
+
+def ee_distances(x: np.ndarray, pairs: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Distances (P,) of edge–edge ``pairs`` (P, 2) at x (n, 3)."""
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    a, b = np.asarray(edges, np.int64)[pairs[:, 0]], np.asarray(edges, np.int64)[pairs[:, 1]]
+    s, _ = ee_distance2(x[a[:, 0]], x[a[:, 1]], x[b[:, 0]], x[b[:, 1]])
+    return np.sqrt(np.maximum(s, 0.0))
+
+
 def point_triangle_pairs(
     x: np.ndarray,
     triangles: np.ndarray,
@@ -320,8 +338,7 @@ def point_triangle_pairs(
     i, t = nodes[near[:, 0]], near[:, 1]
     hit = _excluded(i[:, None] * n + tri[t], excluded)
     i, t = i[~hit], t[~hit]
-    s, _ = pt_distance2(x[i], *np.moveaxis(x[tri[t]], 1, 0))
-    d = np.sqrt(np.maximum(s, 0.0))
+    d = pt_distances(x, np.stack([i, t], axis=1), tri)
     keep = d < radius if dx is None else np.ones(len(d), bool)
     pairs = np.stack([i[keep], t[keep]], axis=1)
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))
@@ -354,8 +371,7 @@ def edge_edge_pairs(
     keys = (e[i][:, :, None] * n + e[j][:, None, :]).reshape(-1, 4)
     hit = _excluded(keys, excluded)
     i, j = i[~hit], j[~hit]
-    s, _ = ee_distance2(x[e[i, 0]], x[e[i, 1]], x[e[j, 0]], x[e[j, 1]])
-    d = np.sqrt(np.maximum(s, 0.0))
+    d = ee_distances(x, np.stack([i, j], axis=1), e)
     keep = d < radius if dx is None else np.ones(len(d), bool)
     pairs = np.stack([i[keep], j[keep]], axis=1)
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))

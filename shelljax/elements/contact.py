@@ -40,10 +40,10 @@ from ..contact_geometry import (
     EE_CASES,
     PT_CASES,
     edge_edge_pairs,
-    ee_distance2,
+    ee_distances,
     exclusion_keys,
     point_triangle_pairs,
-    pt_distance2,
+    pt_distances,
     safe_step,
 )
 from ..restshape import triangle_areas
@@ -233,9 +233,7 @@ class ContactSolver:
         cand = self._from_step(x) if radius == self.radius else None
         if cand is not None:
             pt, ee = cand
-            T = self.triangles
-            s, _ = pt_distance2(x[pt[:, 0]], *np.moveaxis(x[T[pt[:, 1]]], 1, 0))
-            d = np.sqrt(np.maximum(s, 0.0))
+            d = pt_distances(x, pt, self.triangles)
             pt, d = pt[d < radius], d[d < radius]
         else:
             pt, d = point_triangle_pairs(x, self.triangles, radius, self.excluded, nodes=self.nodes)
@@ -244,11 +242,7 @@ class ContactSolver:
         if self.edges is None:
             return out[0], (no, np.zeros(0))
         if cand is not None:
-            e = self.edges
-            s, _ = ee_distance2(
-                x[e[ee[:, 0], 0]], x[e[ee[:, 0], 1]], x[e[ee[:, 1], 0]], x[e[ee[:, 1], 1]]
-            )
-            ed = np.sqrt(np.maximum(s, 0.0))
+            ed = ee_distances(x, ee, self.edges)
             ee, ed = ee[ed < radius], ed[ed < radius]
         else:
             ee, ed = edge_edge_pairs(x, self.edges, radius, self.excluded)
