@@ -64,6 +64,11 @@ class Pin:
     b: Handle
 
 
+def _pt(p) -> str:
+    """A 2D point for messages: (0.1, 2.05), never NumPy reprs."""
+    return "(" + ", ".join(f"{float(v):.6g}" for v in np.asarray(p, float).ravel()) + ")"
+
+
 def handle_corners(center, angle, size, flip, xp=np):
     """(3, 2) corners of a handle (works with NumPy or ``jax.numpy`` as ``xp``)."""
     k = xp.asarray([0.0, 2.0, 1.0] if flip else [0.0, 1.0, 2.0])
@@ -104,15 +109,15 @@ def locate_handle(
     try:
         centre = sheet.locate(np.asarray(h.center)[None], tol=tol)[0]
     except MeshError:
-        raise MeshError(f"pin handle at {h.center} is off the sheet") from None
+        raise MeshError(f"pin handle at {_pt(h.center)} is off the sheet") from None
     corners = handle_corners(np.asarray(h.center), h.angle, h.size, h.flip)
     out = []
     for c in corners:
         t = _walk(sheet, centre.triangle, c, tol)
         if t is None:
             raise MeshError(
-                f"pin handle at {h.center} (size {h.size}) runs off the sheet or "
-                f"straddles a cut or hole at corner {tuple(np.round(c, 6))}"
+                f"pin handle at {_pt(h.center)} (size {h.size:.6g}) runs off the sheet or "
+                f"straddles a cut or hole at corner ({c[0]:.6g}, {c[1]:.6g})"
             )
         w = np.clip(sheet._barycentric(t, c), 0.0, None)
         out.append(SurfacePoint(t, tuple(float(v) for v in w / w.sum())))

@@ -53,8 +53,11 @@ def test_edits_change_the_pin_energy(pinned):
         (lambda s: s.move_pin(0, 2, (1.0, 1.0)), "handle must be 'a', 'b'"),
         (lambda s: s.move_pin(0, True, (1.0, 1.0)), "handle must be 'a', 'b'"),
         (lambda s: s.move_pin("0", "a", (1.0, 1.0)), "pin index must be an integer"),
-        (lambda s: s.move_pin(0, "a", (5.0, 1.0)), "off the sheet"),
-        (lambda s: s.move_pin(0, "a", (0.02, 1.0)), "runs off the sheet"),
+        (lambda s: s.move_pin(0, "a", (5.0, 1.0)), r"at \(5, 1\) is off the sheet"),
+        (
+            lambda s: s.move_pin(0, "a", (0.02, 1.0)),
+            r"at \(0.02, 1\) \(size 0.05\) runs off .* at corner \(-0.005, 1.0433\)$",
+        ),
         (lambda s: s.move_pin(0, "a", (1.0, np.nan)), "finite"),
         (lambda s: s.rotate_pin(0, "a", np.inf), "finite"),
         (lambda s: s.flip_pin(5, "a"), "no pin 5"),
