@@ -1,15 +1,16 @@
 """Editor update rate while dragging: 3D-view position updates per second in the page.
 
-Starts the editor server on an A4 sheet with 20x30 cells (1,200 triangles), opens the
+Starts the editor server on an A4 sheet with 20x30 cells (1,200 triangles; ``--nx 60``:
+60x90, 10,800 triangles), opens the
 page in Debian's Chromium (Playwright), holds a node with the mouse and moves it in a
 circle for ``--seconds``; counts the position frames the page applied to its WebGL
 view (``shelljaxEditor.frames``) and the Newton time per frame on the server.
 Without Playwright/Chromium it drives the same HTTP API from Python and counts the
 frames on the Server-Sent Events stream instead (said in the table).
 
-    python benchmarks/bench_editor_fps.py [--seconds 10] [--iterations 1]
+    python benchmarks/bench_editor_fps.py [--seconds 10] [--iterations 1] [--nx 60]
 
-Prints a table and saves it to ``benchmarks/results/editor_fps_{browser,python}.md``.
+Prints a table and saves it to ``benchmarks/results/editor_fps_{browser,python}_NXxNY.md``.
 """
 
 from __future__ import annotations
@@ -135,10 +136,13 @@ def main():
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--iterations", type=int, default=20, help="most Newton iterations per solve")
     ap.add_argument("--client", choices=("auto", "browser", "python"), default="auto")
+    ap.add_argument("--nx", type=int, default=20, help="cells across (ny = 1.5 nx): 20 or 60")
     args = ap.parse_args()
-    scene = sj.Scene.rectangle(nx=20, ny=30)
+    nx, ny = args.nx, (3 * args.nx) // 2
+    scene = sj.Scene.rectangle(nx=nx, ny=ny)
     srv = EditorServer(Session(scene, iterations=args.iterations), port=0).start()
-    node = 28 * 21 + 18  # near a corner (a ray exactly at a corner may miss the sheet)
+    # near a corner, as on the 20 x 30 sheet (a ray exactly at a corner may miss the sheet)
+    node = (ny - 2) * (nx + 1) + nx - 2
     (Path(__file__).parent / "results").mkdir(exist_ok=True)
     warm_up(srv, node)
     load0 = os.getloadavg()[0]
@@ -171,7 +175,7 @@ def main():
     out = (
         Path(__file__).parent
         / "results"
-        / f"editor_fps_{'browser' if have_browser else 'python'}.md"
+        / f"editor_fps_{'browser' if have_browser else 'python'}_{nx}x{ny}.md"
     )
     out.write_text(table + "\n")
 
