@@ -93,7 +93,7 @@ def run(label: str, scene, opts, params, executor, workers: int) -> dict:
 
 
 def throughput(nx: int, ny: int, n: int, workers: int) -> list[dict]:
-    scene, opts = tube(nx, ny)
+    scene, opts = tube(nx, ny, pins=3)  # the three-pin design study
     params = variants(n)
     rows = [run("serial", scene, opts, params, "serial", workers)]
     rows.append(run(f"processes ({workers})", scene, opts, params, "processes", workers))
@@ -125,7 +125,7 @@ def batched(B: int = 16, sizes=((6, 8), (14, 20))) -> list[dict]:
 
     rows = []
     for nx, ny in sizes:
-        base, opts = tube(nx, ny)
+        base, opts = tube(nx, ny, pins=3)
         scenes = [base.with_material(kb=8e-4 * (1 + 0.05 * i)) for i in range(B)]
         asms = [s.assembler for s in scenes]
         x = sj.solve(scenes[0], **opts).x

@@ -1,7 +1,7 @@
 """Where to glue a paper tube: a sweep of pin placements, and the shape each one gives.
 
-The demo tube (an A4 sheet whose long edges are glued by three pins) with two design
-parameters: ``shear``, how far every pin's second handle is shifted along the edge
+The thesis' tube (an A4 sheet whose long edges are glued by three pins,
+``tube(pins=3)``) with two design parameters: ``shear``, how far every pin's second handle is shifted along the edge
 (gluing the edges out of register makes the tube twist), and ``spread``, the distance
 of the outer pins from the middle one. Each variant is solved to equilibrium and
 measured: its **twist** (how far the glued edge turns about the tube's axis between the
@@ -84,7 +84,7 @@ def run(
     progress: bool = True,
 ):
     """Sweep ``n_shear x n_spread`` pin placements; returns the sweep's Results."""
-    scene, opts = tube(nx, ny)
+    scene, opts = tube(nx, ny, pins=3)  # the three-pin design study
     params = grid(
         shear=[float(s) for s in np.linspace(-0.3, 0.3, n_shear)],
         spread=[float(s) for s in np.linspace(0.5, 1.1, n_spread)],

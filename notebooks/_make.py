@@ -545,7 +545,7 @@ def _sweeps():
             "code",
             "import numpy as np\nimport shelljax as sj\nfrom shelljax.demos import tube\n"
             "from shelljax.sweep import grid, sweep\n\n"
-            "scene, opts = tube(8, 12)            # three pins glue the long edges (at y = 0.4, 1.5, 2.6)\n"
+            "scene, opts = tube(8, 12, pins=3)    # the thesis' tube: three pins glue the long edges\n"
             "W = scene.sheet.vertices[:, 0].max()\n\n"
             "def place_pins(scene, shear, spread):\n"
             "    # pins at 1.5 - spread, 1.5, 1.5 + spread; every second handle shifted along the edge by shear\n"

@@ -14,11 +14,22 @@ from .scene import Scene
 __all__ = ["DEMOS", "REPORTS", "tube", "crown", "animal", "boat", "boat_gravity", "with_gravity"]
 
 
-def tube(nx: int = 14, ny: int = 20) -> tuple[Scene, dict]:
-    """An A4 sheet whose two long (3.0) edges are pinned together into a tube (three pins)."""
+def tube(nx: int = 14, ny: int = 20, pins: int = 15) -> tuple[Scene, dict]:
+    """An A4 sheet whose two long (3.0) edges overlap by 0.16 and are glued along that
+    tab into a tube: ``pins`` pins spread evenly along the tab's centre line (15: one
+    every 0.2; 3: the thesis' tube, at y = 0.5, 1.5, 2.5).
+
+    Glued at three points only, the two layers of the tab bend apart between the pins
+    and cross each other at 15-38° (1-3 mm deep at A4 scale), which no paper does (the
+    result says SELF-INTERSECTING); glued along its length, as a glue tab is, the tube
+    is intersection-free.
+    """
+    if isinstance(pins, bool) or not isinstance(pins, int) or pins < 1:
+        raise ValueError(f"pins must be an integer >= 1, got {pins!r}")
     s = Scene.rectangle(nx=nx, ny=ny)
     m = 0.08
-    for y in (0.4, 1.5, 2.6):
+    for k in range(pins):
+        y = 3.0 * (k + 0.5) / pins
         s = s.add_pin(Handle((m, y), size=0.05), Handle((2.1 - m, y), size=0.05))
     return s, {"max_step": 0.1}
 

@@ -66,6 +66,9 @@ def structure_key(scene, stencils=None) -> bytes:
     return h.digest()
 
 
+#: planes closer than this (degrees) are layers lying on each other in the result check
+COINCIDENT_DEGREES = 2.0
+
 #: scene fields that hold values a model depends on (beyond the design parameters)
 VALUE_FIELDS = (
     "material",
@@ -385,7 +388,10 @@ class Model:
         Intersections: an independent triangle–triangle test on the state (not the
         contact barrier's bookkeeping); glued layers at a pin's handles, which its
         springs pull onto each other, are not counted, and without self-contact
-        neither are layers lying on each other (planes less than 30° apart). Stability: the smallest
+        neither are layers lying on each other (planes less than 2° apart: glued layers
+        coincide and cross at round-off level). Until 2026-12-18 this was 30°, which
+        let a tab glued at three points pass while its layers crossed at 15-38° between
+        them (1-3 mm deep). Stability: the smallest
         eigenvalue of the exact Hessian on the free degrees of freedom with the exact
         rigid zero modes removed (:func:`shelljax.settle.stability`), relative to the
         Hessian's scale; ``stable`` unless it is below ``-1e-9``.
@@ -393,9 +399,9 @@ class Model:
         from .settle import self_intersections, stability
 
         x = res.x
-        # without self-contact glued layers coincide (cross at round-off level): only
-        # transversal crossings (planes > 30° apart) count there
-        angle = 0.0 if self.scene.self_contact is not None else 30.0
+        # without self-contact glued layers coincide (cross at round-off level): every
+        # crossing of planes more than 2° apart counts there
+        angle = 0.0 if self.scene.self_contact is not None else COINCIDENT_DEGREES
         res.intersection_free = not len(self_intersections(self.scene, x, min_angle=angle))
         st = stability(self.assembler_at(x), x, self.scene.fixed_mask)
         res.min_eigenvalue = st.min_eigenvalue / st.scale

@@ -201,3 +201,18 @@ def test_a_plain_solve_from_flat_is_the_round_tube_and_says_so(tube_scene):
     assert {h["stage"] for h in res.history} == set(range(5))
     plain = sj.solve(scene, close=False, **opts)
     assert not plain.intersection_free  # the figure-eight, flagged
+
+
+def test_a_tab_glued_at_three_points_crosses_itself_and_is_flagged():
+    # the thesis' tube: between its three pins the tab's two layers bend apart and cross
+    # at 15-38° (the result check once left out crossings under 30°); glued along its
+    # length (the demo: a pin every 0.2) no triangles cross at any angle
+    three, opts = tube(14, 20, pins=3)
+    r3 = sj.solve(three, **opts)
+    assert r3.converged and not r3.intersection_free, r3.summary()
+    glued, opts = tube(14, 20)
+    r = sj.solve(glued, **opts)
+    assert r.converged and r.intersection_free and r.stable, r.summary()
+    assert len(self_intersections(glued, r.x)) == 0
+    with pytest.raises(ValueError, match="pins must be an integer"):
+        tube(pins=0)

@@ -11,7 +11,7 @@ import pytest
 from shelljax.demos import tube
 from shelljax.sweep import Results, edit, grid, load_results, sweep, task_key
 
-SCENE, OPTS = tube(6, 8)
+SCENE, OPTS = tube(6, 8, pins=3)  # the three-pin design study
 # four variants of one topology (one compile per worker) and one that raises (a pin
 # handle moved off the sheet)
 PARAMS = grid(kb=[6e-4, 1.2e-3], **{"pin1.b": [(2.02, 1.5), (2.02, 1.7)]}) + [
