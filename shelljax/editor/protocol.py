@@ -118,6 +118,8 @@ SCHEMA: dict[str, dict] = {
     # contact on/off: self-contact barrier, a table at z = 0 (library defaults for dhat)
     "contact": {"self": (_bool, False), "ground": (_bool, False)},
     "bending": {"model": (_choice("hinge", "midedge"), True)},
+    # every crease folded to value (0..1) times its reference angle (a crease pattern)
+    "fold_fraction": {"value": (_num, True)},
     # what the frames carry for the views (not a design change)
     "view": {"stretch": (_bool, False)},
     "undo": {},

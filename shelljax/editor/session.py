@@ -26,6 +26,7 @@ import threading
 import time
 import traceback
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -120,6 +121,8 @@ class Session:
         self._warm: set = set()  # kinds of scenes whose kernels are compiled
         self._stop: threading.Event | None = None  # set by run()
         self.stats = {"energy": float("nan"), "grad_norm": float("nan"), "status": "start"}
+        # the fold-fraction slider's reference: each crease's rest angle at fraction 1
+        self._fold_full: dict[tuple[int, int], float] = {}
 
     # ------------------------------------------------------------------ messages
     def handle(self, message) -> dict:
@@ -347,6 +350,35 @@ class Session:
         if s is self.scene:
             return
         self._commit(s)
+
+    def fold_fraction(self) -> float | None:
+        """How far the creases are folded against the slider's reference (1: as they
+        were given or last re-based); None without a creased edge to fold."""
+        cur = {c.edge: c.rest_angle for c in self.scene.creases}
+        full = self._fold_full
+        if set(full) == set(cur) and any(full.values()):
+            e = max(full, key=lambda k: abs(full[k]))
+            f = cur[e] / full[e]
+            if all(abs(cur[k] - f * full[k]) <= 1e-12 * (1.0 + abs(full[k])) for k in cur):
+                return f
+        # another crease set (a load, an edit): it is its own reference
+        return 1.0 if any(cur.values()) else None
+
+    def _op_fold_fraction(self, m):
+        """Fold every crease to ``value`` (0..1) times its reference rest angle (the
+        creases as given: an imported crease pattern folds from flat at 0 to its full
+        fold at 1). An undoable design change."""
+        f = m["value"]
+        if not 0.0 <= f <= 1.0:
+            raise ValueError(f"fold fraction must be between 0 and 1, got {f:g}")
+        at = self.fold_fraction()
+        if at is None:
+            raise ValueError("no creases to fold: import a crease pattern or add fold lines")
+        if at == 1.0:  # re-based on the creases as they are now
+            self._fold_full = {c.edge: c.rest_angle for c in self.scene.creases}
+        full = self._fold_full
+        creases = tuple(replace(c, rest_angle=f * full[c.edge]) for c in self.scene.creases)
+        self._commit(self.scene._with(creases=creases))
 
     def _op_view(self, m):
         """What the frames carry for the page's views (no design change, no undo step)."""
@@ -759,6 +791,7 @@ class Session:
                 "self_contact": s.self_contact is not None,
                 "ground": s.ground is not None,
                 "bending": s.bending,
+                "fold_fraction": self.fold_fraction(),
                 "cut_preview": list(self.cut_preview),
                 "polyline_preview": [list(p) for p in self.polyline_preview],
                 "n_cuts": len(s.cuts),

@@ -719,3 +719,29 @@ def test_without_webgl_the_page_says_so_and_the_template_works(editor):
         assert not errors, errors
     finally:
         p.close()
+
+
+def test_the_fold_slider_folds_a_crease_pattern_part_way(editor):
+    page, session, _, _, errors = editor
+    scene = sj.Scene.rectangle(nx=4, ny=6)
+    for k, (a, b) in enumerate(scene.sheet.edges[scene.sheet.hinge_edges][:8]):
+        scene = scene.crease((int(a), int(b)), 0.6 if k % 2 else -0.6)
+    show(page, session, sj.Scene.rectangle(nx=4, ny=6))
+    assert not page.is_visible("#fold-fraction")  # no creases: no slider
+    show(page, session, scene)
+    page.wait_for_function(
+        "document.getElementById('fold-box').style.display !== 'none'", timeout=10_000
+    )
+    page.eval_on_selector(
+        "#fold-fraction",
+        "e => { e.value = '0.4'; e.dispatchEvent(new Event('input'));"
+        " e.dispatchEvent(new Event('change')); }",
+    )
+    page.wait_for_function(
+        "Math.abs(window.shelljaxEditor.state.fold_fraction - 0.4) < 1e-9", timeout=10_000
+    )
+    assert page.text_content("#fold-fraction-value") == "0.40"
+    got = [c.rest_angle for c in session.scene.creases]
+    assert got == [0.4 * c.rest_angle for c in scene.creases]
+    assert session.history.can_undo
+    assert not errors, errors

@@ -582,3 +582,32 @@ def test_an_edit_carries_the_bent_shape_over_to_the_new_sheet():
     want = np.column_stack([w[:, 0], np.sin(w[:, 1]), 1.0 - np.cos(w[:, 1])])
     # interpolation in the old triangles: second-order close to the rolled surface
     assert np.abs(s.x - want).max() < 0.05
+
+
+def test_the_fold_fraction_folds_every_crease_part_way_and_undoes():
+    scene = sj.Scene.rectangle(nx=4, ny=6)
+    edges = scene.sheet.edges[scene.sheet.hinge_edges][:6]
+    for k, (a, b) in enumerate(edges):
+        scene = scene.crease((int(a), int(b)), 0.8 if k % 2 else -0.6)
+    s = Session(scene)
+    full = [c.rest_angle for c in s.scene.creases]
+    assert s.state(sheet=False)["fold_fraction"] == 1.0
+    ok(s, {"type": "fold_fraction", "value": 0.25})
+    assert [c.rest_angle for c in s.scene.creases] == [0.25 * a for a in full]
+    assert s.state(sheet=False)["fold_fraction"] == pytest.approx(0.25)
+    ok(s, {"type": "fold_fraction", "value": 0.0})  # flat, and back: the reference stays
+    assert s.state(sheet=False)["fold_fraction"] == 0.0
+    ok(s, {"type": "fold_fraction", "value": 1.0})
+    assert [c.rest_angle for c in s.scene.creases] == full
+    ok(s, {"type": "undo"})
+    assert s.state(sheet=False)["fold_fraction"] == 0.0
+    ok(s, {"type": "undo"})
+    assert s.state(sheet=False)["fold_fraction"] == pytest.approx(0.25)
+    for bad, why in ((1.5, "between 0 and 1"), (-0.1, "between 0 and 1")):
+        r = s.handle({"type": "fold_fraction", "value": bad})
+        assert not r["ok"] and why in r["error"], r
+    assert s.state(sheet=False)["fold_fraction"] == pytest.approx(0.25)
+    plain = small()
+    assert plain.state(sheet=False)["fold_fraction"] is None
+    r = plain.handle({"type": "fold_fraction", "value": 0.5})
+    assert not r["ok"] and "no creases to fold" in r["error"], r

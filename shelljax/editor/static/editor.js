@@ -336,13 +336,20 @@ export function mount(root, transport, options = {}) {
   const table = el("input", { id: "ground", type: "checkbox", onchange: () => op({ type: "contact", ground: table.checked }) });
   const bend = el("select", { id: "bending", onchange: () => op({ type: "bending", model: bend.value }) },
     el("option", { value: "hinge", text: "hinge" }), el("option", { value: "midedge", text: "mid-edge" }));
+  // creases folded part of the way (a crease pattern: 0 flat, 1 its full fold); shown when there are creases
+  const foldIn = el("input", { id: "fold-fraction", type: "range", min: "0", max: "1", step: "0.01", value: "1" });
+  const foldOut = el("span", { id: "fold-fraction-value", text: "1.00" });
+  foldIn.addEventListener("input", () => { foldOut.textContent = (+foldIn.value).toFixed(2); });
+  foldIn.addEventListener("change", () => op({ type: "fold_fraction", value: +foldIn.value }));
+  const foldBox = el("label", { id: "fold-box", class: "sj-slider", style: "display:none",
+    title: "fold every crease part of the way: 0 flat, 1 the full crease pattern" }, el("span", {}, "fold ", foldOut), foldIn);
   const mesh = el("input", { id: "show-mesh", type: "checkbox", onchange: () => { ed.showMesh = mesh.checked; ed.dirty = true; } });
   mesh.checked = true;
   const physics = el("fieldset", {}, el("legend", { text: "model" }),
     el("label", {}, grav, " gravity"),
     el("label", { title: "self-contact: the sheet does not pass through itself" }, selfC, " self-contact"),
     el("label", { title: "a table at z = 0 the sheet rests on" }, table, " table"),
-    el("label", {}, " bending ", bend), el("label", {}, mesh, " mesh"),
+    el("label", {}, " bending ", bend), foldBox, el("label", {}, mesh, " mesh"),
     el("label", { title: "colour the 3D sheet by stretch: paper where lengths are kept, red at 5 % and more" }, stretchBox, " stretch"),
     btn("reset", "Reset shape", "restart the simulation from the flat sheet", () => op({ type: "reset" })),
     btn("fit-view", "Fit view", "re-centre both views on the sheet", () => { if (ed.state) fit2d(); if (ed.x) ed.cam.fit(ed.x); ed.dirty = true; }));
@@ -493,6 +500,11 @@ export function mount(root, transport, options = {}) {
       se.out.textContent = fmt(s.material[k]);
     }
     grav.checked = s.gravity; bend.value = s.bending; selfC.checked = s.self_contact; table.checked = s.ground;
+    const ff = s.fold_fraction;
+    foldBox.style.display = ff === null || ff === undefined ? "none" : "";
+    if (ff !== null && ff !== undefined && document.activeElement !== foldIn) {
+      foldIn.value = String(ff); foldOut.textContent = ff.toFixed(2);
+    }
     document.getElementById("undo") && (history.querySelector("#undo").disabled = !s.can_undo);
     history.querySelector("#redo").disabled = !s.can_redo;
     cutLabel();
