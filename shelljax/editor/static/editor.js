@@ -335,7 +335,8 @@ export function mount(root, transport, options = {}) {
   const selfC = el("input", { id: "self-contact", type: "checkbox", onchange: () => op({ type: "contact", self: selfC.checked }) });
   const table = el("input", { id: "ground", type: "checkbox", onchange: () => op({ type: "contact", ground: table.checked }) });
   const bend = el("select", { id: "bending", onchange: () => op({ type: "bending", model: bend.value }) },
-    el("option", { value: "hinge", text: "hinge" }), el("option", { value: "midedge", text: "mid-edge" }));
+    el("option", { value: "hinge", text: "hinge" }), el("option", { value: "midedge", text: "mid-edge" }),
+    el("option", { value: "midedge_dof", text: "mid-edge + edge DOFs" }));
   // creases folded part of the way (a crease pattern: 0 flat, 1 its full fold); shown when there are creases
   const foldIn = el("input", { id: "fold-fraction", type: "range", min: "0", max: "1", step: "0.01", value: "1" });
   const foldOut = el("span", { id: "fold-fraction-value", text: "1.00" });
