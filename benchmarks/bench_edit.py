@@ -1,6 +1,6 @@
 """Edit speed: time from an edit to the next converged equilibrium, warm-started.
 
-The thesis' A4 sheet (20 x 30 cells, 1,200 triangles) pinned into a tube; then a
+The thesis' A4 sheet (20 x 30 cells, 1,200 triangles) glued into a tube (the demo tube: its tab glued by 15 pins); then a
 sequence of edits as a user makes them: pin moves, drags (a temporary drag moved
 twice, then made permanent), cuts (slits from the free edge). After each edit the
 new scene is solved from the previous equilibrium (cut sheets: the copies start at
@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 import shelljax as sj
+from shelljax.demos import tube
 
 
 def _cpu() -> str:
@@ -59,18 +60,27 @@ def main(append: bool = False) -> str:
     # max_iter 400: from the round tube (the closing default) the first pin move crawls
     # with capped Gauss-Newton steps past 200
     opts = {"max_step": 0.1, "max_iter": 400}
-    s = sj.Scene.rectangle(nx=20, ny=30)
-    for y in (0.5, 1.5, 2.5):
-        s = s.add_pin(sj.Handle((0.08, y)), sj.Handle((2.02, y)))
+    # the demo tube at 20x30: its 0.16 tab glued by a pin every 0.2 (15 pins; pin 7 at
+    # y = 1.5). Until 2026-12-18 this was the three-pin tube, whose tab crosses itself.
+    s, _ = tube(20, 30)
     t0 = time.perf_counter()
     res = sj.solve(s, **opts)
     cold = time.perf_counter() - t0
-    rows = [("initial solve (cold, compiles)", 0.0, cold, res.iterations, sj.compile_count())]
+    rows = [
+        (
+            "initial solve (cold, compiles)",
+            0.0,
+            cold,
+            res.iterations,
+            sj.compile_count(),
+            res.intersection_free,
+        )
+    ]
     x = res.x
     corner = s.sheet.n_nodes - 1  # a free corner (x = 2.1, y = 3.0)
     edits = [
-        ("move pin 1 handle b by 0.05", lambda s: s.move_pin(1, "b", (2.02, 1.55))),
-        ("move pin 1 handle b back", lambda s: s.move_pin(1, "b", (2.02, 1.5))),
+        ("move pin 7 handle b by 0.05", lambda s: s.move_pin(7, "b", (2.02, 1.55))),
+        ("move pin 7 handle b back", lambda s: s.move_pin(7, "b", (2.02, 1.5))),
         ("rotate pin 0 handle a by 0.3 rad", lambda s: s.rotate_pin(0, "a", 0.3)),
         ("drag corner (temporary), +0.2 z", None),
         ("move the drag, +0.2 z", None),
@@ -100,7 +110,9 @@ def main(append: bool = False) -> str:
         res = sj.solve(new, x0, **opts)
         if not res.converged:
             raise RuntimeError(f"{name}: {res.summary()}")
-        rows.append((name, t_edit, res.time, res.iterations, sj.compile_count() - c0))
+        rows.append(
+            (name, t_edit, res.time, res.iterations, sj.compile_count() - c0, res.intersection_free)
+        )
         s, x = new, res.x
     cpu = _cpu()
     today = datetime.date.today().isoformat()
@@ -110,11 +122,12 @@ def main(append: bool = False) -> str:
         "max_step 0.1, "
         f"SuperLU unless CHOLMOD/PARDISO installed; A4 20x30 tube ({s.sheet.n_triangles} triangles).",
         "",
-        "| edit | edit + assembler (ms) | solve to equilibrium (s) | Newton iterations | kernels compiled |",
-        "|---|---|---|---|---|",
+        "| edit | edit + assembler (ms) | solve to equilibrium (s) | Newton iterations "
+        "| kernels compiled | intersection-free |",
+        "|---|---|---|---|---|---|",
     ]
-    for name, te, ts, it, cc in rows:
-        lines.append(f"| {name} | {1e3 * te:.0f} | {ts:.2f} | {it} | {cc} |")
+    for name, te, ts, it, cc, ok in rows:
+        lines.append(f"| {name} | {1e3 * te:.0f} | {ts:.2f} | {it} | {cc} | {ok} |")
     table = "\n".join(lines)
     print(table)
     if append:
