@@ -18,6 +18,7 @@ import scipy.sparse.linalg as spla
 from conftest import FD_STEPS
 
 import shelljax as sj
+from elements.test_midedge import _bent  # the same bent state as the midedge tests
 from shelljax.assembly import Assembler
 from shelljax.elements import midedge, midedge_dof
 
@@ -41,14 +42,6 @@ def _set(scene):
 
 def _state(sheet, x, aux):
     return np.concatenate([x, np.asarray(aux).reshape(-1, 3)])
-
-
-def _bent(sheet, rng, amp=0.3):
-    v = sheet.vertices
-    z = amp * np.sin(2.0 * v[:, 0] + 0.5) * np.cos(1.5 * v[:, 1]) + 0.02 * rng.normal(size=len(v))
-    x = np.column_stack([v, z])
-    x[:, :2] += 0.01 * rng.normal(size=(len(v), 2))
-    return x
 
 
 def _delaunay(jitter=0.25, edge_length=0.15, seed=3):
