@@ -102,7 +102,7 @@ def total_energy(scene, x, params: dict):
     """
     e = 0.0
     for s in scene.element_sets(params):
-        e = e + jnp.sum(jax.vmap(s.energy)(x[s.idx], s.params))
+        e = e + jnp.sum(jax.vmap(s.energy)(s.local(x), s.params))
     return e
 
 
@@ -368,7 +368,7 @@ def _linear_forces(sets, x: np.ndarray) -> np.ndarray:
     for s in sets:
         if s.linear:
             gfun = _LINEAR_GRADS.setdefault(s.energy, jax.grad(s.energy))
-            g = lift(gfun, (0, 0), x[s.idx], s.params)
+            g = lift(gfun, (0, 0), s.local(x), s.params)
             np.add.at(F, s.idx, -np.asarray(g))
     return F
 

@@ -23,6 +23,7 @@ Padded elements repeat element 0 with a zero mask, so they stay finite.
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache, partial
@@ -32,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["ElementSet", "Assembler", "capacity", "compile_count", "HESSIAN_MODES"]
+__all__ = ["ElementSet", "Assembler", "capacity", "compile_count", "gather", "HESSIAN_MODES"]
 
 HESSIAN_MODES = ("exact", "project", "gauss-newton")
 
@@ -83,6 +84,12 @@ class ElementSet:
             capacity buckets (:func:`coarse_capacity`), and the Hessian pattern's
             capacity is sized from that bucket rather than from the pattern, so that a
             changed pair set recompiles only when a bucket is crossed.
+        scalars: optional (m, 3r) *scalar unknowns* of each stencil, as flat ids into
+            the state (row-major, ``3·node + component``); they come after the k node
+            rows as r rows of three (x_local is (k + r, 3)). Unlike a node row, each is
+            one degree of freedom of the pattern: it couples to the stencil's other
+            unknowns only, not to the other components of its node (e.g. the
+            ``"midedge_dof"`` edge angles, three to an auxiliary node).
     """
 
     name: str
@@ -93,19 +100,50 @@ class ElementSet:
     linear: bool = False
     translation_invariant: bool = False
     coarse: bool = False
+    scalars: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.idx)
 
     @property
     def width(self) -> int:
+        """k, the stencil's node rows (scalar rows not counted)."""
         return self.idx.shape[1]
+
+    def dofs(self) -> np.ndarray:
+        """(m, 3k + 3r) global degree-of-freedom ids of each stencil's local unknowns."""
+        d = (3 * np.asarray(self.idx)[:, :, None] + np.arange(3)).reshape(len(self), -1)
+        return d if self.scalars is None else np.concatenate([d, self.scalars], axis=1)
+
+    def local(self, x):
+        """(m, k + r, 3) local states from x (N, 3) (NumPy or JAX)."""
+        return gather(x, self.idx, self.scalars)
+
+
+def gather(x, idx, scalars=None):
+    """(m, k + r, 3) stencil states: ``x[idx]`` followed by the scalar unknowns'
+    ``x.flat[scalars]`` in rows of three (see :class:`ElementSet`)."""
+    xl = x[idx]
+    if scalars is None:
+        return xl
+    xp = np if isinstance(x, np.ndarray) else jnp
+    xs = xp.reshape(x, (-1,))[scalars].reshape(scalars.shape[0], -1, 3)
+    return xp.concatenate([xl, xs], axis=1)
 
 
 # ---------------------------------------------------------------------------- kernels
 def _on_differences(f):
     """``f(x (k, 3), p)`` as a function of ``d = x[1:] - x[0]`` (x[0] put at the origin)."""
     return lambda d, p: f(jnp.concatenate([jnp.zeros((1, 3), d.dtype), d]), p)
+
+
+def _difference_map(k: int, rows: int) -> np.ndarray:
+    """T (3(rows - 1), 3 rows) with ``T x = (x[1:k] - x[0], x[k:])``: node rows to their
+    differences from node 0; scalar rows (k and after) unchanged."""
+    T = np.zeros((3 * (rows - 1), 3 * rows))
+    T[: 3 * (k - 1), : 3 * k] = np.kron(np.hstack([-np.ones((k - 1, 1)), np.eye(k - 1)]), np.eye(3))
+    T[3 * (k - 1) :, 3 * k :] = np.eye(3 * (rows - k))
+    return T
 
 
 def _psd_projection(H: np.ndarray) -> np.ndarray:
@@ -120,19 +158,22 @@ def _psd_projection(H: np.ndarray) -> np.ndarray:
     return ((V * np.maximum(w, 0.0)[..., None, :]) @ np.swapaxes(V, -1, -2)).astype(H.dtype)
 
 
-def _element_egh(energy, residual, mode, xl, p, translation_invariant=False):
-    """(e, g (k, 3), H (3k, 3k)) of one element, all from one JAX derivative pass."""
+def _element_egh(energy, residual, mode, xl, p, translation_invariant=False, nodes=None):
+    """(e, g (k, 3), H (3k, 3k)) of one element, all from one JAX derivative pass.
+
+    ``nodes``: how many leading rows of xl (k, 3) are node positions (the rest are
+    scalar unknowns, which translations leave alone); None: all.
+    """
     k = xl.shape[0]
     z0 = xl
     T = None
     if translation_invariant:
-        # d = T x with T = [-1 | I] ⊗ I₃: derivatives in d, then g = Tᵀ g_d, H = Tᵀ H_d T
+        # d = T x (node rows minus node 0): derivatives in d, g = Tᵀ g_d, H = Tᵀ H_d T
+        kn = k if nodes is None else nodes
         energy = _on_differences(energy)
         residual = None if residual is None else _on_differences(residual)
-        z0 = xl[1:] - xl[0]
-        T = jnp.asarray(
-            np.kron(np.hstack([-np.ones((k - 1, 1)), np.eye(k - 1)]), np.eye(3)), xl.dtype
-        )
+        z0 = jnp.concatenate([xl[1:kn] - xl[0], xl[kn:]])
+        T = jnp.asarray(_difference_map(kn, k), xl.dtype)
     n = z0.size
     if mode == "gauss-newton" and residual is not None:
         J, r = jax.jacfwd(lambda z: (residual(z, p), residual(z, p)), has_aux=True)(z0)
@@ -195,9 +236,17 @@ def _fused(sets: tuple[ElementSet, ...]):
 
     def total(x, arrays):
         e = 0.0
-        for (energy, *_), (idx, params, mask) in zip(funcs, arrays, strict=True):
-            e = e + jnp.sum(mask * jax.vmap(_jitted(energy))(x[idx], params))
+        for (energy, *_), (idx, sc, params, mask) in zip(funcs, arrays, strict=True):
+            e = e + jnp.sum(mask * jax.vmap(_jitted(energy))(gather(x, idx, sc), params))
         return e
+
+    def add_gradient(g, idx, sc, mask, ge):
+        k = idx.shape[1]
+        g = g.at[idx].add(mask[:, None, None] * ge[:, :k])
+        if sc is None:
+            return g
+        gs = mask[:, None] * ge[:, k:].reshape(sc.shape)
+        return g.reshape(-1).at[sc].add(gs).reshape(g.shape)
 
     @jax.jit
     def k_e(x, arrays):
@@ -215,18 +264,26 @@ def _fused(sets: tuple[ElementSet, ...]):
         E = 0.0
         g = jnp.zeros_like(x)
         data = jnp.zeros(nnz_up_cap, dtype=x.dtype)
-        for (energy, residual, _, linear, invariant), (idx, params, mask), sl in zip(
+        for (energy, residual, _, linear, invariant), (idx, sc, params, mask), sl in zip(
             funcs, arrays, slots, strict=True
         ):
+            xl = gather(x, idx, sc)
             if linear:  # zero Hessian: energy and gradient only
-                e, ge = jax.vmap(_jitted(_value_and_grad, energy))(x[idx], params)
+                e, ge = jax.vmap(_jitted(_value_and_grad, energy))(xl, params)
                 E = E + jnp.sum(mask * e)
-                g = g.at[idx].add(mask[:, None, None] * ge)
+                g = add_gradient(g, idx, sc, mask, ge)
                 continue
-            egh = _jitted(_element_egh, energy, residual, mode, translation_invariant=invariant)
-            e, ge, He = jax.vmap(egh)(x[idx], params)
+            egh = _jitted(
+                _element_egh,
+                energy,
+                residual,
+                mode,
+                translation_invariant=invariant,
+                nodes=idx.shape[1],
+            )
+            e, ge, He = jax.vmap(egh)(xl, params)
             E = E + jnp.sum(mask * e)
-            g = g.at[idx].add(mask[:, None, None] * ge)
+            g = add_gradient(g, idx, sc, mask, ge)
             local, up_slots, weight = sl
             vals = He.reshape(He.shape[0], -1)[:, local] * mask[:, None]
             if weight is not None:
@@ -250,9 +307,42 @@ def _pad(a: np.ndarray, cap: int) -> np.ndarray:
 class _Padded:
     es: ElementSet
     idx: jax.Array
+    scalars: jax.Array | None
     params: dict
     mask: jax.Array
     slots: tuple | None = None  # (local upper entries, upper CSR slots, weights or None)
+
+
+def _unique(a: np.ndarray) -> np.ndarray:
+    """Sorted unique values of an int array (sort-based: ~5x faster here than NumPy 2's
+    hash-based ``np.unique`` on millions of pattern keys)."""
+    a = np.sort(a)
+    keep = np.empty(a.size, bool)
+    keep[:1] = True
+    np.not_equal(a[1:], a[:-1], out=keep[1:])
+    return a[keep]
+
+
+def _node_pairs(sets, n: int) -> np.ndarray:
+    """Sorted unique ``I·n + J`` of every pair of node rows of the sets' stencils, with
+    the diagonal: the dense 3×3 blocks of the pattern."""
+    keys = [np.arange(n, dtype=np.int64) * (n + 1)]
+    for s in sets:
+        idx = np.asarray(s.idx, dtype=np.int64)
+        keys.append((idx[:, :, None] * n + idx[:, None, :]).ravel())
+    return _unique(np.concatenate(keys))
+
+
+def _scalar_pairs(s: ElementSet, N: int) -> np.ndarray:
+    """DOF keys ``r·N + c`` of the entries of set s that involve a scalar unknown."""
+    d = s.dofs()
+    kn = 3 * s.width
+    sc = d[:, kn:]
+    parts = [
+        (sc[:, :, None] * N + d[:, None, :]).ravel(),  # scalar rows, every column
+        (d[:, :kn, None] * N + sc[:, None, :]).ravel(),  # node rows, scalar columns
+    ]
+    return np.concatenate(parts)
 
 
 @dataclass(eq=False)
@@ -278,7 +368,12 @@ class Assembler:
         self.sets = [s for s in self.sets if len(s)]
         for s in self.sets:
             bad = (s.idx < 0) | (s.idx >= self.n_nodes)
-            if bad.any():
+            if s.scalars is not None:
+                sc = np.asarray(s.scalars)
+                if sc.ndim != 2 or len(sc) != len(s) or sc.shape[1] % 3:
+                    raise ValueError(f"element set {s.name!r}: scalars must be (m, 3r)")
+                bad = bad.any() | ((sc < 0) | (sc >= 3 * self.n_nodes)).any()
+            if np.any(bad):
                 raise ValueError(f"element set {s.name!r} references unknown nodes")
         self.n_cap = capacity(self.n_nodes)
         fixed = np.zeros(self.n_nodes, bool) if self.fixed is None else np.asarray(self.fixed, bool)
@@ -305,79 +400,89 @@ class Assembler:
             slots = None
             if not s.linear:
                 slots = self._upper_slots(s, cap)
+            scalars = None
+            if s.scalars is not None:
+                scalars = jax.device_put(_pad(s.scalars, cap).astype(np.int32))
             self._padded.append(
                 _Padded(
                     s,
                     jax.device_put(_pad(s.idx, cap).astype(np.int32)),
+                    scalars,
                     params,
                     jax.device_put(mask),
                     slots,
                 )
             )
         self._kernels = _fused(tuple(self.sets))
-        self._arrays = tuple((p.idx, p.params, p.mask) for p in self._padded)
+        self._arrays = tuple((p.idx, p.scalars, p.params, p.mask) for p in self._padded)
         self._slot_arrays = tuple(p.slots for p in self._padded)
 
     # ------------------------------------------------------------------ pattern
-    def _build_pattern(self) -> None:
+    def _dof_keys(self, sets) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(node pairs, their DOF-row starts (P, 3) or None, sorted DOF keys) of ``sets``.
+
+        Node rows couple as dense 3×3 blocks; scalar unknowns (:class:`ElementSet`)
+        add single entries. Without scalars the DOF keys come out sorted by
+        construction (each row holds, per neighbour J in order, columns 3J..3J+2)."""
         n = self.n_nodes
-        rows, cols = [np.arange(n)], [np.arange(n)]  # the diagonal is always present
-        for s in self.sets:
-            if s.linear:
-                continue
-            k = s.width
-            rows.append(np.repeat(s.idx, k, axis=1).ravel())
-            cols.append(np.tile(s.idx, (1, k)).ravel())
-        key = np.unique(np.concatenate(rows) * n + np.concatenate(cols))
+        N = 3 * n
+        key = _node_pairs(sets, n)
         I, J = key // n, key % n
         nptr = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(np.bincount(I, minlength=n), out=nptr[1:])
         deg = np.diff(nptr)
-        # DOF-level CSR: row 3I+a holds, for each neighbour J of I in order, columns 3J..3J+2
-        self.nnz = 9 * len(key)
-        self.nnz_cap = capacity(self.nnz)
-        coarse = [s for s in self.sets if s.coarse and not s.linear]
-        if coarse:
-            # a bound that depends on the coarse buckets only: the fixed sets' pattern
-            # plus every node pair a full bucket of each coarse set could add
-            rows_f, cols_f = [np.arange(n)], [np.arange(n)]
-            for t in self.sets:
-                if not (t.coarse or t.linear):
-                    rows_f.append(np.repeat(t.idx, t.width, axis=1).ravel())
-                    cols_f.append(np.tile(t.idx, (1, t.width)).ravel())
-            base = len(np.unique(np.concatenate(rows_f) * n + np.concatenate(cols_f)))
-            extra = sum(coarse_capacity(len(t)) * t.width**2 for t in coarse)
-            self.nnz_cap = capacity(9 * (base + extra))
-        row_len = np.repeat(3 * deg, 3)
-        indptr = np.zeros(3 * n + 1, dtype=np.int64)
-        np.cumsum(row_len, out=indptr[1:])
         p = np.arange(len(key))
         a = np.arange(3)
-        # slot(p, a, b) = 9 nptr[I] + 3 a deg(I) + 3 (p - nptr[I]) + b
-        base = 9 * nptr[I] + 3 * (p - nptr[I])
-        slot_pab = (
-            base[:, None, None] + 3 * a[None, :, None] * deg[I][:, None, None] + a[None, None, :]
-        )
-        indices = np.empty(self.nnz, dtype=np.int32)
-        indices[slot_pab.ravel()] = (
-            3 * J[:, None, None] + a[None, None, :] + 0 * a[None, :, None]
+        # position of (3I+a, 3J+b) in the sorted block keys: 9 nptr[I] + 3 a deg(I)
+        # + 3 (p - nptr[I]) + b
+        start = 9 * nptr[I][:, None] + 3 * a[None, :] * deg[I][:, None] + 3 * (p - nptr[I])[:, None]
+        keys = np.empty(9 * len(key), dtype=np.int64)
+        pos = (start[:, :, None] + a[None, None, :]).ravel()
+        keys[pos] = (
+            (3 * I[:, None, None] + a[None, :, None]) * N + 3 * J[:, None, None] + a[None, None, :]
         ).ravel()
+        scal = [_scalar_pairs(s, N) for s in sets if s.scalars is not None]
+        if scal:
+            keys = _unique(np.concatenate([keys, *scal]))
+            start = None
+        return key, start, keys
+
+    def _build_pattern(self) -> None:
+        n = self.n_nodes
+        N = 3 * n
+        hess = [s for s in self.sets if not s.linear]
+        key, start, keys = self._dof_keys(hess)
+        self.nnz = len(keys)
+        self.nnz_cap = capacity(self.nnz)
+        coarse = [s for s in hess if s.coarse]
+        if coarse:
+            # a bound that depends on the coarse buckets only: the fixed sets' pattern
+            # plus every entry a full bucket of each coarse set could add
+            base = len(self._dof_keys([t for t in hess if not t.coarse])[2])
+            extra = sum(coarse_capacity(len(t)) * t.dofs().shape[1] ** 2 for t in coarse)
+            self.nnz_cap = capacity(base + extra)
+        row_of = (keys // N).astype(np.int32)
+        indptr = np.zeros(N + 1, dtype=np.int64)
+        np.cumsum(np.bincount(row_of, minlength=N), out=indptr[1:])
         self.indptr = indptr.astype(np.int32)
-        self.indices = indices
-        self._key = key
-        self._slot_pab = slot_pab
-        dof = np.arange(3 * n)
+        self.indices = (keys % N).astype(np.int32)
+        self._key = key  # node pairs (connectivity)
+        self._dof_key = keys
+        if start is None:
+            I, J = key // n, key % n
+            start = np.searchsorted(keys, (3 * I[:, None] + np.arange(3)) * N + 3 * J[:, None])
+        self._block_start = start
+        dof = np.arange(N)
         self.diag_slots = self._slot_of(dof, dof)
         fixed_dof = np.repeat(self.fixed, 3)
         self.fixed_dof = fixed_dof
-        row_of = np.repeat(np.arange(3 * n), np.diff(indptr)).astype(np.int32)
-        self._fixed_entries = fixed_dof[row_of] | fixed_dof[indices]
+        self._fixed_entries = fixed_dof[row_of] | fixed_dof[self.indices]
         self._fixed_diag = self.diag_slots[fixed_dof]
         # Upper triangle (row <= col) numbering: element Hessians are scattered there
         # only, and every full slot reads its value from its upper twin.
-        upper = row_of <= indices
+        upper = row_of <= self.indices
         up_id = np.cumsum(upper) - 1
-        twin = self._slot_of(indices, row_of)  # slot of the transposed entry
+        twin = self._slot_of(self.indices, row_of)  # slot of the transposed entry
         self.full_of_upper = np.where(upper, up_id, up_id[twin]).astype(np.int32)
         self.nnz_upper = int(upper.sum())
         # (nnz + 3n)/2 entries: bucketed through the existing caps so that it adds no
@@ -387,23 +492,33 @@ class Assembler:
         self._full_of_upper_j = jax.device_put(_pad(self.full_of_upper, self.nnz_cap))
 
     def _slot_of(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
-        n = self.n_nodes
-        p = np.searchsorted(self._key, (r // 3) * n + (c // 3))
-        return self._slot_pab[p, r % 3, c % 3]
+        """CSR slots of the entries (r, c) (DOF ids; each must be in the pattern)."""
+        return np.searchsorted(self._dof_key, np.asarray(r, np.int64) * (3 * self.n_nodes) + c)
 
-    def element_slots(self, s: ElementSet) -> np.ndarray:
-        """(m, 3k·3k) CSR slot of every entry of each element Hessian of set ``s``."""
-        n, k = self.n_nodes, s.width
-        pk = np.searchsorted(self._key, s.idx[:, :, None] * n + s.idx[:, None, :])  # (m, k, k)
-        sl = self._slot_pab[pk]  # (m, k, k, 3, 3) indexed [e, la, lb, a, b]
-        sl = sl.transpose(0, 1, 3, 2, 4).reshape(len(s), 3 * k, 3 * k)
-        return sl.reshape(len(s), -1)
+    def element_slots(self, s: ElementSet, local: np.ndarray | None = None) -> np.ndarray:
+        """(m, L) CSR slots of local entries ``local`` (flat ids into the element
+        Hessian (D, D), D = 3k + 3r; default all D²) of each element of set ``s``."""
+        D = s.dofs().shape[1]
+        local = np.arange(D * D) if local is None else np.asarray(local)
+        la, lb = local // D, local % D
+        kn = 3 * s.width
+        nodes = (la < kn) & (lb < kn)
+        out = np.empty((len(s), len(local)), dtype=np.int64)
+        if nodes.any():  # node-row pairs: dense blocks, their row starts known
+            n, idx = self.n_nodes, np.asarray(s.idx, np.int64)
+            ia, ib = la[nodes], lb[nodes]
+            pk = np.searchsorted(self._key, idx[:, ia // 3] * n + idx[:, ib // 3])
+            out[:, nodes] = self._block_start[pk, ia % 3] + ib % 3
+        if not nodes.all():
+            d = s.dofs()
+            out[:, ~nodes] = self._slot_of(d[:, la[~nodes]], d[:, lb[~nodes]])
+        return out
 
     def _upper_slots(self, s: ElementSet, cap: int):
-        kk = 3 * s.width
+        kk = s.dofs().shape[1]
         la, lb = np.triu_indices(kk)
         local = la * kk + lb
-        full = self.element_slots(s)[:, local]
+        full = self.element_slots(s, local)
         up = self.full_of_upper[full]
         # Two local DOFs on one global DOF (a stencil repeating a node, e.g. touching
         # pin handles): the off-diagonal pair lands on a diagonal entry and counts twice.
@@ -440,20 +555,12 @@ class Assembler:
         padded = jax.tree_util.tree_map(
             lambda a: jax.device_put(_pad(np.asarray(a, dtype=self.dtype), cap)), params
         )
-        es = ElementSet(
-            old.es.name,
-            old.es.energy,
-            old.es.idx,
-            params,
-            old.es.residual,
-            old.es.linear,
-            old.es.translation_invariant,
-        )
+        es = dataclasses.replace(old.es, params=params)
         new = copy.copy(self)
         new._padded = list(self._padded)
-        new._padded[i] = _Padded(es, old.idx, padded, old.mask, old.slots)
+        new._padded[i] = dataclasses.replace(old, es=es, params=padded)
         new.sets = [p.es for p in new._padded]
-        new._arrays = tuple((p.idx, p.params, p.mask) for p in new._padded)
+        new._arrays = tuple((p.idx, p.scalars, p.params, p.mask) for p in new._padded)
         return new
 
     def _pad_x(self, x) -> jax.Array:
@@ -475,7 +582,7 @@ class Assembler:
         xp = self._pad_x(x)
         out = {}
         for p in self._padded:
-            e = _fused((p.es,))[0](xp, ((p.idx, p.params, p.mask),))
+            e = _fused((p.es,))[0](xp, ((p.idx, p.scalars, p.params, p.mask),))
             out[p.es.name] = out.get(p.es.name, 0.0) + float(e)
         return out
 

@@ -75,6 +75,8 @@ def structure_key(scene, stencils=None) -> bytes:
     _digest(h, scene.sheet.n_nodes, scene.sheet.triangles, scene.fixed_mask)
     for t, idx in _stencils(scene) if stencils is None else stencils:
         _digest(h, t.name, t.energy, idx)
+        if t.scalars is not None:
+            _digest(h, np.asarray(t.scalars(scene), dtype=np.int64))
     _digest(h, scene.ground, scene.self_contact)
     return h.digest()
 

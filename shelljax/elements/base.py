@@ -46,6 +46,9 @@ class Term:
             that are no positions, e.g. an angle per edge, three to a node); its stencils
             address them as nodes ``n, n+1, ...`` after the sheet's n nodes. None or 0:
             none. :class:`shelljax.model.Model` carries them (users see x (n, 3) only).
+        scalars: ``scalars(scene) -> (m, 3r) int array``, each stencil's scalar unknowns
+            as flat state ids (``3·node + component``; :class:`ElementSet`), appended
+            to its node rows as r rows of three; None: none.
     """
 
     name: str
@@ -59,6 +62,7 @@ class Term:
     linear: bool = False
     translation_invariant: bool = False
     aux: Callable | None = None
+    scalars: Callable | None = None
 
     def build(self, scene, P: dict, xp) -> ElementSet | None:
         """The term's element set for ``scene`` with design parameters ``P``, or None."""
@@ -74,6 +78,7 @@ class Term:
             self.residual,
             linear=self.linear,
             translation_invariant=self.translation_invariant,
+            scalars=None if self.scalars is None else np.asarray(self.scalars(scene), np.int64),
         )
 
 

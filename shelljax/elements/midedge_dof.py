@@ -36,14 +36,16 @@ free-edge condition). Creases and fold lines: a rest angle ``θ̄ₑ`` enters as
 energy is stationary in φ also where ``cos ψ = 0``, which minimisation from φ = 0 does
 not reach in practice.
 
-Unknowns: the edge angles are *auxiliary nodes* of the assembler (see
+Unknowns: the edge angles are stored in *auxiliary nodes* of the state (see
 :func:`shelljax.elements.aux_nodes`): edge e is component ``e % 3`` of node
-``n + e // 3``, so the global state is ``(n + ⌈E/3⌉, 3)``; :class:`shelljax.model.Model`
-carries them and users only see x (n, 3).
+``n + e // 3`` (flat state id ``3n + e``), so the global state is ``(n + ⌈E/3⌉, 3)``;
+:class:`shelljax.model.Model` carries them and users only see x (n, 3). Each angle is a
+*scalar unknown* of the assembler (:class:`shelljax.assembly.ElementSet`): it couples
+to its two faces' stencils only, not to the angles it shares a node with.
 
-Stencil: ``(v0, v1, v2, q0, q1, q2, a0, a1, a2)``: the triangle and its neighbours'
-opposite vertices as in :mod:`.midedge`, and the auxiliary nodes holding its edges'
-angles.
+Stencil (7, 3): rows ``(v0, v1, v2, q0, q1, q2)``, the triangle and its neighbours'
+opposite vertices as in :mod:`.midedge`, then one row ``(φ0, φ1, φ2)``, the angles of
+its edges 0, 1, 2.
 """
 
 from __future__ import annotations
@@ -86,10 +88,9 @@ def _height(x, i):
 
 
 def heights(x, p):
-    """(3,) ``hᵢ = dᵢ sin ψᵢ`` of a stencil x (9, 3) (see the module docstring)."""
+    """(3,) ``hᵢ = dᵢ sin ψᵢ`` of a stencil x (7, 3) (see the module docstring)."""
     th = edge_angles(x[:6]) * p["has"]  # a boundary edge's (q = v: folded, ±π) ignored
-    phi = jnp.sum(x[6:] * p["sel"], axis=1)  # (3,) this face's edge angles
-    psi = 0.5 * th + p["sign"] * phi
+    psi = 0.5 * th + p["sign"] * x[6]
     d = jnp.stack([_height(x, i) for i in range(3)])
     return d * jnp.sin(psi)
 
@@ -108,26 +109,25 @@ def residual(x, p):
 
 
 def energy(x, p):
-    """Plate bending energy of one triangle; x: (9, 3) in stencil order."""
+    """Plate bending energy of one triangle; x: (7, 3) in stencil order."""
     r = residual(x, p)
     return r @ r
 
 
-def prepare(rest, has, sel, sign, D, nu, rest_angles, stiffness):
+def prepare(rest, has, sign, D, nu, rest_angles, stiffness):
     """Per-triangle parameters from the rest stencil.
 
     Args:
         rest: (6, 3) rest positions of the stencil's nodes (flat rest: z = 0);
             boundary ``qᵢ`` entries are ignored.
-        has: (3,) 1.0 where edge i has a neighbour; sel: (3, 3) one-hot component of
-            edge i's angle in its auxiliary node; sign: (3,) σᵢ.
+        has: (3,) 1.0 where edge i has a neighbour; sign: (3,) σᵢ.
         D, nu: plate rigidity and Poisson ratio.
         rest_angles: (3,) crease rest angles θ̄ᵢ added to the rest shape's (0: none).
         stiffness: (3,) per-edge factors sᵢ ≥ 0.
     Returns:
         dict: ``R`` (3, 3) with ``E = |R k|²`` on the orthonormal-frame II;
         ``Binv`` (2, 2) the inverse rest edge basis; ``rest_h`` (3,); ``w`` (3,) ``√sᵢ``;
-        ``has``, ``sel``, ``sign``.
+        ``has``, ``sign``.
     """
     v = triangle_frame(rest[:3])  # (3, 2), CCW
     B = jnp.stack([v[1] - v[0], v[2] - v[0]], axis=1)
@@ -142,7 +142,6 @@ def prepare(rest, has, sel, sign, D, nu, rest_angles, stiffness):
         "rest_h": d * jnp.sin(0.5 * th),
         "w": jnp.sqrt(stiffness),
         "has": has,
-        "sel": sel,
         "sign": sign,
     }
 
@@ -151,25 +150,23 @@ def stencil(sheet) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.n
     """Stencils of a sheet's triangles.
 
     Returns:
-        idx: (m, 9) node ids ``(v0, v1, v2, q0, q1, q2, a0, a1, a2)``, ``aᵢ = n + e // 3``;
+        idx: (m, 6) node ids ``(v0, v1, v2, q0, q1, q2)`` (as :func:`.midedge.stencil`);
+        scalars: (m, 3) flat state ids ``3n + e`` of the angles of edges 0, 1, 2;
         has: (m, 3); hinge: (m, 3) hinge id of edge i or -1 (as :func:`.midedge.stencil`);
-        sel: (m, 3, 3) one-hot component ``e % 3`` of edge i's angle;
         sign: (m, 3) +1 where the face runs along the edge's orientation, else -1.
     """
     idx6, has, hid = midedge_stencil(sheet)
     e = face_edges(sheet)  # (m, 3)
-    n = sheet.n_nodes
     t = np.asarray(sheet.triangles)
     nxt = np.array(_NEXT)
     along = t[:, nxt[:, 0]] == np.asarray(sheet.edges)[e, 0]
     sign = np.where(along, 1.0, -1.0)
-    sel = np.eye(3)[e % 3]
-    return np.concatenate([idx6, n + e // 3], axis=1), has, hid, sel, sign
+    return idx6, 3 * sheet.n_nodes + e, has, hid, sign
 
 
 def _params(scene, idx, P, xp):
-    _, has, hid, sel, sign = stencil(scene.sheet)
-    base = idx[:, :6]
+    _, _, has, hid, sign = stencil(scene.sheet)
+    base = idx
     if "rest_shape" in P:
         rest = xp.asarray(P["rest_shape"])[base]
     else:
@@ -182,10 +179,9 @@ def _params(scene, idx, P, xp):
     st = xp.where(inner, xp.asarray(P["hinge_stiffness"])[h], 1.0)
     return lift(
         prepare,
-        (0, 0, 0, 0, None, None, 0, 0),
+        (0, 0, 0, None, None, 0, 0),
         rest,
         xp.asarray(has),
-        xp.asarray(sel),
         xp.asarray(sign),
         D,
         nu,
@@ -202,10 +198,12 @@ TERM = Term(
     NAME,
     energy,
     stencil=lambda scene: stencil(scene.sheet)[0] if _uses(scene) else None,
+    scalars=lambda scene: stencil(scene.sheet)[1],
     params=_params,
     defaults=bending_defaults,
     reads=("rest", "rest_shape", "kb", "lam", "mu", "hinge_stiffness", "rest_angle"),
     fields=("rest_shape",),
     residual=residual,
+    translation_invariant=True,
     aux=lambda scene: n_aux(scene.sheet) if _uses(scene) else 0,
 )

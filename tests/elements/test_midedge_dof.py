@@ -28,7 +28,7 @@ from bench_accuracy import elastica  # noqa: E402  (the solve_bvp reference)
 _energy = jax.jit(jax.vmap(midedge_dof.energy))
 _grad = jax.jit(jax.vmap(jax.grad(midedge_dof.energy)))
 _hess = jax.jit(jax.vmap(jax.hessian(midedge_dof.energy)))
-K = 27  # 9 stencil nodes x 3
+K = 21  # 6 stencil nodes and 3 edge angles (one row) x 3
 
 
 def _scene(pattern="alternating", nx=4, ny=4):
@@ -60,12 +60,12 @@ def _delaunay(jitter=0.25, edge_length=0.15, seed=3):
 def test_stencil_addresses_one_angle_per_edge_shared_by_its_two_faces():
     scene = _scene("alternating", 3, 3)
     sh = scene.sheet
-    idx, has, _, sel, sign = midedge_dof.stencil(sh)
+    idx, scalars, has, _, sign = midedge_dof.stencil(sh)
     n, E = sh.n_nodes, len(sh.edges)
-    assert idx.shape == (sh.n_triangles, 9)
+    assert idx.shape == (sh.n_triangles, 6) and scalars.shape == (sh.n_triangles, 3)
     assert midedge_dof.n_aux(sh) == -(-E // 3)
-    # global edge id back from (aux node, component)
-    eid = 3 * (idx[:, 6:] - n) + np.argmax(sel, axis=2)
+    # global edge id back from the flat state id (3n + e: aux node n + e // 3)
+    eid = scalars - 3 * n
     np.testing.assert_array_equal(eid, midedge.face_edges(sh))
     # every interior edge is seen by two faces with opposite orientation signs
     for e in range(E):
@@ -113,7 +113,7 @@ def test_gradient_and_hessian_match_finite_differences(pattern, rng):
     scene = _scene(pattern, 3, 3)
     es = _set(scene)
     for name, X in _configs(scene, rng):
-        xl = np.asarray(X)[es.idx]
+        xl = es.local(np.asarray(X))
         g = np.asarray(_grad(jnp.asarray(xl), es.params)).reshape(len(xl), K)
         H = np.asarray(_hess(jnp.asarray(xl), es.params)).reshape(len(xl), K, K)
         assert np.all(np.isfinite(H)), name
@@ -143,7 +143,7 @@ def test_energy_is_rigid_motion_invariant(rng):
     R *= np.sign(np.linalg.det(R))
     Y = X.copy()
     Y[:n] = X[:n] @ R.T + rng.normal(size=3)  # the edge angles are relative: unchanged
-    e1, e2 = (np.asarray(_energy(jnp.asarray(Z[es.idx]), es.params)) for Z in (X, Y))
+    e1, e2 = (np.asarray(_energy(jnp.asarray(es.local(Z)), es.params)) for Z in (X, Y))
     np.testing.assert_allclose(e2, e1, rtol=1e-10, atol=1e-14 * e1.max())
     assert np.all(e1 >= 0) and e1.max() > 0
 
@@ -175,7 +175,7 @@ def test_rest_state_has_zero_energy_and_gradient(rest, rng):
     y = x @ R.T + rng.normal(size=3)
     es = _set(scene)
     X = _state(sh, y, np.zeros(3 * midedge_dof.n_aux(sh)))  # directors at the average normals
-    xl = jnp.asarray(X[es.idx])
+    xl = jnp.asarray(es.local(X))
     assert np.abs(np.asarray(_energy(xl, es.params))).max() < 1e-20
     assert np.abs(np.asarray(_grad(xl, es.params))).max() < 1e-12
     # through the model, membrane included; a bent state costs energy
@@ -201,10 +201,10 @@ def test_crease_rest_angle_and_stiffness():
 def _exact_aux(sheet, x, normal):
     """(a, 3) edge angles whose directors are ``normal`` (the surface's) at the edge
     midpoints, projected orthogonal to the edge."""
-    idx, has, _, _, sign = midedge_dof.stencil(sheet)
+    idx, _, has, _, sign = midedge_dof.stencil(sheet)
     e = midedge.face_edges(sheet)
     t = sheet.triangles
-    th = np.asarray(jax.vmap(midedge.edge_angles)(jnp.asarray(x)[idx[:, :6]])) * has
+    th = np.asarray(jax.vmap(midedge.edge_angles)(jnp.asarray(x)[idx])) * has
     nf = np.cross(x[t[:, 1]] - x[t[:, 0]], x[t[:, 2]] - x[t[:, 0]])
     nf /= np.linalg.norm(nf, axis=1)[:, None]
     phi = np.zeros(3 * midedge_dof.n_aux(sheet))
@@ -247,7 +247,7 @@ def test_constant_curvature_is_in_equilibrium_at_interior_nodes(mesh):
     bnd[sh.edges[bnd_e].ravel()] = True
     # a boundary edge's director turns with its one face: holding a constant-curvature
     # state takes edge moments there, a force couple on the nodes of boundary faces
-    _, has, _, _, _ = midedge_dof.stencil(sh)
+    _, _, has, _, _ = midedge_dof.stencil(sh)
     inner = np.ones(n, bool)
     inner[sh.triangles[(has == 0).any(1)].ravel()] = False
     assert inner.sum() > 0.3 * n
