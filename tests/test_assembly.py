@@ -1,5 +1,7 @@
 """Assembled scene energy, gradient and sparse Hessian against NumPy oracles and autodiff."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -263,3 +265,71 @@ def test_moving_a_drag_target_reuses_the_assembler():
     # a different drag structure (a new point) builds its own pattern
     other = s.drag(5, (0.5, 0.5, 0.5))
     assert other.assembler.indices is not asm.indices
+
+
+def _scalar_set():
+    """A toy set with scalar unknowns: per triangle, |edges|² weighted by three
+    per-element scalars, which live packed three to a node after the sheet's nodes."""
+    from shelljax.assembly import ElementSet
+
+    sh = sj.Scene.rectangle(1.0, 1.0, 2, 2).sheet
+    t, n = sh.triangles, sh.n_nodes
+    m = len(t)
+    # scalar ids of element e: its own three consecutive scalars and a neighbour's first,
+    # so that scalars of one node belong to different elements
+    own = 3 * n + 3 * np.arange(m)[:, None] + np.array([0, 1, 2])
+    scal = np.concatenate([own, own[(np.arange(m) + 1) % m, :1], own[:, :2]], axis=1)
+
+    def energy(x, p):
+        d = jnp.stack([x[1] - x[0], x[2] - x[1], x[0] - x[2]])
+        s = x[3:].reshape(-1)
+        return jnp.sum((d**2).sum(1) * (1.0 + s[:3] ** 2)) + p["c"] * jnp.sum(s**3) * s[3]
+
+    es = ElementSet("toy", energy, t, {"c": np.full(m, 0.3)}, scalars=scal)
+    return es, n + m
+
+
+def test_scalar_unknowns_are_single_dofs_of_the_pattern(rng):
+    from shelljax.assembly import Assembler
+
+    es, N = _scalar_set()
+    asm = Assembler(N, [es])
+    X = rng.normal(size=(N, 3))
+
+    def total(flat):
+        return jnp.sum(jax.vmap(es.energy)(es.local(flat.reshape(N, 3)), es.params))
+
+    e, g, H = asm.evaluate(X, "exact", eliminate=False)
+    flat = jnp.asarray(X.ravel())
+    np.testing.assert_allclose(e, float(total(flat)), rtol=1e-12)
+    np.testing.assert_allclose(g.ravel(), np.asarray(jax.grad(total)(flat)), rtol=1e-10)
+    Hd = np.asarray(jax.hessian(total)(flat))
+    np.testing.assert_allclose(H.toarray(), Hd, rtol=1e-10, atol=1e-12 * np.abs(Hd).max())
+    # the pattern: exactly each element's DOF pairs and the diagonal, no 3x3 node blocks
+    # around a scalar (its node-mates belong to other elements)
+    want = np.zeros((3 * N, 3 * N), bool)
+    for d in es.dofs():
+        want[np.ix_(d, d)] = True
+    want[np.diag_indices(3 * N)] = True
+    got = np.zeros_like(want)
+    got[H.nonzero()] = True
+    Hp = sp.csr_matrix((np.ones(H.nnz), H.indices, H.indptr), shape=H.shape).toarray() > 0
+    np.testing.assert_array_equal(Hp, want)
+    assert H.nnz == want.sum() and got[~want].sum() == 0
+    # gradient-only kernel and the translation-invariant path agree with the plain one
+    e2, g2 = asm.energy_gradient(X, eliminate=False)
+    np.testing.assert_allclose(g2, g, rtol=1e-12)
+    es_ti = dataclasses.replace(es, translation_invariant=True)
+    _, g3, H3 = Assembler(N, [es_ti]).evaluate(X, "exact", eliminate=False)
+    np.testing.assert_allclose(g3, g, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(H3.toarray(), Hd, rtol=1e-9, atol=1e-12 * np.abs(Hd).max())
+
+
+def test_scalar_ids_out_of_range_are_refused():
+    from shelljax.assembly import Assembler
+
+    es, N = _scalar_set()
+    with pytest.raises(ValueError, match="unknown nodes"):
+        Assembler(N - 1, [es])
+    with pytest.raises(ValueError, match=r"\(m, 3r\)"):
+        Assembler(N, [dataclasses.replace(es, scalars=es.scalars[:, :2])])

@@ -220,11 +220,19 @@ def _exact_aux(sheet, x, normal):
     return phi.reshape(-1, 3)
 
 
+def _cut_mesh():
+    """The regular 10x10 sheet with a free cut from (0.3, 0.35) to (0.7, 0.62), remeshed
+    around it: graded, unstructured triangles on both sides of a slit inside the sheet."""
+    sc = sj.Scene.rectangle(1.0, 1.0, 10, 10, "regular")
+    return sc.cut_polyline([(0.3, 0.35), (0.7, 0.62)], snap=False).sheet
+
+
 MESHES = {
     "regular": lambda: sj.Scene.rectangle(1.0, 1.0, 8, 8, "regular").sheet,
     "alternating": lambda: sj.Scene.rectangle(1.0, 1.0, 8, 8, "alternating").sheet,
     "equilateral": lambda: sj.Scene.rectangle(1.0, 1.0, 8, 9, "equilateral").sheet,
     "delaunay": _delaunay,
+    "cut": _cut_mesh,
 }
 
 
