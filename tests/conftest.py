@@ -4,8 +4,10 @@ Oracles and finite-difference helpers live in :mod:`oracles` (NumPy only); pytes
 default import mode puts this directory on ``sys.path``, so tests ``import oracles``.
 
 JAX's compilation cache goes to a temporary directory (removed at exit), never the
-user's cache, for this process and the subprocesses tests start; set
-``SHELLJAX_TEST_CACHE_DIR`` to keep one across runs instead.
+user's cache, for this process, its pytest-xdist workers and the subprocesses tests
+start; set ``SHELLJAX_TEST_CACHE_DIR`` to keep one across runs instead (``.ci/run`` does,
+so that its second pass loads what the first compiled: the suite is mostly compiling,
+119 s cold against 31 s warm on two modules measured).
 
 After each test module JAX's in-memory compilation caches are cleared: every compiled
 XLA CPU executable holds ~6 memory maps, and the whole suite in one process compiles
@@ -23,8 +25,10 @@ import tempfile
 
 if os.environ.get("SHELLJAX_TEST_CACHE_DIR"):
     os.environ["SHELLJAX_CACHE_DIR"] = os.environ["SHELLJAX_TEST_CACHE_DIR"]
-else:
+elif not (os.environ.get("PYTEST_XDIST_WORKER") and os.environ.get("_SHELLJAX_TEST_CACHE")):
+    # (an xdist worker inherits the main process's directory and marker: it shares it)
     os.environ["SHELLJAX_CACHE_DIR"] = tempfile.mkdtemp(prefix="shelljax-test-cache-")
+    os.environ["_SHELLJAX_TEST_CACHE"] = "1"
     atexit.register(shutil.rmtree, os.environ["SHELLJAX_CACHE_DIR"], ignore_errors=True)
 
 import jax  # noqa: E402

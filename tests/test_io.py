@@ -449,7 +449,9 @@ def test_many_drags_load_fast(tmp_path):
     back = sj.load(p)
     cpu = time.process_time() - t0
     assert len(back.drags) == 10_000 and back.drags[1].point == 1
-    assert cpu < 0.6, f"{cpu:.2f} s CPU for 10k drags"  # was 1.0 s before the rewrite
+    # a guard against per-drag work growing with the file (quadratic validation took
+    # minutes), not a speed target: ~0.5 s CPU here, loaded machines vary by 2x
+    assert cpu < 5.0, f"{cpu:.2f} s CPU for 10k drags"
 
 
 def test_the_stored_shape_round_trips_and_is_optional(tmp_path):

@@ -37,6 +37,7 @@ from ..export import principal_stretches
 from ..history import History
 from ..io import SceneFileError, from_dict, load_with_options, save
 from ..mesh import MeshError
+from ..model import Model
 from ..pins import Handle, handle_corners, locate_handle
 from ..scene import Scene, SceneError
 from .protocol import ProtocolError, validate
@@ -119,6 +120,8 @@ class Session:
         self._ready: Scene | None = None
         self._in_use: Scene | None = None  # the scene step() iterates on
         self._warm: set = set()  # kinds of scenes whose kernels are compiled
+        self._ahead_of: Scene | None = None  # the latest scene warmed ahead of an edit
+        self._guessed: set = set()  # (kind of scene, edit) pairs warmed ahead
         self._stop: threading.Event | None = None  # set by run()
         self.stats = {"energy": float("nan"), "grad_norm": float("nan"), "status": "start"}
         # the fold-fraction slider's reference: each crease's rest angle at fraction 1
@@ -651,10 +654,17 @@ class Session:
                 # every mouse move's scene would take the solver's CPU time
                 r = self._ready
                 behind = r is not None and r is not self._in_use and r.sheet is self.scene.sheet
+                ahead = None
                 if self.scene is tried or behind:
-                    self.changed.wait(0.25)
-                    continue
-                scene = tried = self.scene
+                    if not (self.settled and self.scene is not self._ahead_of):
+                        self.changed.wait(0.25)
+                        continue
+                    ahead = self._ahead_of = self.scene
+                else:
+                    scene = tried = self.scene
+            if ahead is not None:  # nothing to build: the user looks at a settled scene
+                self._warm_ahead(ahead, stop)
+                continue
             try:
                 self._warm_up(scene.compile().assembler)
             except (SceneError, MeshError, ValueError):
@@ -662,31 +672,65 @@ class Session:
             with self._lock:
                 self._ready = scene
 
-    def _warm_up(self, asm) -> None:
+    def _warm_up(self, asm, quiet: bool = False) -> None:
         """Compile a new kind of scene's kernels here, not in the middle of a Newton step.
 
         The first scene with a new combination of element sets and capacity buckets
         (the first pin, drag or cut) traces JAX kernels, which takes seconds; doing it
-        in the helper thread keeps the previous scene animating meanwhile.
+        in the helper thread keeps the previous scene animating meanwhile. ``quiet``:
+        ahead of an edit (:meth:`_warm_ahead`), so the page is not told "compiling".
         """
         key = (capacity(asm.n_nodes),) + tuple((es.name, capacity(len(es))) for es in asm.sets)
         if key in self._warm:
             return
         x = self.x if self.x.shape == (asm.n_nodes, 3) else np.zeros((asm.n_nodes, 3))
-        with self._lock:  # the page says so: seconds with no new frame otherwise
-            self.compiling = True
-            self.info_id += 1
-            self.changed.notify_all()
+        if not quiet:
+            with self._lock:  # the page says so: seconds with no new frame otherwise
+                self.compiling = True
+                self.info_id += 1
+                self.changed.notify_all()
         try:
             asm.energy(x)
             asm.energy_gradient(x)
             asm.evaluate(x, HESSIAN)
         finally:
-            with self._lock:
-                self.compiling = False
-                self.info_id += 1
-                self.changed.notify_all()
+            if not quiet:
+                with self._lock:
+                    self.compiling = False
+                    self.info_id += 1
+                    self.changed.notify_all()
         self._warm.add(key)
+
+    def _warm_ahead(self, scene: Scene, stop: threading.Event) -> None:
+        """While the user looks at a settled scene: compile the kernels of the edits most
+        likely next, a first drag and a first pin, if the scene has none (measured on
+        the glued tube at 20x30: a session's first drag waited 3.9 s for 12 kernels).
+        Models are built directly, not through the model cache, so no design the user
+        made is evicted for a guess."""
+        asm = scene.compile().assembler
+        kind = (capacity(asm.n_nodes),) + tuple((es.name, capacity(len(es))) for es in asm.sets)
+        names = {es.name for es in asm.sets}
+        sheet = scene.sheet
+        free = np.flatnonzero(~scene.fixed_mask)
+        guesses = {}
+        if "drag" not in names and len(free):
+            node = int(free[-1])
+            target = (*sheet.vertices[node], 0.1)  # the kernels do not depend on it
+            guesses["drag"] = lambda: scene.drag(node, target)
+        if "pin" not in names and sheet.n_triangles > 1:
+            c = sheet.vertices[sheet.triangles].mean(1)
+            far = int(np.argmax(((c - c[0]) ** 2).sum(1)))
+            guesses["pin"] = lambda: scene.add_pin(Handle(tuple(c[0])), Handle(tuple(c[far])))
+        for name, guess in guesses.items():
+            if stop.is_set() or self.scene is not scene:
+                return  # the user moved on: build what they made instead
+            if (kind, name) in self._guessed:
+                continue  # this kind of scene's guess is compiled (or was refused)
+            self._guessed.add((kind, name))
+            try:
+                self._warm_up(Model(guess()).assembler, quiet=True)
+            except (SceneError, MeshError, ValueError):
+                continue  # a guess the scene refuses (e.g. a pin handle off a narrow sheet)
 
     def phase(self) -> str:
         """What the simulation is doing: compiling, solving, checking, settled or error."""

@@ -623,3 +623,47 @@ def test_the_fold_fraction_folds_every_crease_part_way_and_undoes():
     assert plain.state(sheet=False)["fold_fraction"] is None
     r = plain.handle({"type": "fold_fraction", "value": 0.5})
     assert not r["ok"] and "no creases to fold" in r["error"], r
+
+
+def test_a_settled_scene_compiles_a_first_drag_and_pin_ahead_quietly(monkeypatch):
+    import threading
+
+    import jax
+
+    from shelljax.assembly import Assembler, compile_count
+    from shelljax.model import MODELS
+
+    s = small()
+    s.step()
+    s.scene.compile()
+    jax.clear_caches()  # nothing of a drag or pin compiled for this sheet
+    before, models = compile_count(), len(MODELS)
+    phases = []
+    energy = Assembler.energy
+
+    def spy(asm, x):
+        phases.append(s.frame()["phase"])
+        return energy(asm, x)
+
+    monkeypatch.setattr(Assembler, "energy", spy)
+    s._warm_ahead(s.scene, threading.Event())
+    monkeypatch.undo()
+    assert compile_count() > before  # the guesses compiled
+    assert len(phases) == 2 and "compiling" not in phases  # quietly: the page not told
+    assert len(MODELS) == models  # through models of their own, not the cache
+    # a first drag and a first pin now trace nothing
+    after = compile_count()
+    x = s.x
+    pin = (sj.Handle((0.3, 0.6)), sj.Handle((1.8, 2.4)))
+    for scene in (s.scene.drag(5, (0.5, 0.5, 0.3)), s.scene.add_pin(*pin)):
+        asm = scene.compile().assembler
+        asm.energy(x)
+        asm.energy_gradient(x)
+        asm.evaluate(x, "gauss-newton")
+    assert compile_count() == after
+    # a scene with both has nothing to guess
+    t = Session(s.scene.drag(5, (0.5, 0.5, 0.3)).add_pin(*pin))
+    t.step()
+    after = compile_count()
+    t._warm_ahead(t.scene, threading.Event())
+    assert compile_count() == after
