@@ -663,7 +663,10 @@ class Session:
                 else:
                     scene = tried = self.scene
             if ahead is not None:  # nothing to build: the user looks at a settled scene
-                self._warm_ahead(ahead, stop)
+                try:
+                    self._warm_ahead(ahead, stop)
+                except Exception as err:  # a guess, never worth the builder thread
+                    warnings.warn(f"editor: compiling ahead failed: {err}", stacklevel=1)
                 continue
             try:
                 self._warm_up(scene.compile().assembler)
