@@ -110,6 +110,11 @@ class ElementSet:
         """k, the stencil's node rows (scalar rows not counted)."""
         return self.idx.shape[1]
 
+    @property
+    def n_dofs(self) -> int:
+        """D = 3k + 3r, the local unknowns of one stencil."""
+        return 3 * self.width + (0 if self.scalars is None else self.scalars.shape[1])
+
     def dofs(self) -> np.ndarray:
         """(m, 3k + 3r) global degree-of-freedom ids of each stencil's local unknowns."""
         d = (3 * np.asarray(self.idx)[:, :, None] + np.arange(3)).reshape(len(self), -1)
@@ -459,7 +464,7 @@ class Assembler:
             # a bound that depends on the coarse buckets only: the fixed sets' pattern
             # plus every entry a full bucket of each coarse set could add
             base = len(self._dof_keys([t for t in hess if not t.coarse])[2])
-            extra = sum(coarse_capacity(len(t)) * t.dofs().shape[1] ** 2 for t in coarse)
+            extra = sum(coarse_capacity(len(t)) * t.n_dofs**2 for t in coarse)
             self.nnz_cap = capacity(base + extra)
         row_of = (keys // N).astype(np.int32)
         indptr = np.zeros(N + 1, dtype=np.int64)
@@ -498,7 +503,7 @@ class Assembler:
     def element_slots(self, s: ElementSet, local: np.ndarray | None = None) -> np.ndarray:
         """(m, L) CSR slots of local entries ``local`` (flat ids into the element
         Hessian (D, D), D = 3k + 3r; default all D²) of each element of set ``s``."""
-        D = s.dofs().shape[1]
+        D = s.n_dofs
         local = np.arange(D * D) if local is None else np.asarray(local)
         la, lb = local // D, local % D
         kn = 3 * s.width
@@ -515,7 +520,7 @@ class Assembler:
         return out
 
     def _upper_slots(self, s: ElementSet, cap: int):
-        kk = s.dofs().shape[1]
+        kk = s.n_dofs
         la, lb = np.triu_indices(kk)
         local = la * kk + lb
         full = self.element_slots(s, local)

@@ -56,6 +56,11 @@ STOP = (
 )  # nothing left to iterate
 
 
+def _kind(asm) -> tuple:
+    """What decides which kernels an assembler runs: its capacity buckets and sets."""
+    return (capacity(asm.n_nodes),) + tuple((es.name, capacity(len(es))) for es in asm.sets)
+
+
 class Session:
     """An editing session over one scene.
 
@@ -683,7 +688,7 @@ class Session:
         in the helper thread keeps the previous scene animating meanwhile. ``quiet``:
         ahead of an edit (:meth:`_warm_ahead`), so the page is not told "compiling".
         """
-        key = (capacity(asm.n_nodes),) + tuple((es.name, capacity(len(es))) for es in asm.sets)
+        key = _kind(asm)
         if key in self._warm:
             return
         x = self.x if self.x.shape == (asm.n_nodes, 3) else np.zeros((asm.n_nodes, 3))
@@ -711,7 +716,7 @@ class Session:
         Models are built directly, not through the model cache, so no design the user
         made is evicted for a guess."""
         asm = scene.compile().assembler
-        kind = (capacity(asm.n_nodes),) + tuple((es.name, capacity(len(es))) for es in asm.sets)
+        kind = _kind(asm)
         names = {es.name for es in asm.sets}
         sheet = scene.sheet
         free = np.flatnonzero(~scene.fixed_mask)

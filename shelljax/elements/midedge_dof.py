@@ -66,6 +66,7 @@ __all__ = [
     "stencil",
     "n_aux",
     "heights",
+    "scalars",
     "second_form",
     "TERM",
 ]
@@ -146,6 +147,11 @@ def prepare(rest, has, sign, D, nu, rest_angles, stiffness):
     }
 
 
+def scalars(sheet) -> np.ndarray:
+    """(m, 3) flat state ids ``3n + e`` of the angles of each triangle's edges 0, 1, 2."""
+    return 3 * sheet.n_nodes + face_edges(sheet)
+
+
 def stencil(sheet) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Stencils of a sheet's triangles.
 
@@ -166,11 +172,10 @@ def stencil(sheet) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.n
 
 def _params(scene, idx, P, xp):
     _, _, has, hid, sign = stencil(scene.sheet)
-    base = idx
     if "rest_shape" in P:
-        rest = xp.asarray(P["rest_shape"])[base]
+        rest = xp.asarray(P["rest_shape"])[idx]
     else:
-        r2 = xp.asarray(P["rest"])[base]
+        r2 = xp.asarray(P["rest"])[idx]
         rest = xp.concatenate([r2, xp.zeros(r2.shape[:2] + (1,))], axis=2)
     D, nu = rigidity(P["kb"], P["lam"], P["mu"])
     h = np.maximum(hid, 0)
@@ -198,7 +203,7 @@ TERM = Term(
     NAME,
     energy,
     stencil=lambda scene: stencil(scene.sheet)[0] if _uses(scene) else None,
-    scalars=lambda scene: stencil(scene.sheet)[1],
+    scalars=lambda scene: scalars(scene.sheet),
     params=_params,
     defaults=bending_defaults,
     reads=("rest", "rest_shape", "kb", "lam", "mu", "hinge_stiffness", "rest_angle"),

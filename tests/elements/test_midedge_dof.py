@@ -40,7 +40,7 @@ def _set(scene):
     return es
 
 
-def _state(sheet, x, aux):
+def _state(x, aux):
     return np.concatenate([x, np.asarray(aux).reshape(-1, 3)])
 
 
@@ -102,9 +102,9 @@ def _configs(scene, rng):
     folded[right, 0] = 1.0 - folded[right, 0] + 1e-3
     folded[right, 2] = 0.02 * (sh.vertices[right, 0] - 0.5)
     return [
-        ("flat", _state(sh, flat, 0.1 * rng.normal(size=(p, 3)))),
-        ("random", _state(sh, bent, 0.3 * rng.normal(size=(p, 3)))),
-        ("extreme", _state(sh, folded, 1.2 * rng.normal(size=(p, 3)))),
+        ("flat", _state(flat, 0.1 * rng.normal(size=(p, 3)))),
+        ("random", _state(bent, 0.3 * rng.normal(size=(p, 3)))),
+        ("extreme", _state(folded, 1.2 * rng.normal(size=(p, 3)))),
     ]
 
 
@@ -174,7 +174,7 @@ def test_rest_state_has_zero_energy_and_gradient(rest, rng):
     R *= np.sign(np.linalg.det(R))
     y = x @ R.T + rng.normal(size=3)
     es = _set(scene)
-    X = _state(sh, y, np.zeros(3 * midedge_dof.n_aux(sh)))  # directors at the average normals
+    X = _state(y, np.zeros(3 * midedge_dof.n_aux(sh)))  # directors at the average normals
     xl = jnp.asarray(es.local(X))
     assert np.abs(np.asarray(_energy(xl, es.params))).max() < 1e-20
     assert np.abs(np.asarray(_grad(xl, es.params))).max() < 1e-12
@@ -271,7 +271,7 @@ def test_constant_curvature_is_in_equilibrium_at_interior_nodes(mesh):
                 [-kappa * k1 * (p[:, 0] - c[0]), -kappa * k2 * (p[:, 1] - c[1]), np.ones(len(p))]
             )
 
-        exact = _state(sh, x, _exact_aux(sh, x, normal))
+        exact = _state(x, _exact_aux(sh, x, normal))
         X = exact.reshape(-1).copy()
         X[free] = 0.0  # interior directors start at the average normals
         for _ in range(3):  # Newton in the interior edge angles
