@@ -33,7 +33,15 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["ElementSet", "Assembler", "capacity", "compile_count", "gather", "HESSIAN_MODES"]
+__all__ = [
+    "ElementSet",
+    "Assembler",
+    "Combined",
+    "capacity",
+    "compile_count",
+    "gather",
+    "HESSIAN_MODES",
+]
 
 HESSIAN_MODES = ("exact", "project", "gauss-newton")
 
@@ -59,11 +67,6 @@ def capacity(count: int, minimum: int = 32) -> int:
     return -(-count // step) * step
 
 
-def coarse_capacity(count: int, minimum: int = 256) -> int:
-    """Power-of-two bucket for sets whose size changes between iterates (contact)."""
-    return max(minimum, 1 << max(int(count) - 1, 0).bit_length())
-
-
 @dataclass(frozen=True, eq=False)
 class ElementSet:
     """A batch of elements of one type.
@@ -80,10 +83,10 @@ class ElementSet:
             ``x[1:] - x[0]``; derivatives are then taken with respect to those k-1
             differences and mapped back (3 fewer forward tangents: the membrane
             Hessian ~2x, the hinge's ~1.4x cheaper).
-        coarse: the set changes size between iterates (contact pairs): power-of-two
-            capacity buckets (:func:`coarse_capacity`), and the Hessian pattern's
-            capacity is sized from that bucket rather than from the pattern, so that a
-            changed pair set recompiles only when a bucket is crossed.
+        active: optional ``active(x_local, params) -> bool``, pure JAX: where False the
+            element's energy and all its derivatives vanish (a barrier beyond its
+            activation distance); a :class:`Combined` then differentiates the other
+            elements only.
         scalars: optional (m, 3r) *scalar unknowns* of each stencil, as flat ids into
             the state (row-major, ``3·node + component``); they come after the k node
             rows as r rows of three (x_local is (k + r, 3)). Unlike a node row, each is
@@ -99,7 +102,7 @@ class ElementSet:
     residual: Callable | None = None
     linear: bool = False
     translation_invariant: bool = False
-    coarse: bool = False
+    active: Callable | None = None
     scalars: np.ndarray | None = None
 
     def __len__(self) -> int:
@@ -388,7 +391,7 @@ class Assembler:
         # Host arrays go to the device with jax.device_put: jnp.asarray of a NumPy array
         # compiles an identity kernel per new shape (~10 ms each, ~15 per assembler)
         for s in self.sets:
-            cap = (coarse_capacity if s.coarse else capacity)(len(s))
+            cap = capacity(len(s))
             params = jax.tree_util.tree_map(
                 lambda a, cap=cap: jax.device_put(
                     _pad(
@@ -459,13 +462,6 @@ class Assembler:
         key, start, keys = self._dof_keys(hess)
         self.nnz = len(keys)
         self.nnz_cap = capacity(self.nnz)
-        coarse = [s for s in hess if s.coarse]
-        if coarse:
-            # a bound that depends on the coarse buckets only: the fixed sets' pattern
-            # plus every entry a full bucket of each coarse set could add
-            base = len(self._dof_keys([t for t in hess if not t.coarse])[2])
-            extra = sum(coarse_capacity(len(t)) * t.n_dofs**2 for t in coarse)
-            self.nnz_cap = capacity(base + extra)
         row_of = (keys // N).astype(np.int32)
         indptr = np.zeros(N + 1, dtype=np.int64)
         np.cumsum(np.bincount(row_of, minlength=N), out=indptr[1:])
@@ -634,6 +630,200 @@ class Assembler:
         H = sp.csr_matrix((data, self.indices, self.indptr), shape=(3 * n, 3 * n))
         H.has_sorted_indices = True  # the pattern lists each row's columns in order
         return e, g, H
+
+    def hessian(self, x, mode: str = "exact", eliminate: bool = False) -> sp.csr_matrix:
+        """Sparse Hessian (3n, 3n) at x (exact, without elimination, by default)."""
+        return self.evaluate(x, mode, eliminate)[2]
+
+
+@cache
+def _chunk_kernels(energy, residual, name, linear, invariant, nodes, mode, active):
+    """Jitted (energy, energy+gradient, energy+gradient+Hessian, activity) of one chunk of
+    :data:`CHUNK` elements, ``(xl (C, k + r, 3), params (C, ...))`` → per element values.
+
+    One shape per element type and mode, whatever the element count: the sets of a
+    :class:`Combined` compile once in a process (and once ever, with the persistent
+    compilation cache)."""
+
+    def counted(f):
+        def g(*a):
+            _COMPILES[name] = _COMPILES.get(name, 0) + 1
+            return f(*a)
+
+        return jax.jit(g)
+
+    k_e = counted(jax.vmap(energy))
+    k_eg = counted(jax.vmap(partial(_value_and_grad, energy)))
+    k_egh = None
+    if not linear:
+        egh = partial(
+            _element_egh, energy, residual, mode, translation_invariant=invariant, nodes=nodes
+        )
+        k_egh = counted(jax.vmap(egh))
+    k_act = None if active is None else counted(jax.vmap(active))
+    return k_e, k_eg, k_egh, k_act
+
+
+#: elements per call of a :class:`Combined`'s kernels
+CHUNK = 256
+
+
+class Combined:
+    """An assembler plus element sets that change between iterates (contact pairs).
+
+    Assembled into one :class:`Assembler` with the scene's terms, every new size of the
+    changing sets recompiled the fused kernel of *all* terms, or, with capacity buckets,
+    every bucket crossed (the tube's first contact solve: 44 compiles, 93 s). Here the
+    scene's terms keep their assembler (pattern and kernel built once, shared with
+    contact-free solves) and the changing sets are evaluated in fixed chunks of
+    :data:`CHUNK` elements by kernels compiled once per element type and mode; their
+    gradients and Hessians are added on the host (``np.bincount``) into the union of
+    the two patterns (the base's sorted keys with the sets' few new entries merged in).
+
+    Args:
+        base: the assembler of the fixed terms (its ``fixed`` mask holds for the sets).
+        sets: element sets over the same unknowns.
+
+    Offers what solvers use of an :class:`Assembler`: ``energy``, ``energy_terms``,
+    ``energy_gradient``, ``evaluate``, ``hessian``, ``sets``, ``n_nodes``, ``fixed``,
+    ``fixed_dof``, ``nnz``, ``diag_slots`` and the node-pair connectivity ``_key``.
+    """
+
+    def __init__(self, base: Assembler, sets: list[ElementSet]):
+        self.base = base
+        self.n_nodes, self.dtype = base.n_nodes, base.dtype
+        self.fixed, self.fixed_dof = base.fixed, base.fixed_dof
+        self.extra = [s for s in sets if len(s)]
+        self.sets = list(base.sets) + self.extra
+        n, N = self.n_nodes, 3 * self.n_nodes
+        dofs, ekeys, pkeys = [], [], [base._key]
+        for s in self.extra:
+            idx = np.asarray(s.idx, np.int64)
+            if idx.min() < 0 or idx.max() >= n:
+                raise ValueError(f"element set {s.name!r} references unknown nodes")
+            d = s.dofs()
+            dofs.append(d)
+            if not s.linear:
+                ekeys.append((d[:, :, None] * N + d[:, None, :]).reshape(len(s), -1))
+            pkeys.append((idx[:, :, None] * n + idx[:, None, :]).ravel())
+        kb = base._dof_key
+        kc = _unique(np.concatenate([k.ravel() for k in ekeys])) if ekeys else kb[:0]
+        pos = np.minimum(np.searchsorted(kb, kc), len(kb) - 1)
+        new = kb[pos] != kc
+        ins = pos[new] + (kb[pos[new]] < kc[new])  # a key past the last one goes at the end
+        keys = np.insert(kb, ins, kc[new])
+        self._map_base = np.arange(len(kb)) + np.searchsorted(ins, np.arange(len(kb)), "right")
+        self.nnz = len(keys)
+        self.indices = (keys % N).astype(np.int32)
+        self.indptr = np.zeros(N + 1, dtype=np.int32)
+        np.cumsum(np.bincount(keys // N, minlength=N), out=self.indptr[1:])
+        dof = np.arange(N)
+        self.diag_slots = np.searchsorted(keys, dof * N + dof)
+        self._key = _unique(np.concatenate(pkeys))
+        fixed_dof = self.fixed_dof
+        self._parts = []
+        ek = iter(ekeys)
+        for s, d in zip(self.extra, dofs, strict=True):
+            slots = keep = None
+            if not s.linear:
+                slots = np.searchsorted(keys, next(ek))
+                keep = ~(fixed_dof[d][:, :, None] | fixed_dof[d][:, None, :]).reshape(len(s), -1)
+            self._parts.append((s, d, slots, keep))
+
+    def _chunks(self, s: ElementSet, x: np.ndarray, sel: np.ndarray | None = None):
+        """(rows, xl (C, k + r, 3), params) of each chunk of set s (its elements ``sel``,
+        default all) at x; the last chunk padded with copies of its first element."""
+        sel = np.arange(len(s)) if sel is None else sel
+        xl_all = np.asarray(s.local(x), dtype=self.dtype)
+        params = jax.tree_util.tree_map(np.asarray, s.params)
+        for lo in range(0, len(sel), CHUNK):
+            rows = sel[lo : lo + CHUNK]
+            take = lambda a, rows=rows: _pad(a[rows], CHUNK)
+            yield rows, take(xl_all), jax.tree_util.tree_map(take, params)
+
+    def _kernels(self, s: ElementSet, mode: str = "exact"):
+        return _chunk_kernels(
+            s.energy,
+            s.residual,
+            s.name,
+            s.linear,
+            s.translation_invariant,
+            s.width,
+            mode,
+            s.active,
+        )
+
+    def _per_element(self, s: ElementSet, x, which: int = 0) -> np.ndarray:
+        """(m,) each element's energy (which 0) or activity (3) at x."""
+        k = self._kernels(s)[which]
+        out = np.empty(len(s))
+        for rows, xl, p in self._chunks(s, x):
+            out[rows] = np.asarray(k(xl, p))[: len(rows)]
+        return out
+
+    def _extra_energy(self, x) -> dict[str, float]:
+        out: dict[str, float] = {}
+        for s, *_ in self._parts:
+            out[s.name] = out.get(s.name, 0.0) + float(self._per_element(s, x).sum())
+        return out
+
+    def energy(self, x) -> float:
+        """Total energy at x (n, 3)."""
+        return self.base.energy(x) + sum(self._extra_energy(x).values())
+
+    def energy_terms(self, x) -> dict[str, float]:
+        """Energy per element set at x."""
+        out = self.base.energy_terms(x)
+        for k, v in self._extra_energy(x).items():
+            out[k] = out.get(k, 0.0) + v
+        return out
+
+    def _extra(self, x, mode: str | None, eliminate: bool):
+        """(energy, gradient (n, 3), Hessian data over the union pattern or None)."""
+        N = 3 * self.n_nodes
+        E, g = 0.0, np.zeros(N)
+        data = None if mode is None else np.zeros(self.nnz)
+        for s, d, slots, keep in self._parts:
+            hess = mode is not None and not s.linear
+            _, k_eg, k_egh, _ = self._kernels(s, mode or "exact")
+            sel = None
+            if s.active is not None:  # derivatives of the active elements only
+                sel = np.flatnonzero(self._per_element(s, x, 3))
+            for rows, xl, p in self._chunks(s, x, sel):
+                m = len(rows)
+                if hess:
+                    e, ge, He = (np.asarray(a)[:m] for a in k_egh(xl, p))
+                    w = He.reshape(m, -1)
+                    if eliminate:
+                        w = w * keep[rows]
+                    data += np.bincount(slots[rows].ravel(), w.ravel(), minlength=self.nnz)
+                else:
+                    e, ge = (np.asarray(a)[:m] for a in k_eg(xl, p))
+                E += float(e.sum())
+                g += np.bincount(d[rows].ravel(), ge.reshape(m, -1).ravel(), minlength=N)
+        g = g.reshape(-1, 3)
+        if eliminate:
+            g[self.fixed] = 0.0
+        return E, g, data
+
+    def energy_gradient(self, x, eliminate: bool = True) -> tuple[float, np.ndarray]:
+        """(energy, gradient (n, 3)); fixed nodes' gradient zeroed if ``eliminate``."""
+        e0, g0 = self.base.energy_gradient(x, eliminate)
+        e1, g1, _ = self._extra(x, None, eliminate)
+        return e0 + e1, g0 + g1
+
+    def evaluate(self, x, mode: str = "exact", eliminate: bool = True):
+        """(energy, gradient (n, 3), Hessian CSR (3n, 3n)) at x (see :meth:`Assembler.evaluate`).
+
+        The sets have no Gauss–Newton or projected treatment of their own (contact:
+        the exact Hessian in every mode)."""
+        e0, g0, H0 = self.base.evaluate(x, mode, eliminate)
+        e1, g1, data = self._extra(x, "exact", eliminate)
+        data[self._map_base] += H0.data
+        N = 3 * self.n_nodes
+        H = sp.csr_matrix((data, self.indices, self.indptr), shape=(N, N))
+        H.has_sorted_indices = True
+        return e0 + e1, g0 + g1, H
 
     def hessian(self, x, mode: str = "exact", eliminate: bool = False) -> sp.csr_matrix:
         """Sparse Hessian (3n, 3n) at x (exact, without elimination, by default)."""

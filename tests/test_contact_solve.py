@@ -9,7 +9,6 @@ import pytest
 
 import shelljax as sj
 from shelljax import contact_geometry as geo
-from shelljax.assembly import coarse_capacity
 from shelljax.elements import contact
 from shelljax.newton import newton
 
@@ -82,27 +81,30 @@ def test_folded_sheet_pushed_through_itself_stops_on_itself():
     assert max(h["contact_pairs"] for h in r.history) > 0
 
 
-def test_contact_set_changes_within_a_bucket_do_not_recompile():
+def test_contact_set_changes_do_not_recompile():
     s, x0, upper = _folded()
     sc = s.with_self_contact(dhat=0.01)
     solver = contact.ContactSolver(sc, sc.assembler)
     asms = []
-    for near in ([2], [4], [1]):  # one upper node lowered at a time
+    for near in ([2], [4], [1], list(range(len(upper)))):  # upper nodes lowered
         x = x0.copy()
         x[upper[near], 2] = 0.005
         asms.append(solver.assembler(x))
-    for name in ("self_contact", "edge_contact"):  # both sets change, each in one bucket
+    for name in ("self_contact", "edge_contact"):  # both sets change size
         counts = [len(next(es for es in a.sets if es.name == name)) for a in asms]
-        assert len(set(counts)) >= 2, (name, counts)
-        assert len({coarse_capacity(c) for c in counts}) == 1, (name, counts)
-    assert len({a.nnz_cap for a in asms}) == 1  # and one non-zero bucket
+        assert len(set(counts)) >= 3, (name, counts)
+    assert max(len(a.sets[-1]) for a in asms) > 256  # more than one chunk
     asms[0].evaluate(x0, "exact")
+    asms[0].energy_gradient(x0)
     before = sj.compile_count()
     for a in asms[1:]:
         e, g, H = a.evaluate(x0, "exact")
         assert np.isfinite(e)
+        a.energy_gradient(x0)
     assert sj.compile_count() == before
     assert solver.assembler(x) is asms[-1]  # unchanged set: the same assembler
+    # and the scene's own kernel is the contact-free solve's
+    assert all(a.base is sc.assembler for a in asms)
 
 
 def test_scene_without_contact_has_no_contact_set():

@@ -53,6 +53,8 @@ __all__ = [
     "ground_energy",
     "point_triangle_distance2",
     "point_triangle_energy",
+    "point_triangle_active",
+    "edge_edge_active",
     "edge_edge_distance2",
     "edge_edge_mollifier",
     "edge_edge_energy",
@@ -119,6 +121,12 @@ def point_triangle_energy(x, p):
     return _barrier_of_squared(s, p["k"], p["dhat"])
 
 
+def point_triangle_active(x, p):
+    """Whether the pair ``x = (p, t0, t1, t2)`` (4, 3) is inside the barrier's band
+    (elsewhere its energy and all derivatives vanish)."""
+    return point_triangle_distance2(x)[0] < p["dhat"] ** 2
+
+
 def edge_edge_distance2(x):
     """(squared distance, case id) of segments ``x = (a0, a1, b0, b1)`` (4, 3).
 
@@ -152,6 +160,12 @@ def edge_edge_energy(x, p):
     b = _barrier_of_squared(s, p["k"], p["dhat"])
     m = edge_edge_mollifier(x, p["eps_x"])
     return jnp.where(jnp.isfinite(b), m * jnp.where(jnp.isfinite(b), b, 0.0), b)
+
+
+def edge_edge_active(x, p):
+    """Whether the edges ``x = (a0, a1, b0, b1)`` (4, 3) are inside the barrier's band
+    (parallel ones there have zero energy, not a zero Hessian: the mollifier's)."""
+    return edge_edge_distance2(x)[0] < p["dhat"] ** 2
 
 
 # ---------------------------------------------------------------------------- solver side
@@ -283,7 +297,7 @@ class ContactSolver:
                     np.concatenate([pt[:, :1], self.triangles[pt[:, 1]]], axis=1),
                     {"k": self.k[pt[:, 0]], "dhat": np.full(len(pt), self.dhat)},
                     translation_invariant=True,
-                    coarse=True,
+                    active=point_triangle_active,
                 )
             )
         if len(ee):
@@ -299,14 +313,16 @@ class ContactSolver:
                         "eps_x": MOLLIFIER_EPS * self.len2_rest[i] * self.len2_rest[j],
                     },
                     translation_invariant=True,
-                    coarse=True,
+                    active=edge_edge_active,
                 )
             )
         if not sets:
             self._asm = self.base
             return self._asm
         b = self.base
-        self._asm = a.Assembler(b.n_nodes, list(b.sets) + sets, fixed=b.fixed, dtype=b.dtype)
+        # the scene's terms keep their assembler; the pairs are evaluated apart, by
+        # kernels that do not depend on how many there are
+        self._asm = a.Combined(b, sets)
         return self._asm
 
     def step_limit(self, x, dx) -> float:
