@@ -107,6 +107,50 @@ def test_contact_set_changes_do_not_recompile():
     assert all(a.base is sc.assembler for a in asms)
 
 
+def test_pairs_evaluated_apart_equal_the_assembler_of_the_pairs():
+    """assembly.Combined (chunked pair kernels, derivatives of the pairs in the band
+    only, host-side sum into the union pattern) against the scene's assembler plus an
+    Assembler of the pair sets (its own fused kernel and pattern): values, gradients,
+    Hessians with and without the fixed-node elimination, energy per term,
+    connectivity. The folded sheet's aligned layers have exactly parallel edge pairs:
+    zero energy, non-zero Hessian."""
+    from shelljax.assembly import CHUNK, Assembler
+
+    s, x0, upper = _folded()
+    sc = s.with_self_contact(dhat=0.01)
+    base = sc.assembler
+    solver = contact.ContactSolver(sc, base)
+    x = x0.copy()
+    x[upper, 2] = 0.005
+    c = solver.assembler(x)
+    assert max(len(es) for es in c.extra) > CHUNK  # several chunks
+    pairs = Assembler(c.n_nodes, c.extra)
+    e0, g0, H0 = base.evaluate(x, "exact", eliminate=False)
+    e2, g2, H2 = pairs.evaluate(x, "exact", eliminate=False)
+    H = H0 + H2
+    scale = abs(H).max()
+    e1, g1, H1 = c.evaluate(x, "exact", eliminate=False)
+    assert e1 == pytest.approx(e0 + e2, rel=1e-13)
+    np.testing.assert_allclose(g1, g0 + g2, rtol=0, atol=1e-12 * np.abs(g0 + g2).max())
+    assert abs(H1 - H).max() <= 1e-12 * scale and abs(H1 - H1.T).max() <= 1e-12 * scale
+    # elimination: identity on the fixed rows and columns, the free block unchanged
+    free = ~base.fixed_dof
+    _, ge, He = c.evaluate(x, "exact")
+    assert np.all(ge[base.fixed] == 0) and np.allclose(ge[~base.fixed], g1[~base.fixed])
+    He = He.toarray()
+    assert abs(He[np.ix_(free, free)] - H.toarray()[np.ix_(free, free)]).max() <= 1e-12 * scale
+    np.testing.assert_array_equal(He[np.ix_(~free, ~free)], np.eye(int((~free).sum())))
+    assert not He[np.ix_(~free, free)].any()
+    # Gauss–Newton treats the scene's terms only: the pairs enter with their exact Hessian
+    dH = c.hessian(x, "gauss-newton") - base.hessian(x, "gauss-newton")
+    assert abs(dH - H2).max() <= 1e-12 * scale
+    assert c.energy(x) == pytest.approx(e0 + e2, rel=1e-13)
+    np.testing.assert_allclose(c.energy_gradient(x, eliminate=False)[1], g1, atol=1e-12 * scale)
+    terms = c.energy_terms(x)
+    assert terms == pytest.approx({**base.energy_terms(x), **pairs.energy_terms(x)}, rel=1e-12)
+    np.testing.assert_array_equal(c._key, np.union1d(base._key, pairs._key))
+
+
 def test_scene_without_contact_has_no_contact_set():
     s = sj.Scene.rectangle(1.0, 1.0, 3, 3)
     assert not s.has_contact and s.ground is None and s.self_contact is None
