@@ -664,6 +664,13 @@ def _chunk_kernels(energy, residual, name, linear, invariant, nodes, mode, activ
     return k_e, k_eg, k_egh, k_act
 
 
+def _summed(index: list, values: list, size: int) -> np.ndarray:
+    """(size,) float64 sums of the concatenated ``values`` at the concatenated ``index``."""
+    if not index:
+        return np.zeros(size)
+    return np.bincount(np.concatenate(index), np.concatenate(values), minlength=size).astype(float)
+
+
 #: elements per call of a :class:`Combined`'s kernels
 CHUNK = 256
 
@@ -781,26 +788,31 @@ class Combined:
     def _extra(self, x, mode: str | None, eliminate: bool):
         """(energy, gradient (n, 3), Hessian data over the union pattern or None)."""
         N = 3 * self.n_nodes
-        E, g = 0.0, np.zeros(N)
-        data = None if mode is None else np.zeros(self.nnz)
+        E = 0.0
+        gi, gv, hi, hv = [], [], [], []  # one bincount each at the end, not one per chunk
         for s, d, slots, keep in self._parts:
             hess = mode is not None and not s.linear
             _, k_eg, k_egh, _ = self._kernels(s, mode or "exact")
             sel = None
             if s.active is not None:  # derivatives of the active elements only
                 sel = np.flatnonzero(self._per_element(s, x, 3))
-            for rows, xl, p in self._chunks(s, x, sel):
+            # every chunk dispatched before any is read: JAX runs them while the host
+            # prepares the next
+            runs = [
+                (rows, (k_egh if hess else k_eg)(xl, p)) for rows, xl, p in self._chunks(s, x, sel)
+            ]
+            for rows, out in runs:
                 m = len(rows)
+                e, ge, *He = (np.asarray(a)[:m] for a in out)
                 if hess:
-                    e, ge, He = (np.asarray(a)[:m] for a in k_egh(xl, p))
-                    w = He.reshape(m, -1)
-                    if eliminate:
-                        w = w * keep[rows]
-                    data += np.bincount(slots[rows].ravel(), w.ravel(), minlength=self.nnz)
-                else:
-                    e, ge = (np.asarray(a)[:m] for a in k_eg(xl, p))
+                    w = He[0].reshape(m, -1)
+                    hi.append(slots[rows].ravel())
+                    hv.append((w * keep[rows] if eliminate else w).ravel())
                 E += float(e.sum())
-                g += np.bincount(d[rows].ravel(), ge.reshape(m, -1).ravel(), minlength=N)
+                gi.append(d[rows].ravel())
+                gv.append(ge.reshape(m, -1).ravel())
+        g = _summed(gi, gv, N)
+        data = None if mode is None else _summed(hi, hv, self.nnz)
         g = g.reshape(-1, 3)
         if eliminate:
             g[self.fixed] = 0.0
