@@ -126,6 +126,39 @@ class Stability:
     time: float = 0.0
 
 
+#: free DOFs up to which :func:`stability` takes the dense eigendecomposition (a few ms;
+#: ARPACK's shift-invert Lanczos failed to converge on a 3x3 sheet with random cuts)
+DENSE_MAX = 600
+
+
+def _nearest_zero(Hf: sp.csc_matrix, kk: int, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """(values, vectors) of at least one of the ``kk`` eigenpairs of Hf nearest ``sigma``.
+
+    Dense for small matrices; else ARPACK in shift-invert mode, retried with a larger
+    Krylov space, then the pairs it did converge, then the dense decomposition.
+    """
+    m = Hf.shape[0]
+    if kk < 1 or m <= DENSE_MAX:
+        return _lowest(Hf, kk)
+    err = None
+    for ncv in (None, min(m, max(4 * kk + 1, 60))):
+        try:
+            return spla.eigsh(Hf, k=kk, sigma=sigma, which="LM", ncv=ncv, maxiter=50 * m)
+        except spla.ArpackNoConvergence as e:
+            err = e
+    if len(err.eigenvalues):
+        return err.eigenvalues, err.eigenvectors
+    return _lowest(Hf, kk)  # large, but it answers
+
+
+def _lowest(Hf: sp.csc_matrix, kk: int) -> tuple[np.ndarray, np.ndarray]:
+    """The max(kk, 1) lowest eigenpairs of Hf, dense (as many as ARPACK would give:
+    the rigid-mode removal keeps kk minus the rigid ones)."""
+    w, U = np.linalg.eigh(Hf.toarray())
+    kk = max(kk, 1)
+    return w[:kk], U[:, :kk]
+
+
 def stability(
     asm_or_hessian,
     x: np.ndarray,
@@ -193,12 +226,7 @@ def stability(
         Q = Q[:, null]
     nr = Q.shape[1]
     kk = min(k + nr, m - 1)
-    if kk < 1 or m <= 3:
-        w, U = np.linalg.eigh(Hf.toarray())
-        vals, vecs = w[: kk + 1], U[:, : kk + 1]
-    else:
-        sigma = -1e-8 * scale
-        vals, vecs = spla.eigsh(Hf, k=kk, sigma=sigma, which="LM")
+    vals, vecs = _nearest_zero(Hf, kk, -1e-8 * scale)
     # Rayleigh-Ritz on the part of the found space orthogonal to the rigid zero modes
     if nr:
         vecs = vecs - Q @ (Q.T @ vecs)

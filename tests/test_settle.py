@@ -116,6 +116,41 @@ def test_stability_removes_exactly_the_rigid_zero_modes():
     np.testing.assert_allclose(Q.T @ Q, np.eye(6), atol=1e-12)
 
 
+def test_stability_when_arpack_does_not_converge(monkeypatch):
+    """Small systems take the dense eigendecomposition (ARPACK's shift-invert Lanczos
+    once failed on a 3x3 sheet with random cuts, and the exception escaped `solve`);
+    larger ones fall back from ARPACK's failure to the pairs it converged, then to the
+    dense answer: the same smallest eigenvalue in every path."""
+    import scipy.sparse.linalg as spla
+
+    from shelljax import settle
+
+    s = sj.Scene.rectangle(1.0, 1.0, 14, 14).fix([0, 14])  # 223 free nodes: ARPACK
+    x = s.initial_state(0.05)
+    ref = stability(s.assembler, x)
+    assert 3 * (s.sheet.n_nodes - 2) > settle.DENSE_MAX
+    monkeypatch.setattr(settle, "DENSE_MAX", 10**6)
+    dense = stability(s.assembler, x)
+    np.testing.assert_allclose(dense.min_eigenvalue, ref.min_eigenvalue, rtol=1e-8)
+    monkeypatch.setattr(settle, "DENSE_MAX", 600)
+    real = spla.eigsh
+    calls = []
+
+    def failing(A, *args, partial=True, **kw):
+        calls.append(kw.get("ncv"))
+        w, U = real(A, *args, **kw)
+        raise spla.ArpackNoConvergence("no convergence", w if partial else w[:0], U)
+
+    monkeypatch.setattr(spla, "eigsh", failing)
+    part = stability(s.assembler, x)  # the converged pairs of the failed runs
+    assert len(calls) == 2 and calls[1] > 0
+    np.testing.assert_allclose(part.min_eigenvalue, ref.min_eigenvalue, rtol=1e-8)
+    monkeypatch.setattr(spla, "eigsh", lambda A, *a, **kw: failing(A, *a, partial=False, **kw))
+    none = stability(s.assembler, x)  # nothing converged: dense
+    np.testing.assert_allclose(none.min_eigenvalue, ref.min_eigenvalue, rtol=1e-8)
+    assert none.stable == ref.stable
+
+
 def test_self_intersections_finds_a_crossing_and_ignores_separate_layers():
     s = sj.Scene.rectangle(1.0, 1.0, 4, 4)
     x = s.initial_state(0.0)
