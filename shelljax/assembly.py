@@ -637,11 +637,12 @@ class Assembler:
 
 
 @cache
-def _chunk_kernels(energy, residual, name, linear, invariant, nodes, mode, active):
+def _chunk_kernels(energy, residual, name, linear, invariant, nodes, active):
     """Jitted (energy, energy+gradient, energy+gradient+Hessian, activity) of one chunk of
     :data:`CHUNK` elements, ``(xl (C, k + r, 3), params (C, ...))`` → per element values.
 
-    One shape per element type and mode, whatever the element count: the sets of a
+    One shape per element type, whatever the element count (the Hessian exact: these
+    sets have no Gauss–Newton treatment): the sets of a
     :class:`Combined` compile once in a process (and once ever, with the persistent
     compilation cache)."""
 
@@ -657,7 +658,7 @@ def _chunk_kernels(energy, residual, name, linear, invariant, nodes, mode, activ
     k_egh = None
     if not linear:
         egh = partial(
-            _element_egh, energy, residual, mode, translation_invariant=invariant, nodes=nodes
+            _element_egh, energy, residual, "exact", translation_invariant=invariant, nodes=nodes
         )
         k_egh = counted(jax.vmap(egh))
     k_act = None if active is None else counted(jax.vmap(active))
@@ -683,7 +684,7 @@ class Combined:
     every bucket crossed (the tube's first contact solve: 44 compiles, 93 s). Here the
     scene's terms keep their assembler (pattern and kernel built once, shared with
     contact-free solves) and the changing sets are evaluated in fixed chunks of
-    :data:`CHUNK` elements by kernels compiled once per element type and mode; their
+    :data:`CHUNK` elements by kernels compiled once per element type; their
     gradients and Hessians are added on the host (``np.bincount``) into the union of
     the two patterns (the base's sorted keys with the sets' few new entries merged in).
 
@@ -748,7 +749,7 @@ class Combined:
             take = lambda a, rows=rows: _pad(a[rows], CHUNK)
             yield rows, take(xl_all), jax.tree_util.tree_map(take, params)
 
-    def _kernels(self, s: ElementSet, mode: str = "exact"):
+    def _kernels(self, s: ElementSet):
         return _chunk_kernels(
             s.energy,
             s.residual,
@@ -756,7 +757,6 @@ class Combined:
             s.linear,
             s.translation_invariant,
             s.width,
-            mode,
             s.active,
         )
 
@@ -785,14 +785,14 @@ class Combined:
             out[k] = out.get(k, 0.0) + v
         return out
 
-    def _extra(self, x, mode: str | None, eliminate: bool):
+    def _extra(self, x, hessian: bool, eliminate: bool):
         """(energy, gradient (n, 3), Hessian data over the union pattern or None)."""
         N = 3 * self.n_nodes
         E = 0.0
         gi, gv, hi, hv = [], [], [], []  # one bincount each at the end, not one per chunk
         for s, d, slots, keep in self._parts:
-            hess = mode is not None and not s.linear
-            _, k_eg, k_egh, _ = self._kernels(s, mode or "exact")
+            hess = hessian and not s.linear
+            _, k_eg, k_egh, _ = self._kernels(s)
             sel = None
             if s.active is not None:  # derivatives of the active elements only
                 sel = np.flatnonzero(self._per_element(s, x, 3))
@@ -812,7 +812,7 @@ class Combined:
                 gi.append(d[rows].ravel())
                 gv.append(ge.reshape(m, -1).ravel())
         g = _summed(gi, gv, N)
-        data = None if mode is None else _summed(hi, hv, self.nnz)
+        data = _summed(hi, hv, self.nnz) if hessian else None
         g = g.reshape(-1, 3)
         if eliminate:
             g[self.fixed] = 0.0
@@ -821,7 +821,7 @@ class Combined:
     def energy_gradient(self, x, eliminate: bool = True) -> tuple[float, np.ndarray]:
         """(energy, gradient (n, 3)); fixed nodes' gradient zeroed if ``eliminate``."""
         e0, g0 = self.base.energy_gradient(x, eliminate)
-        e1, g1, _ = self._extra(x, None, eliminate)
+        e1, g1, _ = self._extra(x, False, eliminate)
         return e0 + e1, g0 + g1
 
     def evaluate(self, x, mode: str = "exact", eliminate: bool = True):
@@ -830,7 +830,7 @@ class Combined:
         The sets have no Gauss–Newton or projected treatment of their own (contact:
         the exact Hessian in every mode)."""
         e0, g0, H0 = self.base.evaluate(x, mode, eliminate)
-        e1, g1, data = self._extra(x, "exact", eliminate)
+        e1, g1, data = self._extra(x, True, eliminate)
         data[self._map_base] += H0.data
         N = 3 * self.n_nodes
         H = sp.csr_matrix((data, self.indices, self.indptr), shape=(N, N))
