@@ -66,6 +66,15 @@ def test_packaged_design_solves_from_flat_to_an_intersection_free_stable_shape(n
     res = sj.solve(scene, **opts)
     assert res.converged, res.summary()
     assert res.intersection_free and res.stable, res.summary()
+    if scene.ground is not None:  # nothing passes through the table it stands on
+        assert res.x[~scene.fixed_mask, 2].min() > scene.ground.height
+
+
+def test_designs_weigh_what_paper_weighs():
+    """Gravity, once turned on (the editor's toggle), weighs the sheet as 80 g/m² paper."""
+    for name in designs.BUILDERS:
+        assert designs.design(name)[0].material.density == designs.PAPER_DENSITY
+    assert designs.design("boat")[0].ground is not None  # the boat stands on a table
 
 
 def test_demos_are_registered():
@@ -90,7 +99,7 @@ def test_boat_mast_stands_without_gravity_and_falls_with_it():
     scene, opts = designs.design("boat")
     up = sj.solve(scene, **opts)
     assert up.converged, up.summary()
-    heavy = scene.with_gravity().with_material(density=designs.PAPER_DENSITY)
+    heavy = scene.with_gravity()
     g = sj.gradient(heavy, up.x)
     g[heavy.fixed_mask] = 0.0
     assert np.abs(g).max() > 1e3 * up.grad_norm  # upright is no equilibrium with weight
@@ -106,6 +115,7 @@ def test_boat_mast_stands_without_gravity_and_falls_with_it():
     h_down, tilt_down = tip_tilt(heavy, down.x)
     assert h_up > 1.3 and tilt_up < 35  # stands (the hull walls lean a little)
     assert h_down < h_up - 0.05 and tilt_down > tilt_up + 2
+    assert down.x[~heavy.fixed_mask, 2].min() > 0.0  # falling onto the table, not through it
     assert "mast tip height" in designs.mast_report(scene, up.x)
 
 

@@ -27,9 +27,18 @@ NX, NY = 14, 20
 W, H = 2.1, 3.0
 SOLVE = {"max_step": 0.1}
 
+# Copy paper: 80 g/m² and bending stiffness ~ 3e-4 N m give an elasto-gravity length
+# (D / (rho g))^(1/3) ~ 7.5 cm, i.e. 0.75 sheet units (1 unit = 10 cm). The hinge
+# model's plate rigidity is ~3 kb, so rho g = 3 kb / 0.75^3 in sheet units.
+PAPER_DENSITY = 3 * 0.0008 / 0.75**3 / 9.81
+
 
 def _sheet() -> Scene:
-    return Scene.rectangle(W, H, NX, NY, pattern="alternating")
+    # the paper's weight is part of the design (used once gravity is turned on, e.g. by
+    # the editor's toggle); the Material default, 1.0, is ~170x too heavy for paper
+    return Scene.rectangle(W, H, NX, NY, pattern="alternating").with_material(
+        density=PAPER_DENSITY
+    )
 
 
 def glue(scene: Scene, center, f: Callable, size: float = 0.04) -> Scene:
@@ -99,7 +108,8 @@ def boat(gravity: bool = False) -> tuple[Scene, dict]:
     (four fixed nodes), walls 0.3 high, corner flaps (four slits) pinned onto the long
     walls. Mast and sail: the upper 2.1 x 1.8, cut off the hull; a 0.3-wide mast strip
     in the middle carries a sail on each side from 0.3 above its foot; the mast foot
-    is pinned inside a long wall at midship. Two small offcuts stay on the table.
+    is pinned inside a long wall at midship. Two small offcuts stay on the table, which
+    the scene models (a ground at z = 0: nothing passes through it).
 
     With ``gravity`` the paper has A4 copy paper's weight relative to its bending
     stiffness (80 g/m², see :data:`PAPER_DENSITY`): the sail pulls the mast over.
@@ -135,15 +145,13 @@ def boat(gravity: bool = False) -> tuple[Scene, dict]:
         for p, q in offcuts:
             m = (lambda t: (W - t[0], t[1])) if sign else (lambda t: t)
             s = s.fix([_node(s, m(p), None if q is None else m(q))])
+    # the table: without it the hull's bottom sags 5 mm through it (its walls push it down)
+    # and, under gravity, the mast falls through it
+    s = s.with_ground(0.0)
     if gravity:
-        s = s.with_gravity().with_material(density=PAPER_DENSITY)
+        s = s.with_gravity()
     return s, dict(SOLVE)
 
-
-# Copy paper: 80 g/m² and bending stiffness ~ 3e-4 N m give an elasto-gravity length
-# (D / (rho g))^(1/3) ~ 7.5 cm, i.e. 0.75 sheet units (1 unit = 10 cm). The hinge
-# model's plate rigidity is ~3 kb, so rho g = 3 kb / 0.75^3 in sheet units.
-PAPER_DENSITY = 3 * 0.0008 / 0.75**3 / 9.81
 
 
 def mast_report(scene: Scene, x: np.ndarray) -> str:

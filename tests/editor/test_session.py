@@ -400,6 +400,29 @@ def test_drags_are_released_and_held_one_by_one():
     assert not r["ok"] and "no drags" in r["error"]
 
 
+def test_the_packaged_boat_settles_once_gravity_is_turned_on():
+    """The editor's gravity toggle weighs the design as paper: the mast falls onto the table.
+
+    (With the Material default density, 1.0, the boat had not settled after 6 minutes.)
+    """
+    scene, opts = sj.designs.design("boat")
+    s = Session(scene, solve_options=opts)
+    while s.step():
+        pass
+    assert s.settled and s.stats["status"] == "converged"
+    ok(s, {"type": "gravity", "on": True})
+    for _ in range(100):  # 20 iterations a step: ~350 iterations to rest
+        if not s.step():
+            break
+    assert s.settled and s.stats["status"] == "converged", s.stats
+    assert s.checks["intersection_free"] and s.checks["stable"], s.checks
+    free = ~s.scene.fixed_mask
+    assert s.x[free, 2].min() > 0.0  # on the table, not through it
+    foot, tip = (s.scene.sheet.locate(np.array([p]))[0] for p in sj.designs.BOAT_MAST)
+    d = s.scene.sheet.point_position(tip, s.x) - s.scene.sheet.point_position(foot, s.x)
+    assert d[2] < 0.3 * np.linalg.norm(d)  # the mast lies down (it stood upright before)
+
+
 def test_surface_point_drags_have_their_template_position():
     s = Session(sj.designs.design("crown")[0])
     st_ = s.state()
