@@ -35,10 +35,8 @@ PAPER_DENSITY = 3 * 0.0008 / 0.75**3 / 9.81
 
 def _sheet() -> Scene:
     # the paper's weight is part of the design (used once gravity is turned on, e.g. by
-    # the editor's toggle); the Material default, 1.0, is ~170x too heavy for paper
-    return Scene.rectangle(W, H, NX, NY, pattern="alternating").with_material(
-        density=PAPER_DENSITY
-    )
+    # the editor's toggle); the Material default, 1.0, is ~1700x too heavy for paper
+    return Scene.rectangle(W, H, NX, NY, pattern="alternating").with_material(density=PAPER_DENSITY)
 
 
 def glue(scene: Scene, center, f: Callable, size: float = 0.04) -> Scene:
@@ -151,7 +149,6 @@ def boat(gravity: bool = False) -> tuple[Scene, dict]:
     if gravity:
         s = s.with_gravity()
     return s, dict(SOLVE)
-
 
 
 def mast_report(scene: Scene, x: np.ndarray) -> str:
