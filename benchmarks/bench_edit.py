@@ -8,7 +8,9 @@ their originals' positions). Columns: the edit itself (new scene + assembler), t
 solve, Newton iterations, and kernels compiled during the step.
 
 Run: ``python benchmarks/bench_edit.py [--append]`` (``--append`` adds the table to
-``benchmarks/RESULTS.md`` under "Edit to equilibrium").
+``benchmarks/RESULTS.md`` under "Edit to equilibrium"). ``--session``: the same edits
+through the editor's :class:`~shelljax.editor.Session` (its solver settings, frames
+published), timed from the message to the settled state, for each ``lag``.
 """
 
 from __future__ import annotations
@@ -138,5 +140,42 @@ def main(append: bool = False) -> str:
     return table
 
 
+def session_edits(lags=(0, 4)) -> str:
+    """Edit to settled through the editor's Session (result checks off: they run apart)."""
+    from shelljax.editor import Session
+
+    s0, _ = tube(20, 30)
+    start = sj.solve(s0, max_step=0.1, max_iter=400).x
+    edits = [
+        ("move pin 7 handle b by 0.05", {"type": "move_pin", "pin": 7, "handle": "b", "center": [2.02, 1.55]}),
+        ("move it back", {"type": "move_pin", "pin": 7, "handle": "b", "center": [2.02, 1.5]}),
+        ("rotate pin 0 handle a by 0.3 rad", {"type": "rotate_pin", "pin": 0, "handle": "a", "angle": 0.3}),
+        ("cut slit 0.4 from the top edge", {"type": "cut_polyline", "points": [[1.05, 3.0], [1.05, 2.6]]}),
+    ]  # fmt: skip
+    lines = [
+        "| Session lag | edit | message to settled (s) | Newton iterations | status |",
+        "|---|---|---|---|---|",
+    ]
+    for lag in lags:
+        ses = Session(s0, lag=lag)
+        ses.check_settled = False
+        ses.start_from(start)
+        while ses.step():
+            pass
+        for name, msg in edits:
+            t0 = time.perf_counter()
+            assert ses.handle(msg)["ok"]
+            while ses.step():
+                pass
+            dt = time.perf_counter() - t0
+            lines.append(f"| {lag} | {name} | {dt:.2f} | {ses.iteration} | {ses.stats['status']} |")
+    table = "\n".join(lines)
+    print(table)
+    return table
+
+
 if __name__ == "__main__":
-    main(append="--append" in sys.argv)
+    if "--session" in sys.argv:
+        session_edits()
+    else:
+        main(append="--append" in sys.argv)

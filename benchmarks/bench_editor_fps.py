@@ -8,7 +8,7 @@ view (``shelljaxEditor.frames``) and the Newton time per frame on the server.
 Without Playwright/Chromium it drives the same HTTP API from Python and counts the
 frames on the Server-Sent Events stream instead (said in the table).
 
-    python benchmarks/bench_editor_fps.py [--seconds 10] [--iterations 1] [--nx 60]
+    python benchmarks/bench_editor_fps.py [--seconds 10] [--iterations 1] [--nx 60] [--lag 4]
 
 Prints a table and saves it to ``benchmarks/results/editor_fps_{browser,python}_NXxNY.md``.
 """
@@ -137,10 +137,13 @@ def main():
     ap.add_argument("--iterations", type=int, default=20, help="most Newton iterations per solve")
     ap.add_argument("--client", choices=("auto", "browser", "python"), default="auto")
     ap.add_argument("--nx", type=int, default=20, help="cells across (ny = 1.5 nx): 20 or 60")
+    ap.add_argument("--lag", type=int, default=None, help="Session lag (default: the editor's)")
     args = ap.parse_args()
     nx, ny = args.nx, (3 * args.nx) // 2
     scene = sj.Scene.rectangle(nx=nx, ny=ny)
-    srv = EditorServer(Session(scene, iterations=args.iterations), port=0).start()
+    kw = {} if args.lag is None else {"lag": args.lag}
+    session = Session(scene, iterations=args.iterations, **kw)
+    srv = EditorServer(session, port=0).start()
     # near a corner, as on the 20 x 30 sheet (a ray exactly at a corner may miss the sheet)
     node = (ny - 2) * (nx + 1) + nx - 2
     (Path(__file__).parent / "results").mkdir(exist_ok=True)
@@ -162,6 +165,7 @@ def main():
         ("sheet", f"{scene.sheet.n_triangles} triangles, {scene.sheet.n_nodes} nodes"),
         ("measured by", how),
         ("Newton iterations per frame", f"1 (up to {args.iterations} per warm-started solve)"),
+        ("lagged factorisation (frames per factorisation, at most)", f"{session.lag + 1}"),
         ("3D view updates while dragging", f"{fps:.1f} frames/s"),
         ("frames produced by the simulation", f"{made[0]:.1f} /s"),
         ("mouse moves sent", f"{moves:.0f} /s"),

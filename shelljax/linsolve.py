@@ -200,6 +200,15 @@ class Factorizer:
         self.backend, self.spd, self.refine = backend, spd, refine
         self._pat: _Pattern | None = None
         self._impl = None
+        self._latest: tuple[int, Callable] | None = None
+        #: iterations the latest factor has served as a lagged factor (Newton's ``lag``)
+        self.lag_age = 0
+
+    def latest(self, n: int) -> Callable[[np.ndarray], np.ndarray] | None:
+        """The solve of the latest factorisation if its matrix is n x n, else None."""
+        if self._latest is None or self._latest[0] != n:
+            return None
+        return self._latest[1]
 
     def __call__(self, A: sp.spmatrix, shift: float = 0.0) -> Callable[[np.ndarray], np.ndarray]:
         if not sp.issparse(A) or A.format != "csr":
@@ -237,6 +246,7 @@ class Factorizer:
                 raise FactorizationError("linear solve produced non-finite values")
             return x
 
+        self._latest, self.lag_age = (A.shape[0], checked), 0
         return checked
 
 

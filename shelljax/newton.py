@@ -142,6 +142,7 @@ def check_options(
     switch_after: int = 2,
     stall_window: int = 30,
     switch_patience: int = 0,
+    lag: int = 0,
     **unknown,
 ) -> None:
     """Raise ``ValueError`` naming the first bad solver option (see :func:`newton`)."""
@@ -155,6 +156,7 @@ def check_options(
     _int_option(switch_after, "switch_after", 1)
     _int_option(stall_window, "stall_window", 0)
     _int_option(switch_patience, "switch_patience", 0)
+    _int_option(lag, "lag", 0)
     if max_step is not None:
         _float_option(max_step, "max_step", positive=True)
     if linear_solver != "auto" and linear_solver not in available_backends():
@@ -177,6 +179,38 @@ def _at_roundoff(gn: float, slope: float, e: float, tol: float, g0: float) -> bo
     return gn <= 1e3 * tol or (-slope <= 1e-11 * max(abs(e), 1.0) and gn <= 1e-4 * g0)
 
 
+def _direction(facs, H, g, free, tau_rel, tau_floor, use_cholesky, mode):
+    """Newton direction ``-(H + τ·mean|diag H|)⁻¹ g``, raising τ until it descends.
+
+    Returns ``(d (3n,), factor or None, tau_rel, use_cholesky)``; ``factor`` is None when
+    no shift gave a descent direction (``d`` is then diagonally scaled steepest descent).
+    """
+    diag = H.diagonal()
+    dscale = float(np.mean(np.abs(diag[free]))) if free.any() else 1.0
+    dscale = dscale if dscale > 0 and np.isfinite(dscale) else 1.0
+    tau_rel = max(tau_rel, tau_floor)
+    gf = g.ravel()
+    while tau_rel <= 1e8:
+        spd = use_cholesky and mode != "exact"
+        try:
+            factor = facs[spd](H, tau_rel * dscale)
+            d = -factor(gf)
+        except FactorizationError:
+            if spd:
+                # a Cholesky that fails on a PSD treatment's matrix met round-off (seen:
+                # PARDISO's zero pivot on a 240x360 sheet even at τ = 1e-6): use the
+                # indefinite factorisation for the rest of the solve, same shift
+                use_cholesky = False
+                continue
+        else:
+            # elementwise sums, not BLAS dot: waking BLAS threads right after PARDISO's
+            # measured 6 ms per 16k-vector dot on the 2 shared cores
+            if _dot(gf, d) < -1e-14 * np.sqrt(_dot(gf, gf) * _dot(d, d)):
+                return d, factor, tau_rel, use_cholesky
+        tau_rel = max(10.0 * tau_rel, 1e-6)
+    return -gf / dscale, None, tau_rel, use_cholesky  # steepest descent, diagonally scaled
+
+
 def newton(
     asm,
     x0: np.ndarray,
@@ -194,6 +228,7 @@ def newton(
     switch_patience: int = 0,
     contact=None,
     factorizers: dict | None = None,
+    lag: int = 0,
 ) -> Result:
     """Minimise an :class:`~shelljax.assembly.Assembler`'s energy from x0 (n, 3).
 
@@ -223,7 +258,17 @@ def newton(
 
     ``factorizers``: from :func:`new_factorizers`, to keep PARDISO's symbolic analysis
     across solves on one pattern (a :class:`~shelljax.model.Model` passes its own);
-    default: new ones for this solve. Raises ``ValueError`` on bad options or x0.
+    default: new ones for this solve.
+
+    ``lag`` (0: off): a lagged factorisation. After a Cholesky factorisation (the PSD
+    treatments) up to ``lag`` further iterations step along ``-F⁻¹g`` with that factor F
+    (chord steps: still descent directions, F being positive definite), assembling only
+    energy and gradient; the next iteration factorises anew when the lag is used up or a
+    chord step was cut by the line search or did not halve the gradient norm. Cheaper
+    frames for interactive drags, whose Hessian changes little from frame to frame;
+    each record says whether it ``"factorised"``. Not with the exact Hessian (the
+    hybrid's tail factorises every iteration) nor with contact (its assembler changes
+    at every iterate). Raises ``ValueError`` on bad options or x0.
     """
     t0 = time.perf_counter()
     check_options(
@@ -237,6 +282,7 @@ def newton(
         switch_after=switch_after,
         stall_window=stall_window,
         switch_patience=switch_patience,
+        lag=lag,
     )
     x = as_state(x0, asm.n_nodes, "x0").copy()
     if contact is not None:
@@ -254,7 +300,18 @@ def newton(
     mode = "gauss-newton" if hessian == "hybrid" else hessian
     local_steps = 0
     gn_run, patience = 0, switch_patience  # consecutive GN iterations; when to try exact
-    e, g, H = asm.evaluate(x, mode)
+    # the lagged factor (lag > 0), the iterations it has served, whether the next uses it;
+    # a solve may start with the factor of the previous solve on this pattern (the next
+    # frame of a drag: a new target, a Hessian that hardly changed)
+    chord, chord_age = None, 0
+    if lag and contact is None and mode != "exact":
+        chord, chord_age = facs[True].latest(3 * asm.n_nodes), facs[True].lag_age
+    use_chord = chord is not None and chord_age < lag
+    if use_chord:
+        (e, g), H = asm.energy_gradient(x), None
+    else:
+        e, g, H = asm.evaluate(x, mode)
+    tau_floor = 1e-9
     g0 = float(np.abs(g).max())
     tol = gtol + rtol * g0
     status = Status.MAX_ITERATIONS
@@ -270,35 +327,23 @@ def newton(
             break
         if it == max_iter:
             break
-        diag = H.diagonal()
-        free = ~asm.fixed_dof
-        dscale = float(np.mean(np.abs(diag[free]))) if free.any() else 1.0
-        dscale = dscale if dscale > 0 and np.isfinite(dscale) else 1.0
-        tau_floor = 1e-9
-        tau_rel = max(tau_rel, tau_floor)
-        gf = g.ravel()
         d = None
-        while tau_rel <= 1e8:
-            spd = use_cholesky and mode != "exact"
+        if use_chord:
             try:
-                factor = facs[spd](H, tau_rel * dscale)
-                d = -factor(gf)
-            except FactorizationError:
+                d = -chord(g.ravel())
+                chord_age += 1
+            except FactorizationError:  # replaced by a newer factorisation: factorise anew
                 d = None
-                if spd:
-                    # a Cholesky that fails on a PSD treatment's matrix met round-off (seen:
-                    # PARDISO's zero pivot on a 240x360 sheet even at τ = 1e-6): use the
-                    # indefinite factorisation for the rest of the solve, same shift
-                    use_cholesky = False
-                    continue
-            # elementwise sums, not BLAS dot: waking BLAS threads right after PARDISO's
-            # measured 6 ms per 16k-vector dot on the 2 shared cores
-            if d is not None and _dot(gf, d) < -1e-14 * np.sqrt(_dot(gf, gf) * _dot(d, d)):
-                break
-            tau_rel = max(10.0 * tau_rel, 1e-6)
-            d = None
-        if d is None:  # fall back to steepest descent, scaled by the diagonal
-            d = -gf / dscale
+        factorised = d is None
+        if factorised:
+            if H is None:  # the previous iteration assembled no Hessian (a chord step)
+                e, g, H = asm.evaluate(x, mode)
+            d, factor, tau_rel, use_cholesky = _direction(
+                facs, H, g, ~asm.fixed_dof, tau_rel, tau_floor, use_cholesky, mode
+            )
+            spd = factor is not None and use_cholesky and mode != "exact"
+            chord, chord_age = (factor if lag and spd and contact is None else None), 0
+        gf = g.ravel()
         d = d.reshape(-1, 3)
         capped = False
         if max_step is not None:
@@ -343,6 +388,9 @@ def newton(
                 and np.abs(gn_new).max() < gn
             ):
                 xn, alpha, accepted = x + d, 1.0, True
+            elif not factorised:  # the lagged factor no longer serves: factorise anew
+                use_chord = False
+                continue
             elif _at_roundoff(gn, slope, e, tol, g0):
                 # going back to GN would only crawl
                 status = Status.CONVERGED_ROUNDOFF
@@ -368,8 +416,16 @@ def newton(
                 mode = "exact"
         if contact is not None:
             asm = contact.assembler(x)  # contact pairs re-detected at the new iterate
+        # the next iteration steps with the lagged factor while it keeps full steps (and,
+        # after a chord step, halves the gradient): only energy and gradient needed then
+        use_chord = chord is not None and chord_age < lag and alpha == 1.0 and mode != "exact"
         if pre is not None and pre[0] is asm and pre[1] == mode:
             e, g, H = pre[2:]
+        elif use_chord:
+            e, g = asm.energy_gradient(x)
+            H = None  # assembled by the next iteration if it factorises
+            if not factorised and np.abs(g).max() > 0.5 * gn:
+                use_chord = False
         else:
             e, g, H = asm.evaluate(x, mode)
         rec = {
@@ -379,6 +435,7 @@ def newton(
             "step": alpha,
             "shift": tau_rel,
             "hessian": mode,
+            "factorised": factorised,
             "time": time.perf_counter() - t0,
         }
         if contact is not None:
@@ -406,6 +463,8 @@ def newton(
         tau_rel = max(tau_rel / 10.0, tau_floor)
         if callback is not None and callback(it + 1, x, rec):
             break
+    if lag:  # the next solve's first iterations may serve the rest of the lag
+        facs[True].lag_age = chord_age if chord is not None else lag
     gn = float(np.abs(g).max())
     return Result(
         x=x,

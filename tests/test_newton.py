@@ -245,6 +245,48 @@ def test_a_failing_cholesky_falls_back_to_the_indefinite_factorisation(monkeypat
     assert {h["shift"] for h in r.history} == {1e-9}  # the shift did not have to grow
 
 
+def _lag_scene():
+    s = sj.Scene.rectangle(1.0, 1.5, 4, 6).with_material(kb=0.02).fix([0, 1, 2, 3, 4])
+    return s, s.sheet.n_nodes - 1
+
+
+@pytest.mark.parametrize("backend", available_backends())
+def test_lagged_factorisation_reaches_the_same_equilibrium_with_fewer_factorisations(backend):
+    s, corner = _lag_scene()
+    s = s.drag(corner, (1.0, 1.5, 0.1))
+    opts = dict(hessian="gauss-newton", close=False, gtol=1e-6, rtol=0.0, linear_solver=backend)
+    plain = sj.solve(s, **opts)
+    lagged = sj.solve(s, lag=4, **opts)
+    assert plain.converged and lagged.converged, (plain.summary(), lagged.summary())
+    np.testing.assert_allclose(lagged.x, plain.x, atol=2e-5)  # both within gtol
+    assert all(h["factorised"] for h in plain.history)
+    chords = [not h["factorised"] for h in lagged.history]
+    assert any(chords) and sum(chords) <= 4 * (len(chords) - sum(chords))  # at most lag each
+    e = [h["energy"] for h in lagged.history]
+    assert all(b <= a + 1e-12 * abs(a) for a, b in zip(e, e[1:], strict=False))  # descent
+
+
+def test_the_next_solve_on_a_pattern_starts_with_the_lagged_factor():
+    """A drag's next frame (a moved target) steps with the previous frame's factor."""
+    s, corner = _lag_scene()
+    model = s.drag(corner, (1.0, 1.5, 0.1)).compile()
+    opts = dict(hessian="gauss-newton", close=False, gtol=1e-6, rtol=0.0, check=False)
+    first = model.solve(model.initial_state(), lag=3, **opts)
+    assert first.converged and first.history[0]["factorised"]
+    moved = model.with_params({"drag_targets": np.array([[1.0, 1.5, 0.11]])})
+    nxt = moved.solve(first.x, lag=3, **opts)
+    assert nxt.converged and not nxt.history[0]["factorised"]
+    ref = moved.solve(first.x, **opts)  # lag 0: factorises every iteration
+    assert all(h["factorised"] for h in ref.history)
+    np.testing.assert_allclose(nxt.x, ref.x, atol=2e-5)
+
+
+def test_contact_solves_never_lag():
+    s = sj.Scene.rectangle(1.0, 1.0, 3, 3).with_gravity().with_ground(-0.05, dhat=0.01)
+    r = sj.solve(s, hessian="gauss-newton", lag=5, max_iter=30)
+    assert r.iterations > 0 and all(h["factorised"] for h in r.history)
+
+
 @pytest.mark.parametrize(
     "options, match",
     [
@@ -256,6 +298,8 @@ def test_a_failing_cholesky_falls_back_to_the_indefinite_factorisation(monkeypat
         ({"max_iter": True}, "max_iter"),
         ({"gtol": -1e-9}, "gtol"),
         ({"switch_after": 0}, "switch_after"),
+        ({"lag": -1}, "lag"),
+        ({"lag": 2.0}, "lag"),
         ({"linear_solver": "umfpack"}, "linear solver"),
         ({"hessian": "newton"}, "Hessian treatment"),
         ({"callback": 3}, "callback"),

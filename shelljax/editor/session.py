@@ -47,7 +47,12 @@ __all__ = ["Session", "ProtocolError"]
 MATERIAL_KEYS = ("lam", "mu", "kb", "kp", "density")
 # PSD and the cheapest per iteration; fixed (no switching to the exact Hessian) so the
 # kernels compiled once by _warm_up are the only ones a drag needs
+#: Newton's Hessian while a drag is held (each mouse move a new target: cheap frames)
+#: and otherwise (an edit settling: the hybrid's quadratic tail, as ``sj.solve``)
 HESSIAN = "gauss-newton"
+SETTLE_HESSIAN = "hybrid"
+#: frames that may reuse the last factorisation while a drag is held (Session's ``lag``)
+LAG = 4
 STOP = (
     "converged",
     "converged_roundoff",
@@ -65,12 +70,17 @@ class Session:
     """An editing session over one scene.
 
     Args:
-        scene: the scene to edit (default: an A4 sheet, 20x30 cells).
+        scene: the scene to edit (default: an A4 sheet, 20x30 cells, of 80 g/m² paper,
+            ``shelljax.designs.PAPER_DENSITY``).
         path: scene file that ``save`` writes to when no path is given.
         root: directory that ``save``/``load``/``export_template`` paths must lie in
             (default: ``path``'s directory, else the current directory).
         iterations: most Newton iterations per :meth:`step` (each one is a frame).
         max_step: largest nodal displacement of one Newton step (keeps big drags stable).
+        lag: Newton's lagged factorisation (:func:`~shelljax.newton.newton`'s ``lag``)
+            while a drag is held: up to this many frames step with the last
+            factorisation, assembling only energy and gradient (0: factorise every
+            frame). An edit settling afterwards factorises every iteration.
         solve_options: the scene file's solver options (``shelljax.io.SOLVE_OPTIONS``),
             saved back with the scene; their ``stages`` (default 5) are the closing
             stages (:meth:`Model.close`) of a solve from the flat sheet with pins or drags
@@ -85,15 +95,21 @@ class Session:
         iterations: int = 20,
         max_step: float = 0.1,
         solve_options: dict | None = None,
+        lag: int = LAG,
     ):
         self._lock = threading.RLock()
         self.changed = threading.Condition(self._lock)
-        self.scene = scene if scene is not None else Scene.rectangle()
+        if scene is None:  # a sheet of paper: gravity, once on, weighs it as 80 g/m²
+            from ..designs import PAPER_DENSITY
+
+            scene = Scene.rectangle().with_material(density=PAPER_DENSITY)
+        self.scene = scene
         self.path = Path(path).resolve() if path is not None else None
         base = root if root is not None else (self.path.parent if self.path else Path.cwd())
         self.root = Path(base).resolve()
         self.iterations = int(iterations)
         self.max_step = float(max_step)
+        self.lag = int(lag)
         self.x = self.scene.initial_state()
         # committed designs; ``self.scene`` may run ahead of ``history.current`` by a
         # transient edit (a drag gesture in progress), which is never an undo step
@@ -560,10 +576,15 @@ class Session:
         try:
             # the scene's model: the same physics (contact included) as sj.solve; a moved
             # drag target reuses the pattern and kernels of the model cache
+            # a held drag (its target moves with the mouse): Gauss-Newton frames with a
+            # lagged factor; anything else settles with the hybrid's quadratic tail (the
+            # Gauss-Newton tail took 299 iterations, 4.6 s, after a pin move on the tube)
+            held = any(not d.permanent for d in scene.drags)
             opts = dict(
                 check=False,  # frames: the checks run once settled (not per burst)
                 max_step=self.max_step,
-                hessian=HESSIAN,
+                hessian=HESSIAN if held else SETTLE_HESSIAN,
+                lag=self.lag if held else 0,
                 gtol=1e-7,
                 rtol=0.0,
                 callback=publish,
@@ -701,6 +722,7 @@ class Session:
             asm.energy(x)
             asm.energy_gradient(x)
             asm.evaluate(x, HESSIAN)
+            asm.evaluate(x, "exact")  # the settling tail's (and the result check's)
         finally:
             if not quiet:
                 with self._lock:

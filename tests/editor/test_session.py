@@ -42,6 +42,20 @@ def test_drag_moves_the_node_toward_the_mouse_and_release_is_no_undo_step():
     assert s.scene.drags == () and not s.history.can_undo
 
 
+@pytest.mark.parametrize("lag", [0, 4])
+def test_drag_frames_reuse_the_last_factorisation(lag):
+    """With a lag, most frames of a drag gesture step with an earlier factorisation."""
+    s = small(iterations=1, lag=lag)
+    p = s.x[3].copy()
+    factorised = []
+    for k in range(12):
+        ok(s, {"type": "drag", "node": 3, "target": (p + [0.0, 0.0, 0.02 * k]).tolist()})
+        assert s.step()
+        factorised.append(s.stats["factorised"])
+    assert all(factorised) if lag == 0 else sum(factorised) <= 12 // 2
+    assert np.isfinite(s.x).all() and s.x[3, 2] > p[2] + 0.05  # the node follows the mouse
+
+
 def test_ctrl_keeps_the_node_and_dragging_again_frees_it():
     s = small()
     ok(s, {"type": "drag", "node": 3, "target": [1.0, 0.2, 0.5]})
@@ -398,6 +412,10 @@ def test_drags_are_released_and_held_one_by_one():
     assert s.scene.drags == ()
     r = s.handle({"type": "release_all"})
     assert not r["ok"] and "no drags" in r["error"]
+
+
+def test_the_default_sheet_weighs_what_paper_weighs():
+    assert Session().scene.material.density == sj.designs.PAPER_DENSITY
 
 
 def test_the_packaged_boat_settles_once_gravity_is_turned_on():

@@ -564,6 +564,33 @@ export function mount(root, transport, options = {}) {
     const k = h.flip ? [0, 2, 1] : [0, 1, 2];
     return k.map((j) => [h.center[0] + h.size * Math.cos(h.angle + 2 * Math.PI * j / 3), h.center[1] + h.size * Math.sin(h.angle + 2 * Math.PI * j / 3)]);
   }
+  // The sheet's paper and mesh lines, drawn once per sheet, view and canvas size: every
+  // mouse move redraws the 2D view, and a path of one closed subpath per triangle took
+  // ~0.4 s a draw in Chromium's canvas at 10,800 triangles (65 % of the page's time)
+  let layer = null;
+  function sheetLayer(s, V, w, h, r) {
+    const key = [s.topology, ed.view2.s, ed.view2.ox, ed.view2.oy, w, h, r, ed.showMesh].join();
+    if (layer && layer.key === key && layer.triangles === s.triangles) return layer.canvas;
+    const c = layer ? layer.canvas : document.createElement("canvas");
+    c.width = Math.round(w * r); c.height = Math.round(h * r);
+    const g = c.getContext("2d");
+    g.setTransform(r, 0, 0, r, 0, 0); g.clearRect(0, 0, w, h);
+    g.beginPath();  // the paper: its boundary loops, holes left out by the even-odd rule
+    for (const loop of s.boundary) loop.forEach((n, i) => (i ? g.lineTo(...V[n]) : g.moveTo(...V[n])));
+    g.fillStyle = "#f1ead6"; g.fill("evenodd");
+    if (ed.showMesh) {  // each edge once, as open segments
+      const seen = new Set(), n = V.length;
+      g.beginPath();
+      for (const t of s.triangles) for (let k = 0; k < 3; k++) {
+        const a = t[k], b = t[(k + 1) % 3], key2 = a < b ? a * n + b : b * n + a;
+        if (seen.has(key2)) continue;
+        seen.add(key2); g.moveTo(...V[a]); g.lineTo(...V[b]);
+      }
+      g.strokeStyle = "rgba(120,110,90,0.35)"; g.lineWidth = 0.5; g.stroke();
+    }
+    layer = { key, triangles: s.triangles, canvas: c };
+    return c;
+  }
   function draw2d() {
     const r = window.devicePixelRatio || 1, w = c2.clientWidth, h = c2.clientHeight;
     if (c2.width !== Math.round(w * r) || c2.height !== Math.round(h * r)) { c2.width = Math.round(w * r); c2.height = Math.round(h * r); }
@@ -571,10 +598,7 @@ export function mount(root, transport, options = {}) {
     ctx.fillStyle = "#fafaf7"; ctx.fillRect(0, 0, w, h);
     const s = ed.state; if (!s) return;
     const V = s.vertices.map(to2);
-    ctx.beginPath();
-    for (const t of s.triangles) { ctx.moveTo(...V[t[0]]); ctx.lineTo(...V[t[1]]); ctx.lineTo(...V[t[2]]); ctx.closePath(); }
-    ctx.fillStyle = "#f1ead6"; ctx.fill();
-    if (ed.showMesh) { ctx.strokeStyle = "rgba(120,110,90,0.35)"; ctx.lineWidth = 0.5; ctx.stroke(); }
+    ctx.drawImage(sheetLayer(s, V, w, h, r), 0, 0, w, h);
     for (const [a, b, ang] of s.creases || []) {  // creases and fold lines: mountain red, valley blue
       ctx.strokeStyle = CREASE[creaseKind(ang)]; ctx.lineWidth = 2;
       if (creaseKind(ang) === "V") ctx.setLineDash([7, 3]);  // valley dashed, as printed patterns do
@@ -854,8 +878,11 @@ export function mount(root, transport, options = {}) {
       if (ed.dirty) draw2d();
       ed.dirty = ed.dirty3 = false;
       ed.renders = (ed.renders || 0) + 1;
-      if (gl3) gl3.draw(ed.cam, overlays(), ed.showMesh);
       const now = performance.now();
+      // software WebGL (no GPU) spends more on 16k mesh lines than on the triangles: on
+      // large sheets the lines wait until the frames pause (the 1 s tick redraws them)
+      const moving = now - (ed.lastNewFrame || 0) < 300 && ed.state && ed.state.triangles.length > 4000;
+      if (gl3) gl3.draw(ed.cam, overlays(), ed.showMesh && !moving);
       while (ed.frameTimes.length && now - ed.frameTimes[0] > 2000) ed.frameTimes.shift();
       ed.fps = ed.frameTimes.length / 2;  // frames applied in the last 2 s
       const i = ed.info || {}, s = ed.state;
