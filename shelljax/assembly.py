@@ -59,8 +59,16 @@ def compile_count(name: str | None = None) -> int:
     return _COMPILES.get(name, 0)
 
 
-def capacity(count: int, minimum: int = 32) -> int:
-    """Capacity bucket for ``count`` items: at most 12.5 % padding, ``minimum`` at least."""
+#: the Hessian pattern's smallest capacity (entries): a 10x10 sheet's (7k) fits in it
+NNZ_MIN = 8192
+
+
+def capacity(count: int, minimum: int = 256) -> int:
+    """Capacity bucket for ``count`` items: at most 12.5 % padding, ``minimum`` at least.
+
+    The floor makes every small scene (up to 256 nodes and 256 elements of each type,
+    the sheets of most notebooks and tests) run the same compiled kernels: padding costs
+    microseconds there, a compile seconds."""
     if count <= minimum:
         return minimum
     step = 2 ** max(int(np.log2(count)) - 3, 0)
@@ -461,7 +469,7 @@ class Assembler:
         hess = [s for s in self.sets if not s.linear]
         key, start, keys = self._dof_keys(hess)
         self.nnz = len(keys)
-        self.nnz_cap = capacity(self.nnz)
+        self.nnz_cap = capacity(self.nnz, minimum=NNZ_MIN)
         row_of = (keys // N).astype(np.int32)
         indptr = np.zeros(N + 1, dtype=np.int64)
         np.cumsum(np.bincount(row_of, minlength=N), out=indptr[1:])

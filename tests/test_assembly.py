@@ -10,7 +10,7 @@ import pytest
 import scipy.sparse as sp
 
 import shelljax as sj
-from shelljax.assembly import capacity
+from shelljax.assembly import NNZ_MIN, capacity
 
 
 def _scene():
@@ -172,7 +172,7 @@ def test_sparse_hessian_equals_dense_autodiff_and_is_symmetric():
     Hc.sum_duplicates()
     assert Hc.nnz == H.nnz
     assert np.all(np.abs(Hd[H.toarray() == 0]) == 0)
-    assert SCENE.assembler.nnz_cap == capacity(SCENE.assembler.nnz) >= H.nnz
+    assert SCENE.assembler.nnz_cap == capacity(SCENE.assembler.nnz, NNZ_MIN) >= H.nnz
 
 
 def test_central_differences_of_the_scene_energy():
