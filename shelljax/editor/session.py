@@ -722,7 +722,6 @@ class Session:
             asm.energy(x)
             asm.energy_gradient(x)
             asm.evaluate(x, HESSIAN)
-            asm.evaluate(x, "exact")  # the settling tail's (and the result check's)
         finally:
             if not quiet:
                 with self._lock:
@@ -730,6 +729,9 @@ class Session:
                     self.info_id += 1
                     self.changed.notify_all()
         self._warm.add(key)
+        # the exact Hessian (the settling tail's and the result check's) after the frames
+        # could start: a held drag's frames need only the Gauss-Newton kernels
+        asm.evaluate(x, "exact")
 
     def _warm_ahead(self, scene: Scene, stop: threading.Event) -> None:
         """While the user looks at a settled scene: compile the kernels of the edits most
