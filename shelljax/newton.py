@@ -263,8 +263,8 @@ def newton(
     ``lag`` (0: off): a lagged factorisation. After a Cholesky factorisation (the PSD
     treatments) up to ``lag`` further iterations step along ``-F⁻¹g`` with that factor F
     (chord steps: still descent directions, F being positive definite), assembling only
-    energy and gradient; the next iteration factorises anew when the lag is used up or a
-    chord step was cut by the line search or did not halve the gradient norm. Cheaper
+    energy and gradient; the next iteration factorises anew when the lag is used up, the
+    step was cut by the line search, or a chord step did not halve the gradient norm. Cheaper
     frames for interactive drags, whose Hessian changes little from frame to frame;
     each record says whether it ``"factorised"``. Not with the exact Hessian (the
     hybrid's tail factorises every iteration) nor with contact (its assembler changes

@@ -45,10 +45,9 @@ from .protocol import ProtocolError, validate
 __all__ = ["Session", "ProtocolError"]
 
 MATERIAL_KEYS = ("lam", "mu", "kb", "kp", "density")
-# PSD and the cheapest per iteration; fixed (no switching to the exact Hessian) so the
-# kernels compiled once by _warm_up are the only ones a drag needs
-#: Newton's Hessian while a drag is held (each mouse move a new target: cheap frames)
-#: and otherwise (an edit settling: the hybrid's quadratic tail, as ``sj.solve``)
+#: Newton's Hessian while a drag is held (PSD and the cheapest per iteration: each mouse
+#: move a new target) and otherwise (an edit settling: the hybrid's quadratic tail, as
+#: ``sj.solve``; _warm_up compiles both)
 HESSIAN = "gauss-newton"
 SETTLE_HESSIAN = "hybrid"
 #: frames that may reuse the last factorisation while a drag is held (Session's ``lag``)

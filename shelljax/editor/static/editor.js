@@ -93,6 +93,15 @@ const dot = (a, b) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
 const cross = (a, b) => [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
 const norm = (a) => { const l = Math.hypot(a[0], a[1], a[2]) || 1; return [a[0] / l, a[1] / l, a[2] / l]; };
 
+// the mesh's edges, each once: flat [a0, b0, a1, b1, ...] (a < b) of triangles (m, 3) over n nodes
+function uniqueEdges(tris, n) {
+  const seen = new Set(), edges = [];
+  for (const t of tris) for (let k = 0; k < 3; k++) {
+    const a = Math.min(t[k], t[(k + 1) % 3]), b = Math.max(t[k], t[(k + 1) % 3]), key = a * n + b;
+    if (!seen.has(key)) { seen.add(key); edges.push(a, b); }
+  }
+  return edges;
+}
 function decodeF32(b64) {
   const s = atob(b64), u = new Uint8Array(s.length);
   for (let i = 0; i < s.length; i++) u[i] = s.charCodeAt(i);
@@ -166,14 +175,8 @@ class Renderer3D {
   setTopology(tris, n) {
     const gl = this.gl, T = n > 65535 ? Uint32Array : Uint16Array;
     this.itype = n > 65535 ? gl.UNSIGNED_INT : gl.UNSIGNED_SHORT;
-    const idx = new T(tris.length * 3), seen = new Set(), edges = [];
-    tris.forEach((t, i) => {
-      idx.set(t, 3 * i);
-      for (let k = 0; k < 3; k++) {
-        const a = Math.min(t[k], t[(k + 1) % 3]), b = Math.max(t[k], t[(k + 1) % 3]), key = a * n + b;
-        if (!seen.has(key)) { seen.add(key); edges.push(a, b); }
-      }
-    });
+    const idx = new T(tris.length * 3), edges = uniqueEdges(tris, n);
+    tris.forEach((t, i) => idx.set(t, 3 * i));
     gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, this.buf.tri); gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, idx, gl.STATIC_DRAW);
     this.edgeIdx = new T(edges);
     this.nTri = idx.length; this.nEdge = edges.length; this.tris = tris;
@@ -579,13 +582,9 @@ export function mount(root, transport, options = {}) {
     for (const loop of s.boundary) loop.forEach((n, i) => (i ? g.lineTo(...V[n]) : g.moveTo(...V[n])));
     g.fillStyle = "#f1ead6"; g.fill("evenodd");
     if (ed.showMesh) {  // each edge once, as open segments
-      const seen = new Set(), n = V.length;
+      const e = uniqueEdges(s.triangles, V.length);
       g.beginPath();
-      for (const t of s.triangles) for (let k = 0; k < 3; k++) {
-        const a = t[k], b = t[(k + 1) % 3], key2 = a < b ? a * n + b : b * n + a;
-        if (seen.has(key2)) continue;
-        seen.add(key2); g.moveTo(...V[a]); g.lineTo(...V[b]);
-      }
+      for (let k = 0; k < e.length; k += 2) { g.moveTo(...V[e[k]]); g.lineTo(...V[e[k + 1]]); }
       g.strokeStyle = "rgba(120,110,90,0.35)"; g.lineWidth = 0.5; g.stroke();
     }
     layer = { key, triangles: s.triangles, canvas: c };
