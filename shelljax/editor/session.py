@@ -117,6 +117,7 @@ class Session:
         self.polyline_preview: list[list[float]] = []  # (p, 2) free cut being drawn
         self.version = 0  # bumps on every design change (state must be re-sent)
         self.topology = 0  # bumps when the sheet changes (cut, load)
+        self.opened = 0  # bumps when a design is opened (load, import): the views fit it
         self.frame_id = 0  # bumps when x changes
         self.settled = False  # the last Newton iterations converged: nothing to do
         self.last_error: str | None = None  # the last refused message's error (its reply)
@@ -350,6 +351,7 @@ class Session:
                 scene, x0 = imp.scene, imp.x0
         self._check_buildable(scene)
         self._commit(scene)
+        self.opened += 1
         # a FOLD file's folded form is the start state; otherwise the flat sheet
         self.start_from(x0)
         out = {"n_nodes": scene.sheet.n_nodes, "n_creases": len(scene.creases)}
@@ -445,6 +447,7 @@ class Session:
             self.path = path
         self._check_buildable(scene)
         self._commit(scene)
+        self.opened += 1
         self.solve_options = opts  # the design's own (its stages, as sj.solve uses them)
         self.start_from(x)
         return {"n_nodes": scene.sheet.n_nodes, "stored_shape": x is not None}
@@ -857,6 +860,7 @@ class Session:
                 "creases": creases,
                 "version": self.version,
                 "topology": self.topology,
+                "opened": self.opened,
                 "n_nodes": mesh.n_nodes,
                 "pins": pins,
                 "drags": drags,

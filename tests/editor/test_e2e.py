@@ -572,6 +572,27 @@ def test_creases_and_fixed_nodes_are_drawn_in_both_views(editor):
     assert not errors, errors
 
 
+def test_an_opened_design_is_fitted_in_the_3d_view_even_at_the_same_size(editor):
+    # the camera of the design before (zoomed into a corner) must not carry over to the
+    # next one opened, though its sheet has the same outline
+    page, session, _, _, errors = editor
+    show(page, session, sj.Scene.rectangle(nx=4, ny=6))
+    page.evaluate(
+        "(() => { const c = window.shelljaxEditor.cam; c.center = [5, 5, 5]; c.dist = 0.1;"
+        " c.update(); })()"
+    )
+    show(page, session, sj.Scene.rectangle(nx=4, ny=6).fix([0, 4]))
+    page.wait_for_function("window.shelljaxEditor.camFitted === true", timeout=10_000)
+    cam = page.evaluate(
+        "(() => { const c = window.shelljaxEditor.cam; return [c.center, c.dist]; })()"
+    )
+    lo, hi = session.scene.sheet.vertices.min(0), session.scene.sheet.vertices.max(0)
+    h = (hi - lo).max()
+    assert np.linalg.norm(np.array(cam[0][:2]) - (lo + hi) / 2) < 0.5 * h, cam
+    assert 0.5 * h < cam[1] < 5 * h, cam
+    assert not errors, errors
+
+
 def test_the_shape_is_saved_and_reopened_as_it_was(editor):
     page, session, root, _, errors = editor
     scene = sj.Scene.rectangle(nx=4, ny=6).drag(3, (1.4, 0.3, 0.5), permanent=True)

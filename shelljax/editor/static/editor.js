@@ -492,11 +492,13 @@ export function mount(root, transport, options = {}) {
     // the 3D view keeps the old mesh until positions for the new one arrive
     if (topo) {
       ed.pendingTopo = true; ed.x = null;
-      // a new sheet of another size (an import, a load) is fitted anew; a cut keeps the view
+      // an opened design (a load, an import) or a sheet of another size is fitted anew
+      // (the camera on its first frame); a cut keeps the view
       const box = bbox(s.vertices).flat().map((v) => v.toPrecision(6)).join();
-      if (!ed.fitted || box !== ed.box) { fit2d(); ed.camFitted = false; }
+      if (!ed.fitted || box !== ed.box || s.opened !== ed.opened) { fit2d(); ed.camFitted = false; }
       ed.box = box;
     }
+    ed.opened = s.opened;
     for (const [k] of MATERIAL) {
       const se = sliderEls[k];
       if (se.base === null) se.base = s.material[k] || 1;
