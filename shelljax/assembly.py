@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = [
+    "Chain",
     "ElementSet",
     "Assembler",
     "Combined",
@@ -75,6 +76,81 @@ def capacity(count: int, minimum: int = 256) -> int:
     return -(-count // step) * step
 
 
+@dataclass(frozen=True)
+class Chain:
+    """A residual that factors through scalar parts: ``r(x) = outer(h, p)``,
+    ``hⱼ = part(z[dofs[j]], pⱼ)`` with ``z = x_local.ravel()`` (scalar rows included).
+
+    Element derivatives then come from the parts' own small derivatives by the chain
+    rule: with ``E(h) = |outer(h)|²`` and ``Jₕ = ∂h/∂z``, ``g = ∇E Jₕ``, the exact
+    Hessian ``Jₕᵀ ∇²E Jₕ + Σⱼ ∂E/∂hⱼ ∇²hⱼ`` and Gauss–Newton's ``2JᵀJ`` with
+    ``J = (∂outer/∂h) Jₕ``: the same values as
+    differentiating ``|r|²`` whole (tests/test_assembly.py), at about half the compile
+    and evaluation time when each part sees a fraction of the stencil (``"midedge_dof"``:
+    three edge heights of 13 unknowns each, of 21; benchmarks/RESULTS.md).
+
+    Attributes:
+        part: ``part(zq (q,), pp) -> scalar``, pure JAX.
+        part_params: ``part_params(params) -> pytree`` with leading dimension P.
+        outer: ``outer(h (P,), params) -> (r,)``, pure JAX.
+        dofs: (P, q) local flat unknowns of each part, as nested tuples (hashable).
+    """
+
+    part: Callable
+    part_params: Callable
+    outer: Callable
+    dofs: tuple[tuple[int, ...], ...]
+
+    def residual(self, x, p):
+        """``r`` (r,) of one stencil x_local (k + r, 3), by evaluating every part."""
+        z = jnp.reshape(x, (-1,))
+        h = jax.vmap(self.part)(z[np.asarray(self.dofs)], self.part_params(p))
+        return self.outer(h, p)
+
+    def egh(self, mode: str, x, p):
+        """(e, g (k + r, 3), H (D, D)) of one stencil, ``mode`` "gauss-newton" or "exact"."""
+        z = jnp.reshape(x, (-1,))
+        D, P = z.size, len(self.dofs)
+        dofs = np.asarray(self.dofs)
+        zp, pp = z[dofs], self.part_params(p)
+        if mode == "exact":
+            h, hg, hH = jax.vmap(
+                lambda zq, a: (self.part(zq, a), jax.grad(self.part)(zq, a),
+                               jax.hessian(self.part)(zq, a))
+            )(zp, pp)  # fmt: skip
+        else:
+            h, hg = jax.vmap(lambda zq, a: (self.part(zq, a), jax.grad(self.part)(zq, a)))(zp, pp)
+        Jh = jnp.zeros((P, D), z.dtype).at[np.arange(P)[:, None], dofs].set(hg)
+        A, r = jax.jacfwd(lambda v: (self.outer(v, p), self.outer(v, p)), has_aux=True)(h)
+        J = A @ Jh
+        if mode == "exact":
+            # the outer map's own curvature, then Σⱼ (∂E/∂hⱼ) ∇²hⱼ placed by one gather (a
+            # constant map into the parts' Hessians, with a trailing zero for the entries
+            # no part touches): XLA's CPU scatter into (D, D) measured 1.4x slower
+            Hh = jax.hessian(lambda v: jnp.sum(self.outer(v, p) ** 2))(h)
+            H = Jh.T @ Hh @ Jh
+            lam = 2.0 * (A.T @ r)
+            flat = jnp.concatenate([hH.reshape(P, -1), jnp.zeros((P, 1), z.dtype)], axis=1)
+            H = H + (lam[:, None] * jnp.take_along_axis(flat, _part_map(self.dofs, D), 1)).sum(
+                0
+            ).reshape(D, D)
+        else:
+            H = 2.0 * J.T @ J
+        return r @ r, (2.0 * (r @ J)).reshape(x.shape), H
+
+
+@cache
+def _part_map(dofs: tuple, D: int) -> np.ndarray:
+    """(P, D·D) for each part, the flat index into its (q, q) Hessian (q·q where none)."""
+    q = len(dofs[0])
+    G = np.full((len(dofs), D * D), q * q)
+    for j, dj in enumerate(dofs):
+        for a, ia in enumerate(dj):
+            for b, ib in enumerate(dj):
+                G[j, ia * D + ib] = a * q + b
+    return G
+
+
 @dataclass(frozen=True, eq=False)
 class ElementSet:
     """A batch of elements of one type.
@@ -101,6 +177,8 @@ class ElementSet:
             one degree of freedom of the pattern: it couples to the stencil's other
             unknowns only, not to the other components of its node (e.g. the
             ``"midedge_dof"`` edge angles, three to an auxiliary node).
+        chain: optional :class:`Chain` whose ``residual`` is ``residual``: element
+            derivatives then come from its parts (same values, cheaper).
     """
 
     name: str
@@ -112,6 +190,7 @@ class ElementSet:
     translation_invariant: bool = False
     active: Callable | None = None
     scalars: np.ndarray | None = None
+    chain: Chain | None = None
 
     def __len__(self) -> int:
         return len(self.idx)
@@ -174,12 +253,18 @@ def _psd_projection(H: np.ndarray) -> np.ndarray:
     return ((V * np.maximum(w, 0.0)[..., None, :]) @ np.swapaxes(V, -1, -2)).astype(H.dtype)
 
 
-def _element_egh(energy, residual, mode, xl, p, translation_invariant=False, nodes=None):
+def _element_egh(
+    energy, residual, mode, xl, p, translation_invariant=False, nodes=None, chain=None
+):
     """(e, g (k, 3), H (3k, 3k)) of one element, all from one JAX derivative pass.
 
     ``nodes``: how many leading rows of xl (k, 3) are node positions (the rest are
-    scalar unknowns, which translations leave alone); None: all.
+    scalar unknowns, which translations leave alone); None: all. ``chain``: a
+    :class:`Chain` of the residual (its parts' derivatives replace the whole element's
+    for the Gauss–Newton and exact Hessians).
     """
+    if chain is not None and mode != "project":  # (projection: in the element's own basis)
+        return chain.egh(mode, xl, p)
     k = xl.shape[0]
     z0 = xl
     T = None
@@ -241,13 +326,15 @@ def _fused(sets: tuple[ElementSet, ...]):
     Keyed by the sets' functions and names only, so scenes with the same terms share
     compiled code (shapes are bucketed by :func:`capacity`).
     """
-    key = tuple((s.energy, s.residual, s.name, s.linear, s.translation_invariant) for s in sets)
+    key = tuple(
+        (s.energy, s.residual, s.name, s.linear, s.translation_invariant, s.chain) for s in sets
+    )
     if key in _KERNELS:
         return _KERNELS[key]
     funcs = key
 
     def _count():
-        for _, _, name, _, _ in funcs:
+        for _, _, name, *_ in funcs:
             _COMPILES[name] = _COMPILES.get(name, 0) + 1
 
     def total(x, arrays):
@@ -280,7 +367,7 @@ def _fused(sets: tuple[ElementSet, ...]):
         E = 0.0
         g = jnp.zeros_like(x)
         data = jnp.zeros(nnz_up_cap, dtype=x.dtype)
-        for (energy, residual, _, linear, invariant), (idx, sc, params, mask), sl in zip(
+        for (energy, residual, _, linear, invariant, chain), (idx, sc, params, mask), sl in zip(
             funcs, arrays, slots, strict=True
         ):
             xl = gather(x, idx, sc)
@@ -296,6 +383,7 @@ def _fused(sets: tuple[ElementSet, ...]):
                 mode,
                 translation_invariant=invariant,
                 nodes=idx.shape[1],
+                chain=chain,
             )
             e, ge, He = jax.vmap(egh)(xl, params)
             E = E + jnp.sum(mask * e)

@@ -333,3 +333,72 @@ def test_scalar_ids_out_of_range_are_refused():
         Assembler(N - 1, [es])
     with pytest.raises(ValueError, match=r"\(m, 3r\)"):
         Assembler(N, [dataclasses.replace(es, scalars=es.scalars[:, :2])])
+
+
+def _whole_and_chained(chain, xl, p, mode):
+    from shelljax.assembly import _element_egh
+
+    def energy(x, p):
+        r = chain.residual(x, p)
+        return r @ r
+
+    whole = jax.vmap(lambda u, v: _element_egh(energy, chain.residual, mode, u, v))(xl, p)
+    parts = jax.vmap(lambda u, v: _element_egh(energy, chain.residual, mode, u, v, chain=chain))(
+        xl, p
+    )
+    return whole, parts
+
+
+@pytest.mark.parametrize("mode", ["gauss-newton", "exact"])
+def test_a_chained_residual_gives_the_whole_elements_derivatives(rng, mode):
+    # a toy chain: two parts that overlap in one unknown and leave one untouched, a
+    # nonlinear outer map; then the mid-edge model's edge heights on bent stencils
+    from shelljax.assembly import Chain
+
+    toy = Chain(
+        part=lambda z, a: a * jnp.sin(z[0]) * z[1] ** 2 + jnp.exp(0.3 * z[2]),
+        part_params=lambda p: p["a"],
+        outer=lambda h, p: jnp.stack([h[0] * h[1], h[0] - p["c"] * h[1] ** 3]),
+        dofs=((0, 1, 2), (2, 4, 5)),
+    )
+    xl = jnp.asarray(rng.standard_normal((5, 2, 3)))
+    p = {"a": jnp.asarray(rng.standard_normal((5, 2))), "c": jnp.asarray(rng.random(5))}
+    whole, parts = _whole_and_chained(toy, xl, p, mode)
+    for w, c in zip(whole, parts, strict=True):
+        np.testing.assert_allclose(c, w, rtol=1e-12, atol=1e-12 * float(jnp.abs(w).max()))
+    assert float(jnp.abs(parts[2][:, 3]).max()) == 0.0  # unknown 3 is in no part
+
+    # the mid-edge model's edge heights on bent stencils, edge angles off zero: energy
+    # and gradient against reverse mode of the energy, the Hessian against Gauss-Newton's
+    # 2JᵀJ of the whole residual or central differences of the gradient (differentiating
+    # the whole element twice compiles for ~15 s)
+    from shelljax.assembly import gather
+    from shelljax.elements import midedge_dof as md
+
+    scene = sj.Scene.rectangle(nx=4, ny=5).with_bending("midedge_dof")
+    model = scene.compile()
+    X = model.full_state(scene.initial_state())
+    X = X + 0.2 * rng.standard_normal(X.shape)
+    es = next(s for s in model.assembler_at(X).sets if s.name == "midedge_dof")
+    assert es.chain is md.CHAIN
+    xl = jnp.asarray(gather(X, es.idx, es.scalars))
+    p = jax.tree_util.tree_map(jnp.asarray, es.params)
+    egh = jax.jit(jax.vmap(lambda u, v: md.CHAIN.egh(mode, u, v)))
+    e, g, H = egh(xl, p)
+    e0, g0 = jax.vmap(jax.value_and_grad(md.energy))(xl, p)
+    np.testing.assert_allclose(e, e0, rtol=1e-12)
+    np.testing.assert_allclose(g, g0, rtol=1e-10, atol=1e-12 * float(jnp.abs(g0).max()))
+    if mode == "gauss-newton":
+        J = jax.vmap(jax.jacfwd(md.residual))(xl, p).reshape(len(xl), 3, -1)
+        H0 = 2.0 * jnp.einsum("eri,erj->eij", J, J)
+        np.testing.assert_allclose(H, H0, rtol=1e-10, atol=1e-12 * float(jnp.abs(H0).max()))
+    else:
+        d = jnp.asarray(rng.standard_normal(xl.shape))
+        Hd = jnp.einsum("eij,ej->ei", H, d.reshape(len(xl), -1))
+        err = []
+        for h in (1e-3, 1e-4, 1e-5):
+            gp, gm = egh(xl + h * d, p)[1], egh(xl - h * d, p)[1]
+            fd = ((gp - gm) / (2 * h)).reshape(len(xl), -1)
+            err.append(float(jnp.abs(fd - Hd).max() / jnp.abs(Hd).max()))
+        assert min(err) < 1e-7 and err[1] < 0.05 * err[0], err
+        np.testing.assert_allclose(H, H.transpose(0, 2, 1), atol=1e-12 * float(jnp.abs(H).max()))

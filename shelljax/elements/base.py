@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
-from ..assembly import ElementSet, capacity
+from ..assembly import Chain, ElementSet, capacity
 
 __all__ = ["Term", "lift", "tracing"]
 
@@ -41,7 +41,7 @@ class Term:
             touches none of them keeps the term's element parameters).
         fields: the scene fields ``params`` reads besides them (e.g. ``"pins"`` for
             the handles' sizes and flips); a scene differing there rebuilds the term.
-        residual, linear, translation_invariant: as in :class:`ElementSet`.
+        residual, linear, translation_invariant, chain: as in :class:`ElementSet`.
         aux: ``aux(scene) -> int``, the *auxiliary nodes* the term needs (extra unknowns
             that are no positions, e.g. an angle per edge, three to a node); its stencils
             address them as nodes ``n, n+1, ...`` after the sheet's n nodes. None or 0:
@@ -63,6 +63,7 @@ class Term:
     translation_invariant: bool = False
     aux: Callable | None = None
     scalars: Callable | None = None
+    chain: Chain | None = None
 
     def build(self, scene, P: dict, xp) -> ElementSet | None:
         """The term's element set for ``scene`` with design parameters ``P``, or None."""
@@ -79,6 +80,7 @@ class Term:
             linear=self.linear,
             translation_invariant=self.translation_invariant,
             scalars=None if self.scalars is None else np.asarray(self.scalars(scene), np.int64),
+            chain=self.chain,
         )
 
 

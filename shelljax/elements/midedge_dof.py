@@ -53,9 +53,10 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ..assembly import Chain
 from ..restshape import triangle_frame
 from .base import Term, lift
-from .hinge import bending_defaults
+from .hinge import bending_defaults, dihedral_angle
 from .midedge import _NEXT, edge_angles, face_edges, rigidity
 from .midedge import stencil as midedge_stencil
 
@@ -68,6 +69,9 @@ __all__ = [
     "heights",
     "scalars",
     "second_form",
+    "edge_height",
+    "curvature_residual",
+    "CHAIN",
     "TERM",
 ]
 
@@ -88,12 +92,34 @@ def _height(x, i):
     return jnp.sqrt(jnp.dot(c, c) / jnp.dot(t, t))
 
 
+def edge_height(z, pp):
+    """``h = d sin ψ`` of one edge of a triangle (see the module docstring).
+
+    z: (13,) the hinge ``(vⱼ, vₖ, vᵢ, qᵢ)`` of edge i = vⱼvₖ flattened, then φ;
+    pp: (2,) ``(has, sign)`` of the edge.
+    """
+    y = jnp.reshape(z[:12], (4, 3))
+    th = dihedral_angle(y) * pp[0]  # a boundary edge's (q = v: folded, ±π) ignored
+    return _height(y, 2) * jnp.sin(0.5 * th + pp[1] * z[12])
+
+
+# the local unknowns of edge i's height in a stencil (7, 3) flattened: its hinge's rows
+# (v_{i+1}, v_{i+2}, vᵢ, qᵢ), then φᵢ (row 6, component i)
+_EDGE_DOFS = tuple(
+    tuple(3 * r + c for r in (j, k, i, 3 + i) for c in range(3)) + (18 + i,)
+    for i, (j, k) in enumerate(_NEXT)
+)
+
+
 def heights(x, p):
     """(3,) ``hᵢ = dᵢ sin ψᵢ`` of a stencil x (7, 3) (see the module docstring)."""
-    th = edge_angles(x[:6]) * p["has"]  # a boundary edge's (q = v: folded, ±π) ignored
-    psi = 0.5 * th + p["sign"] * x[6]
-    d = jnp.stack([_height(x, i) for i in range(3)])
-    return d * jnp.sin(psi)
+    z = jnp.reshape(x, (-1,))
+    pp = _edge_params(p)
+    return jnp.stack([edge_height(z[np.asarray(d)], pp[i]) for i, d in enumerate(_EDGE_DOFS)])
+
+
+def _edge_params(p):
+    return jnp.stack([p["has"], p["sign"]], axis=-1)  # (3, 2)
 
 
 def second_form(h):
@@ -101,12 +127,22 @@ def second_form(h):
     return 2.0 * jnp.stack([h[0] + h[1], h[0], h[0] + h[2]])
 
 
-def residual(x, p):
-    """(3,) residual r with ``energy = |r|²`` (Gauss–Newton Hessians)."""
-    k = second_form(p["w"] * (heights(x, p) - p["rest_h"]))
+def curvature_residual(h, p):
+    """(3,) the residual of the heights h (3,): ``energy = |r|²``."""
+    k = second_form(p["w"] * (h - p["rest_h"]))
     K = jnp.array([[k[0], k[1]], [k[1], k[2]]])
     Ko = p["Binv"].T @ K @ p["Binv"]  # in an orthonormal frame of the rest triangle
     return p["R"] @ jnp.stack([Ko[0, 0], Ko[0, 1], Ko[1, 1]])
+
+
+def residual(x, p):
+    """(3,) residual r with ``energy = |r|²`` (Gauss–Newton Hessians)."""
+    return curvature_residual(heights(x, p), p)
+
+
+#: the residual through its three edge heights: element derivatives from the heights'
+#: own (13 unknowns each, of the stencil's 21), see :class:`shelljax.assembly.Chain`
+CHAIN = Chain(edge_height, _edge_params, curvature_residual, _EDGE_DOFS)
 
 
 def energy(x, p):
@@ -210,5 +246,6 @@ TERM = Term(
     fields=("rest_shape",),
     residual=residual,
     translation_invariant=True,
+    chain=CHAIN,
     aux=lambda scene: n_aux(scene.sheet) if _uses(scene) else 0,
 )
