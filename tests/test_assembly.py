@@ -368,37 +368,39 @@ def test_a_chained_residual_gives_the_whole_elements_derivatives(rng, mode):
         np.testing.assert_allclose(c, w, rtol=1e-12, atol=1e-12 * float(jnp.abs(w).max()))
     assert float(jnp.abs(parts[2][:, 3]).max()) == 0.0  # unknown 3 is in no part
 
-    # the mid-edge model's edge heights on bent stencils, edge angles off zero: energy
-    # and gradient against reverse mode of the energy, the Hessian against Gauss-Newton's
-    # 2JᵀJ of the whole residual or central differences of the gradient (differentiating
-    # the whole element twice compiles for ~15 s)
+    # the mid-edge models' dihedral angles and edge heights on bent stencils (edge angles
+    # off zero): energy and gradient against reverse mode of the energy, the Hessian
+    # against Gauss-Newton's 2JᵀJ of the whole residual or central differences of the
+    # gradient (differentiating the whole element twice compiles for ~15 s)
     from shelljax.assembly import gather
-    from shelljax.elements import midedge_dof as md
+    from shelljax.elements import midedge, midedge_dof
 
-    scene = sj.Scene.rectangle(nx=4, ny=5).with_bending("midedge_dof")
-    model = scene.compile()
-    X = model.full_state(scene.initial_state())
-    X = X + 0.2 * rng.standard_normal(X.shape)
-    es = next(s for s in model.assembler_at(X).sets if s.name == "midedge_dof")
-    assert es.chain is md.CHAIN
-    xl = jnp.asarray(gather(X, es.idx, es.scalars))
-    p = jax.tree_util.tree_map(jnp.asarray, es.params)
-    egh = jax.jit(jax.vmap(lambda u, v: md.CHAIN.egh(mode, u, v)))
-    e, g, H = egh(xl, p)
-    e0, g0 = jax.vmap(jax.value_and_grad(md.energy))(xl, p)
-    np.testing.assert_allclose(e, e0, rtol=1e-12)
-    np.testing.assert_allclose(g, g0, rtol=1e-10, atol=1e-12 * float(jnp.abs(g0).max()))
-    if mode == "gauss-newton":
-        J = jax.vmap(jax.jacfwd(md.residual))(xl, p).reshape(len(xl), 3, -1)
-        H0 = 2.0 * jnp.einsum("eri,erj->eij", J, J)
-        np.testing.assert_allclose(H, H0, rtol=1e-10, atol=1e-12 * float(jnp.abs(H0).max()))
-    else:
-        d = jnp.asarray(rng.standard_normal(xl.shape))
-        Hd = jnp.einsum("eij,ej->ei", H, d.reshape(len(xl), -1))
-        err = []
-        for h in (1e-3, 1e-4, 1e-5):
-            gp, gm = egh(xl + h * d, p)[1], egh(xl - h * d, p)[1]
-            fd = ((gp - gm) / (2 * h)).reshape(len(xl), -1)
-            err.append(float(jnp.abs(fd - Hd).max() / jnp.abs(Hd).max()))
-        assert min(err) < 1e-7 and err[1] < 0.05 * err[0], err
-        np.testing.assert_allclose(H, H.transpose(0, 2, 1), atol=1e-12 * float(jnp.abs(H).max()))
+    for md in (midedge, midedge_dof):
+        scene = sj.Scene.rectangle(nx=4, ny=5).with_bending(md.TERM.name)
+        model = scene.compile()
+        X = model.full_state(scene.initial_state())
+        X = X + 0.2 * rng.standard_normal(X.shape)
+        es = next(s for s in model.assembler_at(X).sets if s.name == md.TERM.name)
+        assert es.chain is md.CHAIN
+        xl = jnp.asarray(gather(X, es.idx, es.scalars))
+        p = jax.tree_util.tree_map(jnp.asarray, es.params)
+        egh = jax.jit(jax.vmap(lambda u, v, md=md: md.CHAIN.egh(mode, u, v)))
+        e, g, H = egh(xl, p)
+        e0, g0 = jax.vmap(jax.value_and_grad(md.energy))(xl, p)
+        np.testing.assert_allclose(e, e0, rtol=1e-12)
+        np.testing.assert_allclose(g, g0, rtol=1e-10, atol=1e-12 * float(jnp.abs(g0).max()))
+        if mode == "gauss-newton":
+            J = jax.vmap(jax.jacfwd(md.residual))(xl, p).reshape(len(xl), 3, -1)
+            H0 = 2.0 * jnp.einsum("eri,erj->eij", J, J)
+            np.testing.assert_allclose(H, H0, rtol=1e-10, atol=1e-12 * float(jnp.abs(H0).max()))
+        else:
+            d = jnp.asarray(rng.standard_normal(xl.shape))
+            Hd = jnp.einsum("eij,ej->ei", H, d.reshape(len(xl), -1))
+            err = []
+            for h in (1e-3, 1e-4, 1e-5, 1e-6):
+                gp, gm = egh(xl + h * d, p)[1], egh(xl - h * d, p)[1]
+                fd = ((gp - gm) / (2 * h)).reshape(len(xl), -1)
+                err.append(float(jnp.abs(fd - Hd).max() / jnp.abs(Hd).max()))
+            assert min(err) < 1e-7 and err[1] < 0.05 * err[0], (md.TERM.name, err)
+            sym = H.transpose(0, 2, 1)
+            np.testing.assert_allclose(H, sym, atol=1e-12 * float(jnp.abs(H).max()))

@@ -43,6 +43,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ..assembly import Chain
 from ..restshape import develop_patch
 from .base import Term, lift
 from .hinge import bending_defaults, dihedral_angle
@@ -196,7 +197,29 @@ def shape_operator(x, rest, has, nu=0.0):
 
 def residual(x, p):
     """(3,) residual ``R δ`` with ``energy = |residual|²`` (Gauss–Newton Hessians)."""
-    return p["R"] @ (p["scale"] * (edge_angles(x) - p["rest_angle"]))
+    return angle_residual(edge_angles(x), p)
+
+
+def angle_residual(th, p):
+    """(3,) the residual of the edges' dihedral angles th (3,)."""
+    return p["R"] @ (p["scale"] * (th - p["rest_angle"]))
+
+
+def _hinge_angle(z, _):
+    return dihedral_angle(jnp.reshape(z, (4, 3)))
+
+
+#: the residual through its three dihedral angles (each on 12 of the stencil's 18
+#: unknowns): element derivatives from the angles' own (:class:`shelljax.assembly.Chain`)
+CHAIN = Chain(
+    _hinge_angle,
+    lambda p: jnp.zeros(3, p["scale"].dtype),
+    angle_residual,
+    tuple(
+        tuple(3 * r + c for r in (j, k, i, 3 + i) for c in range(3))
+        for i, (j, k) in enumerate(_NEXT)
+    ),
+)
 
 
 def energy(x, p):
@@ -267,4 +290,5 @@ TERM = Term(
     reads=("rest", "rest_shape", "kb", "lam", "mu", "hinge_stiffness", "rest_angle"),
     fields=("rest_shape",),
     residual=residual,
+    chain=CHAIN,
 )
