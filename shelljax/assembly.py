@@ -94,12 +94,17 @@ class Chain:
         part_params: ``part_params(params) -> pytree`` with leading dimension P.
         outer: ``outer(h (P,), params) -> (r,)``, pure JAX.
         dofs: (P, q) local flat unknowns of each part, as nested tuples (hashable).
+        nodes: how many leading 3-vectors of a part's unknowns are node positions it
+            depends on only through their differences (a translation-invariant part):
+            its derivatives are then taken in those differences, 3 fewer tangents
+            (0: none).
     """
 
     part: Callable
     part_params: Callable
     outer: Callable
     dofs: tuple[tuple[int, ...], ...]
+    nodes: int = 0
 
     def residual(self, x, p):
         """``r`` (r,) of one stencil x_local (k + r, 3), by evaluating every part."""
@@ -113,13 +118,21 @@ class Chain:
         D, P = z.size, len(self.dofs)
         dofs = np.asarray(self.dofs)
         zp, pp = z[dofs], self.part_params(p)
+        part, T = self.part, None
+        if self.nodes:
+            T = jnp.asarray(_flat_difference_map(self.nodes, dofs.shape[1]), z.dtype)
+            zp = zp @ T.T
+            part = lambda d, a: self.part(jnp.concatenate([jnp.zeros(3, d.dtype), d]), a)  # noqa: E731
         if mode == "exact":
             h, hg, hH = jax.vmap(
-                lambda zq, a: (self.part(zq, a), jax.grad(self.part)(zq, a),
-                               jax.hessian(self.part)(zq, a))
-            )(zp, pp)  # fmt: skip
+                lambda zq, a: (part(zq, a), jax.grad(part)(zq, a), jax.hessian(part)(zq, a))
+            )(zp, pp)
+            if T is not None:
+                hH = T.T @ hH @ T
         else:
-            h, hg = jax.vmap(lambda zq, a: (self.part(zq, a), jax.grad(self.part)(zq, a)))(zp, pp)
+            h, hg = jax.vmap(lambda zq, a: (part(zq, a), jax.grad(part)(zq, a)))(zp, pp)
+        if T is not None:
+            hg = hg @ T
         Jh = jnp.zeros((P, D), z.dtype).at[np.arange(P)[:, None], dofs].set(hg)
         A, r = jax.jacfwd(lambda v: (self.outer(v, p), self.outer(v, p)), has_aux=True)(h)
         J = A @ Jh
@@ -137,6 +150,16 @@ class Chain:
         else:
             H = 2.0 * J.T @ J
         return r @ r, (2.0 * (r @ J)).reshape(x.shape), H
+
+
+@cache
+def _flat_difference_map(m: int, q: int) -> np.ndarray:
+    """T (q - 3, q): the flat unknowns' node 3-vectors 1..m-1 minus node 0, the rest kept."""
+    T = np.zeros((q - 3, q))
+    T[: 3 * (m - 1), :3] = -np.tile(np.eye(3), (m - 1, 1))
+    T[: 3 * (m - 1), 3 : 3 * m] = np.eye(3 * (m - 1))
+    T[3 * (m - 1) :, 3 * m :] = np.eye(q - 3 * m)
+    return T
 
 
 @cache

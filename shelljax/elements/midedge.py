@@ -219,6 +219,7 @@ CHAIN = Chain(
         tuple(3 * r + c for r in (j, k, i, 3 + i) for c in range(3))
         for i, (j, k) in enumerate(_NEXT)
     ),
+    nodes=4,
 )
 
 

@@ -142,7 +142,7 @@ def residual(x, p):
 
 #: the residual through its three edge heights: element derivatives from the heights'
 #: own (13 unknowns each, of the stencil's 21), see :class:`shelljax.assembly.Chain`
-CHAIN = Chain(edge_height, _edge_params, curvature_residual, _EDGE_DOFS)
+CHAIN = Chain(edge_height, _edge_params, curvature_residual, _EDGE_DOFS, nodes=4)
 
 
 def energy(x, p):
