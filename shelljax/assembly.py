@@ -125,7 +125,11 @@ class Chain:
             part = lambda d, a: self.part(jnp.concatenate([jnp.zeros(3, d.dtype), d]), a)  # noqa: E731
         if mode == "exact":
             h, hg, hH = jax.vmap(
-                lambda zq, a: (part(zq, a), jax.grad(part)(zq, a), jax.jacfwd(jax.jacfwd(part))(zq, a))
+                lambda zq, a: (
+                    part(zq, a),
+                    jax.grad(part)(zq, a),
+                    jax.jacfwd(jax.jacfwd(part))(zq, a),
+                )
             )(zp, pp)
             if T is not None:
                 hH = T.T @ hH @ T
