@@ -84,10 +84,11 @@ class Chain:
     Element derivatives then come from the parts' own small derivatives by the chain
     rule: with ``E(h) = |outer(h)|²`` and ``Jₕ = ∂h/∂z``, ``g = ∇E Jₕ``, the exact
     Hessian ``Jₕᵀ ∇²E Jₕ + Σⱼ ∂E/∂hⱼ ∇²hⱼ`` and Gauss–Newton's ``2JᵀJ`` with
-    ``J = (∂outer/∂h) Jₕ``: the same values as
-    differentiating ``|r|²`` whole (tests/test_assembly.py), at about half the compile
-    and evaluation time when each part sees a fraction of the stencil (``"midedge_dof"``:
-    three edge heights of 13 unknowns each, of 21; benchmarks/RESULTS.md).
+    ``J = (∂outer/∂h) Jₕ``: the same values as differentiating ``|r|²`` whole
+    (tests/test_assembly.py), at a fraction of the compile and evaluation time when each
+    part sees a fraction of the stencil (``"midedge_dof"``: three edge heights on 13 of
+    its 21 unknowns; exact kernel compile 14.8 → 3.0 s, exact evaluate at 60x90 ~1000 →
+    ~390 ms; benchmarks/RESULTS.md).
 
     Attributes:
         part: ``part(zq (q,), pp) -> scalar``, pure JAX.
