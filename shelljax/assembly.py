@@ -107,11 +107,14 @@ class Chain:
     dofs: tuple[tuple[int, ...], ...]
     nodes: int = 0
 
-    def residual(self, x, p):
-        """``r`` (r,) of one stencil x_local (k + r, 3), by evaluating every part."""
+    def parts(self, x, p):
+        """h (P,): every part of one stencil x_local (k + r, 3)."""
         z = jnp.reshape(x, (-1,))
-        h = jax.vmap(self.part)(z[np.asarray(self.dofs)], self.part_params(p))
-        return self.outer(h, p)
+        return jax.vmap(self.part)(z[np.asarray(self.dofs)], self.part_params(p))
+
+    def residual(self, x, p):
+        """``r`` (r,) of one stencil x_local (k + r, 3)."""
+        return self.outer(self.parts(x, p), p)
 
     def egh(self, mode: str, x, p):
         """(e, g (k + r, 3), H (D, D)) of one stencil, ``mode`` "gauss-newton" or "exact"."""

@@ -111,15 +111,13 @@ _EDGE_DOFS = tuple(
 )
 
 
-def heights(x, p):
-    """(3,) ``hᵢ = dᵢ sin ψᵢ`` of a stencil x (7, 3) (see the module docstring)."""
-    z = jnp.reshape(x, (-1,))
-    pp = _edge_params(p)
-    return jnp.stack([edge_height(z[np.asarray(d)], pp[i]) for i, d in enumerate(_EDGE_DOFS)])
-
-
 def _edge_params(p):
     return jnp.stack([p["has"], p["sign"]], axis=-1)  # (3, 2)
+
+
+def heights(x, p):
+    """(3,) ``hᵢ = dᵢ sin ψᵢ`` of a stencil x (7, 3) (see the module docstring)."""
+    return CHAIN.parts(x, p)
 
 
 def second_form(h):
@@ -135,14 +133,14 @@ def curvature_residual(h, p):
     return p["R"] @ jnp.stack([Ko[0, 0], Ko[0, 1], Ko[1, 1]])
 
 
-def residual(x, p):
-    """(3,) residual r with ``energy = |r|²`` (Gauss–Newton Hessians)."""
-    return curvature_residual(heights(x, p), p)
-
-
 #: the residual through its three edge heights: element derivatives from the heights'
 #: own (13 unknowns each, of the stencil's 21), see :class:`shelljax.assembly.Chain`
 CHAIN = Chain(edge_height, _edge_params, curvature_residual, _EDGE_DOFS, nodes=4)
+
+
+def residual(x, p):
+    """(3,) residual r with ``energy = |r|²`` (Gauss–Newton Hessians)."""
+    return CHAIN.residual(x, p)
 
 
 def energy(x, p):
