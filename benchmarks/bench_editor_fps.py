@@ -57,6 +57,22 @@ def warm_up(srv, node):
 
 
 made = [float("nan")]  # frames/s the simulation produced (browser run)
+renders = [float("nan")]  # 3D view renders a second (browser run)
+renderer = [""]  # the page's WebGL renderer
+
+
+def quiet(srv, timeout=120.0):
+    """Wait until the session has settled and its checks (an eigenvalue solve) are done."""
+    s, t0 = srv.session, time.time()
+    while (not s.settled or s.checking) and time.time() - t0 < timeout:
+        time.sleep(0.05)
+
+
+CIRCLE = """([cx, cy]) => { window.__moves = 0; window.__mover = setInterval(() => {
+    const a = 2 * Math.PI * window.__moves++ / 120;
+    window.dispatchEvent(new MouseEvent("mousemove", { bubbles: true,
+      clientX: cx + 60 * Math.sin(a), clientY: cy - 60 + 60 * Math.cos(a) }));
+  }, 1000 / 60); }"""
 
 
 def in_browser(srv, node, seconds):
@@ -69,27 +85,34 @@ def in_browser(srv, node, seconds):
         page.goto(srv.url)
         page.wait_for_function("window.shelljaxEditor && window.shelljaxEditor.x !== null")
         cx, cy = page.evaluate(f"window.shelljaxEditor.nodeScreen({node})")
+        # a first drag from the page (the node it picks, its model built), released and
+        # settled with its checks done: the timed drag is a designer's next one
+        page.mouse.move(cx, cy)
+        page.mouse.down()
+        page.evaluate(CIRCLE, [cx, cy])
+        page.wait_for_timeout(3000)
+        page.evaluate("clearInterval(window.__mover)")
+        page.mouse.up()
+        quiet(srv)
+        page.wait_for_timeout(500)  # the settled frame drawn
+        cx, cy = page.evaluate(f"window.shelljaxEditor.nodeScreen({node})")
         page.mouse.move(cx, cy)
         page.mouse.down()
         f0 = page.evaluate("window.shelljaxEditor.frames")
+        r0 = page.evaluate("window.shelljaxEditor.renders || 0")
         s0 = srv.session.frame_id
         t0 = time.perf_counter()
         # mouse moves at 60 Hz from inside the page, as a browser delivers them to a hand
         # on the mouse (Playwright's own moves arrive at a few per second on a loaded machine)
-        page.evaluate(
-            """([cx, cy]) => { window.__moves = 0; window.__mover = setInterval(() => {
-                const a = 2 * Math.PI * window.__moves++ / 120;
-                window.dispatchEvent(new MouseEvent("mousemove", { bubbles: true,
-                  clientX: cx + 60 * Math.sin(a), clientY: cy - 60 + 60 * Math.cos(a) }));
-              }, 1000 / 60); }""",
-            [cx, cy],
-        )
+        page.evaluate(CIRCLE, [cx, cy])
         while time.perf_counter() - t0 < seconds:
             page.wait_for_timeout(100)
             ms.append(srv.session.stats.get("ms", float("nan")))
         frames = page.evaluate("window.shelljaxEditor.frames") - f0
         dt = time.perf_counter() - t0
         made[0] = (srv.session.frame_id - s0) / dt
+        renders[0] = (page.evaluate("window.shelljaxEditor.renders") - r0) / dt
+        renderer[0] = page.evaluate("window.shelljaxEditor.glRenderer || ''")
         k = page.evaluate("clearInterval(window.__mover) || window.__moves")
         page.mouse.up()
         page.screenshot(path=str(Path(__file__).parent / "results" / "editor_fps.png"))
@@ -148,6 +171,7 @@ def main():
     node = (ny - 2) * (nx + 1) + nx - 2
     (Path(__file__).parent / "results").mkdir(exist_ok=True)
     warm_up(srv, node)
+    quiet(srv)
     load0 = os.getloadavg()[0]
     try:
         import playwright  # noqa: F401
@@ -169,6 +193,8 @@ def main():
         ("3D view updates while dragging", f"{fps:.1f} frames/s"),
         ("frames produced by the simulation", f"{made[0]:.1f} /s"),
         ("mouse moves sent", f"{moves:.0f} /s"),
+        ("3D view renders (positions and overlays)", f"{renders[0]:.1f} /s"),
+        ("WebGL renderer", renderer[0] or "-"),
         ("server time per frame (one Newton iteration), median", f"{np.median(ms):.0f} ms"),
         ("load average (1 min) before / after", f"{load0:.1f} / {load1:.1f} on {os.cpu_count()} cores"),
         ("machine", f"{platform.machine()}, {platform.python_version()}, jax {__import__('jax').__version__}"),

@@ -62,12 +62,13 @@ def editor(tmp_path_factory):
 
 
 def not_blank(img: np.ndarray) -> bool:
-    """More than 1 % of the pixels (h, w, 3) differ from the background, in > 20 colours."""
+    """More than 1 % of the pixels (h, w, 3) differ from the background, in > 4 colours
+    (the page draws software WebGL without antialiasing: a flat sheet has few shades)."""
     px = img.reshape(-1, 3)
     colours, counts = np.unique(px, axis=0, return_counts=True)
     background = colours[np.argmax(counts)]
     drawn = np.abs(px.astype(int) - background).sum(1) > 12
-    return len(colours) > 20 and drawn.mean() > 0.01
+    return len(colours) > 4 and drawn.mean() > 0.01
 
 
 def shoot(page, shots, name):
@@ -563,7 +564,10 @@ def test_creases_and_fixed_nodes_are_drawn_in_both_views(editor):
     show(page, session, scene.fix([0, 4]))
     shoot(page, shots, "12-creases")
     red, blue = (0xDD, 0x22, 0x22), (0x1F, 0x5F, 0xD6)
-    for cid, tol in (("view2d", 40), ("view3d", 120)):  # 3D: thin antialiased lines
+    for cid, tol in (
+        ("view2d", 40),
+        ("view3d", 120),
+    ):  # 3D: thin lines, shaded (antialiased on a GPU)
         assert colour_pixels(page, cid, red, tol) > 10, cid  # mountains
         assert colour_pixels(page, cid, blue, tol) > 10, cid  # valleys
     # the fixed nodes: dark blue in both views
@@ -689,6 +693,25 @@ def test_the_template_downloads_from_the_page_with_its_options(editor):
     r = page.request.get(page.url.split("?")[0].rstrip("/") + href)
     assert r.status == 200 and r.body().startswith(b"%PDF")
     assert "template.pdf" in r.headers["content-disposition"]
+    assert not errors, errors
+
+
+def test_software_webgl_draws_without_multisampling(editor):
+    # the tests' Chromium renders WebGL with SwiftShader (on the CPU): the page finds that
+    # and turns antialiasing off, which took half the CPU of a 60x90 drag's renders
+    page, session, _, _, errors = editor
+    show(page, session, sj.Scene.rectangle(nx=4, ny=6))
+    assert "SwiftShader" in page.evaluate("window.shelljaxEditor.glRenderer")
+    assert page.evaluate("window.shelljaxEditor.glSoftware") is True
+    attrs = page.evaluate(
+        "document.getElementById('view3d').getContext('webgl').getContextAttributes()"
+    )
+    assert attrs["antialias"] is False and attrs["preserveDrawingBuffer"] is True
+    # drawn at the canvas' full resolution once the frames pause
+    w, cw = page.evaluate(
+        "[document.getElementById('view3d').width, document.getElementById('view3d').clientWidth * devicePixelRatio]"
+    )
+    assert w == round(cw)
     assert not errors, errors
 
 

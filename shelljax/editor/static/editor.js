@@ -140,10 +140,25 @@ const FS_FLAT = `precision mediump float; uniform vec4 color; void main(){ gl_Fr
 // stretch colour: paper where a triangle keeps its lengths, red at STRETCH_RED and beyond
 const STRETCH_RED = 0.05;
 
+// the renderer of a throwaway context: "" without WebGL
+function glRenderer() {
+  const gl = document.createElement("canvas").getContext("webgl");
+  if (!gl) return "";
+  const info = gl.getExtension("WEBGL_debug_renderer_info");
+  const name = String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+  const lose = gl.getExtension("WEBGL_lose_context");
+  if (lose) lose.loseContext();
+  return name;
+}
+
 class Renderer3D {
   constructor(canvas) {
     this.canvas = canvas;
-    const gl = canvas.getContext("webgl", { antialias: true, preserveDrawingBuffer: true });
+    this.renderer = glRenderer();
+    // software WebGL (SwiftShader, llvmpipe: no GPU) pays for multisampling on the CPU the
+    // simulation needs: at 60x90 it halved the page's renders a second (13 -> 22 without)
+    this.software = /swiftshader|llvmpipe|softpipe|software/i.test(this.renderer);
+    const gl = canvas.getContext("webgl", { antialias: !this.software, preserveDrawingBuffer: true });
     if (!gl) throw new Error("WebGL is not available in this browser");
     this.gl = gl;
     this.init();
@@ -199,15 +214,15 @@ class Renderer3D {
     this.hasCol = !!rgbs;
     if (rgbs) { gl.bindBuffer(gl.ARRAY_BUFFER, this.buf.col); gl.bufferData(gl.ARRAY_BUFFER, rgbs, gl.DYNAMIC_DRAW); }
   }
-  resize() {
-    const c = this.canvas, r = window.devicePixelRatio || 1;
+  resize(scale = 1) {
+    const c = this.canvas, r = (window.devicePixelRatio || 1) * scale;
     const w = Math.max(1, Math.round(c.clientWidth * r)), h = Math.max(1, Math.round(c.clientHeight * r));
     if (c.width !== w || c.height !== h) { c.width = w; c.height = h; }
   }
-  draw(cam, overlays, showMesh) {
+  draw(cam, overlays, showMesh, scale = 1) {
     const gl = this.gl;
     if (gl.isContextLost()) return;
-    this.resize();
+    this.resize(scale);
     gl.viewport(0, 0, this.canvas.width, this.canvas.height);
     gl.clearColor(0.96, 0.96, 0.94, 1); gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
     if (!this.nTri || !this.n) return;
@@ -233,7 +248,7 @@ class Renderer3D {
     if (showMesh) this.drawIdx(gl.LINES, this.edgeIdx, [0.45, 0.42, 0.35, 0.5]);
     gl.disable(gl.DEPTH_TEST);
     for (const o of overlays) {
-      gl.uniform1f(s.ps, o.size || 6);
+      gl.uniform1f(s.ps, (o.size || 6) * scale);  // the same size on screen at any resolution
       gl.bindBuffer(gl.ARRAY_BUFFER, this.buf.tmp); gl.bufferData(gl.ARRAY_BUFFER, new Float32Array(o.points), gl.STREAM_DRAW);
       gl.vertexAttribPointer(s.aP, 3, gl.FLOAT, false, 0, 0);
       gl.uniform4fv(s.color, o.color);
@@ -400,7 +415,10 @@ export function mount(root, transport, options = {}) {
   const ctx = c2.getContext("2d");
   let gl3 = null;
   function glMessage(text) { glNote.textContent = text || ""; glNote.style.display = text ? "block" : "none"; }
-  try { gl3 = new Renderer3D(c3); } catch (e) {
+  try {
+    gl3 = new Renderer3D(c3);
+    ed.glRenderer = gl3.renderer; ed.glSoftware = gl3.software;
+  } catch (e) {
     glMessage("The 3D view needs WebGL, which this browser does not offer (" + e.message +
       "). Turn on hardware acceleration or try another browser; the template view and every tool still work.");
   }
@@ -530,8 +548,18 @@ export function mount(root, transport, options = {}) {
     }
     return out;
   }
+  function colour(f) { if (gl3) gl3.setColors(f.stretch ? stretchColors(decodeF32(f.stretch), f.n) : null); }
   function onFrame(f) {
     if (!ed.state || f.n !== ed.state.vertices.length || f.topology !== ed.state.topology) return;
+    if (ed.x && f.frame === ed.frameId && !ed.pendingTopo) {
+      // the same positions again (every state message re-sends the last frame): only
+      // its numbers and colours may be new; redrawing the mesh for nothing doubled the
+      // renders of a drag
+      const old = (ed.info && ed.info.stretch) || null;
+      if ((f.stretch || null) !== old) { colour(f); ed.dirty3 = true; }
+      ed.info = f; ed.statusDirty = true;
+      return;
+    }
     const x = decodeF32(f.x);
     if (ed.x && f.frame !== ed.frameId) {
       const now = performance.now();
@@ -544,7 +572,7 @@ export function mount(root, transport, options = {}) {
     if (gl3 && ed.pendingTopo) gl3.setTopology(ed.state.triangles, f.n);
     ed.pendingTopo = false;
     if (gl3) gl3.setPositions(x);
-    if (gl3) gl3.setColors(f.stretch ? stretchColors(decodeF32(f.stretch), f.n) : null);
+    colour(f);
     if (!ed.camFitted) { ed.cam.fit(x); ed.camFitted = true; }
     ed.dirty3 = true;  // positions change only the 3D view
   }
@@ -875,15 +903,26 @@ export function mount(root, transport, options = {}) {
     return out;
   }
   function loop() {
-    if (ed.dirty || ed.dirty3) {
-      if (ed.dirty) draw2d();
-      ed.dirty = ed.dirty3 = false;
+    const now = performance.now();
+    // large sheets: software WebGL (no GPU) spends more on 16k mesh lines than on the
+    // triangles, so the lines wait until the frames pause (the 1 s tick redraws them)
+    const moving = now - (ed.lastNewFrame || 0) < 300 && ed.state && ed.state.triangles.length > 4000;
+    if (ed.dirty) { draw2d(); ed.dirty = false; ed.stale3 = true; }
+    // a state message alone (a held drag's target moved) redraws the 3D view with the next
+    // frame of positions while frames stream on a large sheet, at most 100 ms later: every
+    // mouse move drew it twice, taking the cores the simulation needs
+    if (ed.stale3 && (!moving || now - (ed.drawn3 || 0) > 100)) ed.dirty3 = true;
+    if (ed.dirty3) {
+      ed.dirty3 = ed.stale3 = false;
       ed.renders = (ed.renders || 0) + 1;
-      const now = performance.now();
-      // software WebGL (no GPU) spends more on 16k mesh lines than on the triangles: on
-      // large sheets the lines wait until the frames pause (the 1 s tick redraws them)
-      const moving = now - (ed.lastNewFrame || 0) < 300 && ed.state && ed.state.triangles.length > 4000;
-      if (gl3) gl3.draw(ed.cam, overlays(), ed.showMesh && !moving);
+      ed.drawn3 = now; ed.statusDirty = true;
+      // software WebGL: while frames stream, half the resolution (a quarter of the
+      // pixels to raster, read back and composite on the CPU); sharp again when they pause
+      if (gl3) gl3.draw(ed.cam, overlays(), ed.showMesh && !moving, moving && gl3.software ? 0.5 : 1);
+      ed.roughDraw = moving;  // redrawn in full by the next tick once the frames pause
+    }
+    if (ed.statusDirty) {
+      ed.statusDirty = false;
       while (ed.frameTimes.length && now - ed.frameTimes[0] > 2000) ed.frameTimes.shift();
       ed.fps = ed.frameTimes.length / 2;  // frames applied in the last 2 s
       const i = ed.info || {}, s = ed.state;
@@ -895,7 +934,8 @@ export function mount(root, transport, options = {}) {
     requestAnimationFrame(loop);
   }
   requestAnimationFrame(loop);
-  setInterval(() => { ed.dirty3 = true; }, 1000);  // keeps the status line current
+  // keeps the status line current, and draws in full what was drawn while moving
+  setInterval(() => { ed.statusDirty = true; if (ed.roughDraw) ed.dirty3 = true; }, 1000);
   // for tests and scripts: screen positions of nodes and template points, current data
   ed.nodeScreen = (i) => { const r = c3.getBoundingClientRect(), p = ed.cam.project(pos(i), c3.clientWidth, c3.clientHeight); return [r.left + p[0], r.top + p[1]]; };
   ed.templateScreen = (p) => { const r = c2.getBoundingClientRect(), q = to2(p); return [r.left + q[0], r.top + q[1]]; };
