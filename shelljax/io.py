@@ -71,6 +71,7 @@ SOLVE_OPTIONS = {
     "linear_solver": str,
     "max_step": float,
     "switch_patience": int,
+    "switch_stall": float,
     "stages": int,  # Model.solve: closing stages from the flat sheet
 }
 _HEADER = ("format", "version", "template", "sheet_check", "solve", "state")

@@ -5,8 +5,8 @@ step along ``d = -(H + τI)⁻¹ g``. The Hessian treatment ``hessian=`` is one 
 
 * ``"hybrid"`` (default): Gauss–Newton (``2JᵀJ`` per element, PSD) while steps are cut
   by the line search or by ``max_step``, then the exact Hessian once ``switch_after``
-  consecutive full uncapped steps show the local regime (back to Gauss–Newton if an
-  exact step fails). GN alone finds the smooth shapes from the flat start but has a
+  consecutive full uncapped steps show the local regime, or once Gauss–Newton's energy
+  has stopped moving (``switch_stall``; back to Gauss–Newton if an exact step fails). GN alone finds the smooth shapes from the flat start but has a
   linear tail; exact alone falls into crumpled minima from the flat start. Measured
   from the flat start with ``max_step=0.1`` (``benchmarks/RESULTS.md``): tube 45 vs 118
   (GN) iterations, boat 53 vs 140, crown 94 vs 86 with 40 % less CPU; same minima as GN,
@@ -45,6 +45,8 @@ from .values import Status, as_state
 __all__ = ["Result", "Status", "solve", "step", "newton", "STATUS", "NEWTON_HESSIANS"]
 
 NEWTON_HESSIANS = ("gauss-newton", "project", "exact", "hybrid")
+#: GN iterations over which ``switch_stall`` measures the energy's decrease
+STALL_RUN = 6
 
 #: status name -> what it means (the messages of :class:`Status`)
 STATUS = {s.value: s.message for s in Status}
@@ -142,6 +144,7 @@ def check_options(
     switch_after: int = 2,
     stall_window: int = 30,
     switch_patience: int = 0,
+    switch_stall: float = 1e-4,
     lag: int = 0,
     **unknown,
 ) -> None:
@@ -156,6 +159,7 @@ def check_options(
     _int_option(switch_after, "switch_after", 1)
     _int_option(stall_window, "stall_window", 0)
     _int_option(switch_patience, "switch_patience", 0)
+    _float_option(switch_stall, "switch_stall")
     _int_option(lag, "lag", 0)
     if max_step is not None:
         _float_option(max_step, "max_step", positive=True)
@@ -226,6 +230,7 @@ def newton(
     switch_after: int = 2,
     stall_window: int = 30,
     switch_patience: int = 0,
+    switch_stall: float = 1e-4,
     contact=None,
     factorizers: dict | None = None,
     lag: int = 0,
@@ -242,7 +247,13 @@ def newton(
     many consecutive Gauss–Newton iterations (doubling after each fall-back). Measured
     with 60 (docs/solver.md): the animal head in 178 instead of 775 iterations at a lower
     energy, stiff pins (kp 1e6) in 83 instead of > 800; but the crown and a kp 1e4 sheet
-    end in other, higher-energy minima, so it is off by default.
+    end in other, higher-energy minima, so it is off by default. ``switch_stall`` (0:
+    off): ``"hybrid"`` also switches once the energy's decrease over the last
+    :data:`STALL_RUN` Gauss–Newton iterations is at most that fraction of its decrease
+    since x0: near a minimum GN's line search can cut every step for hundreds of
+    iterations (a pin moved on the 14x20 tube: 165 iterations, 77 with it, same
+    minimum), and an energy that no longer moves means the shape is found, so the exact
+    Hessian only polishes it.
     A solve whose energy and best gradient norm both stop improving for
     ``stall_window`` iterations (0: never) ends as ``converged_roundoff`` when it is at
     round-off (the gradient within 1e3 of the tolerance, or down 1e4 from the start with
@@ -282,6 +293,7 @@ def newton(
         switch_after=switch_after,
         stall_window=stall_window,
         switch_patience=switch_patience,
+        switch_stall=switch_stall,
         lag=lag,
     )
     x = as_state(x0, asm.n_nodes, "x0").copy()
@@ -300,6 +312,7 @@ def newton(
     mode = "gauss-newton" if hessian == "hybrid" else hessian
     local_steps = 0
     gn_run, patience = 0, switch_patience  # consecutive GN iterations; when to try exact
+    gn_energies: list[float] = []  # the energies of the current run of GN iterations
     # the lagged factor (lag > 0), the iterations it has served, whether the next uses it;
     # a solve may start with the factor of the previous solve on this pattern (the next
     # frame of a drag: a new target, a Hessian that hardly changed)
@@ -312,6 +325,7 @@ def newton(
     else:
         e, g, H = asm.evaluate(x, mode)
     tau_floor = 1e-9
+    e_start = float(e)
     g0 = float(np.abs(g).max())
     tol = gtol + rtol * g0
     status = Status.MAX_ITERATIONS
@@ -397,7 +411,7 @@ def newton(
                 break
             elif mode == "exact" and hessian == "hybrid":
                 mode, local_steps = "gauss-newton", 0  # left the local regime: back to GN
-                gn_run, patience = 0, 2 * patience
+                gn_run, patience, gn_energies = 0, 2 * patience, []
                 e, g, H = asm.evaluate(x, mode)
                 continue
             else:
@@ -407,11 +421,22 @@ def newton(
         if hessian == "hybrid":
             local_steps = local_steps + 1 if (alpha == 1.0 and not capped) else 0
             gn_run = gn_run + 1 if mode == "gauss-newton" else 0
+            gn_energies = gn_energies[-(STALL_RUN - 1) :] + [float(en)] if gn_run else []
             # also try the exact Hessian after `patience` GN iterations: capped or cut
             # steps can keep GN crawling far from the flat start (stiff pins, the
             # animal head), where the exact Hessian no longer falls into crumpling
+            # and once GN's energy has stopped moving: its line search may cut every
+            # step near a minimum (a pin moved on the tube: E settled to 6 digits in 61
+            # iterations, then 270 more cut steps), and there the exact step only polishes
+            # (measured against the decrease so far, not |E|: a constant such as
+            # gravity's potential must not make a moving shape look settled)
+            stalled = (
+                switch_stall > 0
+                and len(gn_energies) == STALL_RUN
+                and gn_energies[0] - gn_energies[-1] <= switch_stall * (e_start - gn_energies[-1])
+            )
             if mode == "gauss-newton" and (
-                local_steps >= switch_after or (patience and gn_run >= patience)
+                local_steps >= switch_after or (patience and gn_run >= patience) or stalled
             ):
                 mode = "exact"
         if contact is not None:

@@ -108,6 +108,29 @@ def test_overflowing_energy_stops_with_non_finite_status():
     assert "NOT converged" in r.summary()
 
 
+def test_hybrid_switches_once_the_gauss_newton_energy_stops_moving():
+    # a pin of the demo tube moved by 0.05: Gauss-Newton's line search cuts its steps
+    # near the new minimum, so the hybrid never saw two full steps and crawled
+    from shelljax.demos import tube
+
+    s0, opts = tube(14, 20)
+    x = sj.solve(s0, **opts).x
+    s1 = s0.move_pin(7, "b", (2.02, 1.55))
+    kw = dict(x0=x, max_step=0.1, gtol=1e-7, rtol=0.0, max_iter=500, check=False)
+    off = sj.solve(s1, switch_stall=0.0, **kw)
+    on = sj.solve(s1, **kw)
+    assert off.converged and on.converged
+    assert abs(on.energy - off.energy) <= 1e-8 * abs(off.energy)  # the same minimum
+    assert on.iterations < 0.6 * off.iterations, (on.iterations, off.iterations)
+    # it switched after a Gauss-Newton run whose energy had stopped moving (a record
+    # names the treatment of the next iteration: k is the last Gauss-Newton step)
+    k = next(i for i, h in enumerate(on.history) if h["hessian"] == "exact")
+    assert all(h["hessian"] == "gauss-newton" for h in on.history[k - 6 : k])
+    run = [h["energy"] for h in on.history[k - 5 : k + 1]]
+    e0 = sj.solve(s1, **{**kw, "max_iter": 0}).energy  # at x0
+    assert run[0] - run[-1] <= 1e-4 * (e0 - run[-1])
+
+
 def test_iteration_limit_is_reported():
     r = sj.solve(_corners_together(), max_iter=2, close=False)
     assert not r.converged and r.status == "max_iterations" and r.iterations == 2
@@ -121,15 +144,17 @@ def test_hybrid_ends_at_round_off_instead_of_crawling(linear_solver):
     # back to Gauss-Newton's linear tail until the iteration limit or call it stalled
     r = sj.solve(
         _corners_together(),
-        gtol=1e-13,
+        gtol=1e-15,
         rtol=0.0,
         max_iter=300,
         close=False,
         linear_solver=linear_solver,
     )
     assert r.status == "converged_roundoff", r.summary()
-    # the round-off floor of |g| here is ~1e-9 (1.8e-9 with PARDISO, 9e-10 with SuperLU,
-    # whose Gauss-Newton tail takes 2^-26 steps until the stall window ends it)
+    # the round-off floor of |g| here is ~3e-13 with either solver since the hybrid also
+    # switches once Gauss-Newton's energy stops moving (switch_stall; before it: 2.7e-13
+    # in 74 iterations with PARDISO, 6e-9 with SuperLU, whose Gauss-Newton tail took
+    # 2^-26 steps until the stall window ended it); 1e-13 is now reached with PARDISO
     assert r.iterations < 100 and r.grad_norm < 1e-8
 
 
@@ -298,6 +323,8 @@ def test_contact_solves_never_lag():
         ({"max_iter": True}, "max_iter"),
         ({"gtol": -1e-9}, "gtol"),
         ({"switch_after": 0}, "switch_after"),
+        ({"switch_stall": -1e-5}, "switch_stall"),
+        ({"switch_stall": float("inf")}, "switch_stall"),
         ({"lag": -1}, "lag"),
         ({"lag": 2.0}, "lag"),
         ({"linear_solver": "umfpack"}, "linear solver"),
