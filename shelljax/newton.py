@@ -6,8 +6,9 @@ step along ``d = -(H + τI)⁻¹ g``. The Hessian treatment ``hessian=`` is one 
 * ``"hybrid"`` (default): Gauss–Newton (``2JᵀJ`` per element, PSD) while steps are cut
   by the line search or by ``max_step``, then the exact Hessian once ``switch_after``
   consecutive full uncapped steps show the local regime, or once Gauss–Newton's energy
-  has stopped moving (``switch_stall``; back to Gauss–Newton if an exact step fails). GN alone finds the smooth shapes from the flat start but has a
-  linear tail; exact alone falls into crumpled minima from the flat start. Measured
+  has stopped moving (``switch_stall``; back to Gauss–Newton if an exact step fails).
+  GN alone finds the smooth shapes from the flat start but has a linear tail; exact
+  alone falls into crumpled minima from the flat start. Measured
   from the flat start with ``max_step=0.1`` (``benchmarks/RESULTS.md``): tube 45 vs 118
   (GN) iterations, boat 53 vs 140, crown 94 vs 86 with 40 % less CPU; same minima as GN,
   and a quadratic tail. Where every step stays capped (the animal head) it never

@@ -67,6 +67,9 @@ __all__ = [
 HINGE_RIGIDITY_FACTOR = 6.0
 
 _NEXT = ((1, 2), (2, 0), (0, 1))  # edge i = (v_{i+1}, v_{i+2})
+# the stencil rows of edge i's hinge (x0, x1, x2, x3): edge x0-x1, triangle (x0, x1, x2)
+# and (x1, x0, x3)
+_HINGE_ROWS = tuple((j, k, i, 3 + i) for i, (j, k) in enumerate(_NEXT))
 
 
 def rigidity(kb, lam, mu):
@@ -84,11 +87,7 @@ def edge_angles(x):
     ``θᵢ > 0`` when ``qᵢ`` lies on the ``+n`` side of the triangle (CCW normal).
     Boundary entries (``qᵢ = vᵢ``) come out 0 with a zero gradient.
     """
-    th = []
-    for i, (j, k) in enumerate(_NEXT):
-        # hinge stencil (x0, x1, x2, x3): edge x0-x1, triangle (x0, x1, x2) and (x1, x0, x3)
-        th.append(dihedral_angle(jnp.stack([x[j], x[k], x[i], x[3 + i]])))
-    return jnp.stack(th)
+    return jnp.stack([dihedral_angle(x[np.asarray(rows)]) for rows in _HINGE_ROWS])
 
 
 def curvature_map(rest, has, nu):
@@ -197,7 +196,7 @@ def shape_operator(x, rest, has, nu=0.0):
 
 def residual(x, p):
     """(3,) residual ``R δ`` with ``energy = |residual|²`` (Gauss–Newton Hessians)."""
-    return angle_residual(edge_angles(x), p)
+    return CHAIN.residual(x, p)  # the angles its chained derivatives differentiate
 
 
 def angle_residual(th, p):
@@ -215,10 +214,7 @@ CHAIN = Chain(
     _hinge_angle,
     lambda p: jnp.zeros(3, p["scale"].dtype),
     angle_residual,
-    tuple(
-        tuple(3 * r + c for r in (j, k, i, 3 + i) for c in range(3))
-        for i, (j, k) in enumerate(_NEXT)
-    ),
+    tuple(tuple(3 * r + c for r in rows for c in range(3)) for rows in _HINGE_ROWS),
     nodes=4,
 )
 

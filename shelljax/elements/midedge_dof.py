@@ -55,6 +55,7 @@ import numpy as np
 
 from ..assembly import Chain
 from ..restshape import triangle_frame
+from . import midedge
 from .base import Term, lift
 from .hinge import bending_defaults, dihedral_angle
 from .midedge import _NEXT, edge_angles, face_edges, rigidity
@@ -103,12 +104,10 @@ def edge_height(z, pp):
     return _height(y, 2) * jnp.sin(0.5 * th + pp[1] * z[12])
 
 
-# the local unknowns of edge i's height in a stencil (7, 3) flattened: its hinge's rows
-# (v_{i+1}, v_{i+2}, vᵢ, qᵢ), then φᵢ (row 6, component i)
-_EDGE_DOFS = tuple(
-    tuple(3 * r + c for r in (j, k, i, 3 + i) for c in range(3)) + (18 + i,)
-    for i, (j, k) in enumerate(_NEXT)
-)
+# the local unknowns of edge i's height in a stencil (7, 3) flattened: those of its
+# dihedral angle in "midedge" (the hinge's rows v_{i+1}, v_{i+2}, vᵢ, qᵢ), then φᵢ (row 6,
+# component i)
+_EDGE_DOFS = tuple(d + (18 + i,) for i, d in enumerate(midedge.CHAIN.dofs))
 
 
 def _edge_params(p):
