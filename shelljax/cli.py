@@ -31,7 +31,9 @@ def _simulate(scene, options: dict, out: Path, name: str, report=None) -> int:
         if it == 1 or it % 10 == 0:
             print(
                 f"  iter {it:4d}  energy {rec['energy']:.6g}  |g| {rec['grad_norm']:.2e}"
-                + (f"  (closing stage {rec['stage'] + 1})" if "stage" in rec else ""),
+                + (f"  (closing stage {rec['stage'] + 1})" if "stage" in rec else "")
+                + ("  (contact-free)" if rec.get("phase") == 0 else "")
+                + ("  (with contact)" if rec.get("phase") == 1 else ""),
                 flush=True,
             )
 
@@ -114,6 +116,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="add the weight of 80 g/m² paper, starting from the weightless equilibrium",
     )
+    d.add_argument(
+        "--contact",
+        action="store_true",
+        help="self-contact on: closed contact-free, then settled with the barrier on "
+        "(glued layers rest one barrier distance apart)",
+    )
     t = sub.add_parser(
         "export-template", help="write a printable true-scale template (PDF or SVG) of a scene"
     )
@@ -175,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
         # only plain solver options are stored (not e.g. a demo's x0)
         stored = {k: v for k, v in opts.items() if k in SOLVE_OPTIONS}
         label = f"{name}_gravity" if scene.gravity and not name.endswith("_gravity") else name
+        if args.contact:
+            scene, label = scene.with_self_contact(), f"{label}_contact"
         print(f"  wrote {save(scene, args.out / f'{label}.json', solve=stored)}")
         return _simulate(scene, opts, args.out, label, REPORTS.get(name))
     if args.cmd == "run":

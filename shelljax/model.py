@@ -314,6 +314,7 @@ class Model:
         stages: int = 5,
         stage_gtol: float = 1e-3,
         check: bool = True,
+        free_first: bool | None = None,
         **options,
     ) -> Result:
         """Static equilibrium from x0 (default :meth:`initial_state`); see :func:`newton`.
@@ -329,6 +330,13 @@ class Model:
                 its first steps reach (the tube: a self-crossing figure-eight at 2.6x
                 the round tube's energy); closing reaches the natural shape.
             stages, stage_gtol: of :meth:`close`.
+            free_first: with self-contact, close the contact-free scene first (its pins
+                resting at 0) and settle with contact from its result when that is
+                intersection-free (:meth:`close_free_first`). Default (None): when
+                closing a scene with self-contact. Closed with contact throughout, strip
+                ends that must pass each other on the way to their glued overlap stop on
+                each other (the crown: 1780 iterations, energy 247, against 21 contact
+                iterations after the contact-free closing).
             check: report on the result whether it is intersection-free
                 (``Result.intersection_free``) and a stable minimum
                 (``Result.min_eigenvalue``, ``Result.stable``); see :meth:`check`.
@@ -337,7 +345,11 @@ class Model:
         if close is None:
             close = x0 is None and bool(self.scene.pins or self.scene.drags)
         x = self.place_fixed(self.initial_state() if x0 is None else x0)
-        if close:
+        if free_first is None:
+            free_first = close and self.scene.self_contact is not None
+        if close and free_first and self.scene.self_contact is not None:
+            res = self.close_free_first(x, stages=stages, stage_gtol=stage_gtol, **options)
+        elif close:
             res = self.close(x, stages=stages, stage_gtol=stage_gtol, **options)[0]
         else:
             res = self._newton(self.assembler, self._contact, x, options)
@@ -414,6 +426,56 @@ class Model:
                 break
             x = r.x
         return _joined(results), results
+
+    def close_free_first(
+        self, x0, *, stages: int = 5, stage_gtol: float = 1e-3, **options
+    ) -> Result:
+        """With self-contact: close the contact-free scene, then settle with contact.
+
+        Phase 1 is :meth:`close` on ``scene.with_self_contact(False)`` (the thesis' model:
+        pins resting at 0; a ground, if any, kept); phase 2 is Newton on this model (the
+        barrier on, pins resting at d̂) from phase 1's shape when that shape is free of
+        transversal crossings and strictly feasible, else :meth:`close` with contact from
+        x0. The result is an equilibrium of this model either way; its iterations and
+        history are those of both phases (records have ``phase``: 0 contact-free, 1 with
+        contact; phase-1 records with a ``stage`` are the fallback's closing) and the
+        callback counts on across both. Measured (``benchmarks/RESULTS.md``): tube 67 + 17 iterations, crown 248 +
+        21, boat 144 + 41, animal head 425 + 70.
+        """
+        from .settle import self_intersections
+
+        if self.scene.self_contact is None:
+            return self.close(x0, stages=stages, stage_gtol=stage_gtol, **options)[0]
+        free = self.scene.with_self_contact(False).compile()
+        user_cb = options.pop("callback", None)
+        opts1 = dict(options)
+        if user_cb is not None:
+            opts1["callback"] = lambda it, xk, rec: user_cb(it, xk, {**rec, "phase": 0})
+        r1, _ = free.close(x0, stages=stages, stage_gtol=stage_gtol, **opts1)
+        start, ok = r1.x, r1.status != "non_finite"
+        if ok:
+            crossing = self_intersections(free.scene, r1.x, min_angle=COINCIDENT_DEGREES)
+            ok = not len(crossing)
+        if ok:
+            try:
+                self.contact.check(start)
+            except ValueError:
+                ok = False
+        opts2 = dict(options)
+        if user_cb is not None:
+            opts2["callback"] = lambda it, xk, rec: user_cb(
+                r1.iterations + it, xk, {**rec, "phase": 1}
+            )
+        if ok:
+            r2 = self._newton(self.assembler, self._contact, start, opts2, aux=r1.aux)
+        else:  # it passed through itself (or touches): close with contact from x0 instead
+            r2 = self.close(x0, stages=stages, stage_gtol=stage_gtol, **opts2)[0]
+        r2.history = [{**rec, "phase": 0} for rec in r1.history] + [
+            {**rec, "phase": 1, "time": rec["time"] + r1.time} for rec in r2.history
+        ]
+        r2.iterations += r1.iterations
+        r2.time += r1.time
+        return r2
 
     def ramp_moments(
         self, x0=None, *, steps: int = 8, check: bool = True, **options

@@ -9,6 +9,7 @@ import pytest
 
 import shelljax as sj
 from shelljax import contact_geometry as geo
+from shelljax import demos
 from shelljax.elements import contact
 from shelljax.newton import newton
 
@@ -349,3 +350,43 @@ def test_every_entry_point_keeps_the_fold_on_itself():
     for _ in range(3):
         x, v, r = sj.step(sc, x, v, 0.5, max_step=0.1)
         assert x[upper, 2].min() > 0
+
+
+def test_closing_with_self_contact_goes_contact_free_first():
+    """From the flat sheet a self-contact scene is closed contact-free, then settled with
+    the barrier on from that (intersection-free) shape: an equilibrium of the contact
+    model, reported as such, each record saying its phase."""
+    # README's tube (on coarser tubes, 8x12 and 10x14, the contact phase ends at a
+    # saddle, which the result reports: UNSTABLE)
+    s, opts = demos.tube()
+    sc = s.with_self_contact()
+    seen = []
+    r = sj.solve(sc, callback=lambda it, x, rec: seen.append((it, rec["phase"])), **opts)
+    assert r.converged and r.intersection_free and r.stable, r.summary()
+    phases = [h["phase"] for h in r.history]
+    assert phases[0] == 0 and phases[-1] == 1 and phases == sorted(phases)
+    assert not any("stage" in h for h in r.history if h["phase"] == 1)  # no fallback
+    assert [p for _, p in seen] == phases and [i for i, _ in seen] == list(range(1, len(seen) + 1))
+    assert r.iterations == len(r.history)
+    m = sc.compile()
+    assert np.abs(m.gradient(r.x, eliminate=True)).max() < 1e-6
+    # the contact phase moved it: the pins rest at d̂, the layers are held apart
+    free = sj.solve(s, **opts)
+    assert abs(r.energy - free.energy) > 1e-4
+    assert r.iterations > free.iterations
+    # closed with contact throughout (the former route) reaches an equilibrium too
+    whole = sj.solve(sc, free_first=False, **opts)
+    assert whole.converged and not any("phase" in h for h in whole.history)
+
+
+def test_contact_free_closing_that_passes_through_falls_back_to_contact():
+    """A drag closed through the held layer: the contact-free closing ends through it, so
+    the scene is closed again with contact from the start, and stays on itself."""
+    s, x0, upper = _folded()
+    sc = s.with_self_contact(dhat=0.01)
+    r = sj.solve(sc, x0, close=True, stages=2, max_step=0.1)
+    assert r.converged, r.summary()
+    assert r.x[upper, 2].min() > 0 and r.intersection_free
+    back = [h for h in r.history if h["phase"] == 1]
+    assert back and all("stage" in h for h in back)  # the fallback's closing
+    assert any(h["phase"] == 0 for h in r.history)

@@ -163,3 +163,14 @@ def test_gravity_option_starts_from_the_weightless_equilibrium(monkeypatch):
     assert calls == [False] and scene.gravity and scene.material.density == 0.5
     assert opts["x0"].shape == (scene.sheet.n_nodes, 3) and opts["max_iter"] >= 800
     assert line.startswith("without gravity:")
+
+
+def test_demo_contact_option_simulates_with_self_contact(tmp_path, monkeypatch, capsys):
+    s = sj.Scene.rectangle(nx=3, ny=4).drag(0, (0.0, 0.0, 0.3)).drag(19, (2.0, 2.9, 0.3))
+    monkeypatch.setitem(DEMOS, "tiny", lambda: (s, {"max_step": 0.5}))
+    assert main(["demo", "tiny", "--contact", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "tiny_contact.obj").stat().st_size > 0
+    out = capsys.readouterr().out
+    assert "(contact-free)" in out and "intersection-free" in out
+    back = sj.load(tmp_path / "tiny_contact.json")
+    assert back.self_contact is not None
