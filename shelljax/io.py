@@ -72,6 +72,7 @@ SOLVE_OPTIONS = {
     "max_step": float,
     "switch_patience": int,
     "switch_stall": float,
+    "definite": bool,
     "stages": int,  # Model.solve: closing stages from the flat sheet
 }
 _HEADER = ("format", "version", "template", "sheet_check", "solve", "state")

@@ -128,7 +128,7 @@ class _Pardiso:
         return solve
 
 
-def _splu(A: sp.spmatrix) -> Callable:
+def _splu(A: sp.spmatrix, definite: bool = False) -> Callable:
     try:
         lu = spla.splu(
             A,
@@ -138,6 +138,10 @@ def _splu(A: sp.spmatrix) -> Callable:
         )
     except RuntimeError as e:  # "Factor is exactly singular"
         raise FactorizationError(str(e)) from None
+    # symmetric permutation, no pivoting: U's diagonal is D of an LDLᵀ of PAPᵀ, whose
+    # signs are A's inertia (Sylvester)
+    if definite and not (lu.U.diagonal() > 0).all():
+        raise FactorizationError("the matrix is not positive definite (a pivot <= 0)")
     return lu.solve
 
 
@@ -179,6 +183,9 @@ class Factorizer:
         spd: the matrices are expected symmetric positive definite; Cholesky backends
             then raise :class:`FactorizationError` on an indefinite matrix (Newton's
             shift loop relies on that). SuperLU factorises indefinite ones either way.
+        definite: raise :class:`FactorizationError` unless ``A + shift·I`` is positive
+            definite, on every backend (SuperLU: a pivot <= 0; PARDISO's and CHOLMOD's
+            Cholesky raise by themselves); implies ``spd``.
         refine: iterative-refinement steps per solve (2: what a round-off tail on nearly
             singular systems needs; 0: a plain solve, ~3x faster with PARDISO). PARDISO
             refines inside its solve phase; SuperLU and CHOLMOD against the shifted
@@ -190,14 +197,17 @@ class Factorizer:
     call has replaced it. The symbolic analysis is redone only when the pattern changes.
     """
 
-    def __init__(self, backend: str = "auto", spd: bool = False, refine: int = 2):
+    def __init__(
+        self, backend: str = "auto", spd: bool = False, refine: int = 2, definite: bool = False
+    ):
         if backend == "auto":
             backend = available_backends()[0]
         if backend not in ("splu", "pardiso", "cholmod"):
             raise ValueError(
                 f"unknown linear solver {backend!r}; available: {available_backends()}"
             )
-        self.backend, self.spd, self.refine = backend, spd, refine
+        self.backend, self.spd, self.refine = backend, spd or definite, refine
+        self.definite = definite
         self._pat: _Pattern | None = None
         self._impl = None
         self._latest: tuple[int, Callable] | None = None
@@ -234,7 +244,9 @@ class Factorizer:
             M = sp.csr_matrix((data, pat.indices, pat.indptr), shape=A.shape)
             if self.backend == "splu":
                 # A symmetric CSR matrix is its own CSC transpose: no conversion needed
-                solve = _splu(sp.csc_matrix((data, pat.indices, pat.indptr), shape=A.shape))
+                solve = _splu(
+                    sp.csc_matrix((data, pat.indices, pat.indptr), shape=A.shape), self.definite
+                )
             else:
                 solve = _cholmod(M)
             if self.refine:

@@ -561,9 +561,11 @@ class Model:
     def _newton(self, asm, contact, x, options, aux=None) -> Result:
         """Newton on ``asm`` from x (n, 3) (auxiliary unknowns added: :meth:`full_state`,
         or ``aux``); the result's x is (n, 3), its ``aux`` the rest (kept as the next warm
-        start)."""
-        check_options(**options)
-        opts = dict(options)
+        start). With self-contact the exact Hessian is made positive definite
+        (``definite``, unless given): its saddles, a node resting on another layer's
+        edge, are then not where Newton stops."""
+        opts = {"definite": self.scene.self_contact is not None, **options}
+        check_options(**opts)
         facs = self._shared.factorizers_for(opts.get("linear_solver", "auto"))
         n = self.n_nodes
         if self.n_aux:

@@ -116,6 +116,8 @@ def new_factorizers(linear_solver: str) -> dict:
     return {
         True: Factorizer(linear_solver, spd=True, refine=0),
         False: Factorizer(linear_solver, spd=False),
+        # the exact Hessian made positive definite by the shift (``definite``)
+        "definite": Factorizer(linear_solver, definite=True),
     }
 
 
@@ -147,6 +149,7 @@ def check_options(
     switch_patience: int = 0,
     switch_stall: float = 1e-4,
     lag: int = 0,
+    definite: bool = False,
     **unknown,
 ) -> None:
     """Raise ``ValueError`` naming the first bad solver option (see :func:`newton`)."""
@@ -162,6 +165,8 @@ def check_options(
     _int_option(switch_patience, "switch_patience", 0)
     _float_option(switch_stall, "switch_stall")
     _int_option(lag, "lag", 0)
+    if not isinstance(definite, bool):
+        raise ValueError(f"definite must be True or False, got {definite!r}")
     if max_step is not None:
         _float_option(max_step, "max_step", positive=True)
     if linear_solver != "auto" and linear_solver not in available_backends():
@@ -184,8 +189,9 @@ def _at_roundoff(gn: float, slope: float, e: float, tol: float, g0: float) -> bo
     return gn <= 1e3 * tol or (-slope <= 1e-11 * max(abs(e), 1.0) and gn <= 1e-4 * g0)
 
 
-def _direction(facs, H, g, free, tau_rel, tau_floor, use_cholesky, mode):
-    """Newton direction ``-(H + τ·mean|diag H|)⁻¹ g``, raising τ until it descends.
+def _direction(facs, H, g, free, tau_rel, tau_floor, use_cholesky, mode, definite=False):
+    """Newton direction ``-(H + τ·mean|diag H|)⁻¹ g``, raising τ until it descends
+    (with ``definite``: until ``H + τ·mean|diag H|`` is positive definite).
 
     Returns ``(d (3n,), factor or None, tau_rel, use_cholesky)``; ``factor`` is None when
     no shift gave a descent direction (``d`` is then diagonally scaled steepest descent).
@@ -197,11 +203,12 @@ def _direction(facs, H, g, free, tau_rel, tau_floor, use_cholesky, mode):
     gf = g.ravel()
     while tau_rel <= 1e8:
         spd = use_cholesky and mode != "exact"
+        key = "definite" if mode == "exact" and definite else spd
         try:
-            factor = facs[spd](H, tau_rel * dscale)
+            factor = facs[key](H, tau_rel * dscale)
             d = -factor(gf)
         except FactorizationError:
-            if spd:
+            if spd and not definite:
                 # a Cholesky that fails on a PSD treatment's matrix met round-off (seen:
                 # PARDISO's zero pivot on a 240x360 sheet even at τ = 1e-6): use the
                 # indefinite factorisation for the rest of the solve, same shift
@@ -232,6 +239,7 @@ def newton(
     stall_window: int = 30,
     switch_patience: int = 0,
     switch_stall: float = 1e-4,
+    definite: bool = False,
     contact=None,
     factorizers: dict | None = None,
     lag: int = 0,
@@ -260,6 +268,17 @@ def newton(
     round-off (the gradient within 1e3 of the tolerance, or down 1e4 from the start with
     the last step's predicted decrease below the energy's round-off), else as
     ``stalled`` (not converged).
+
+    ``definite``: every Newton matrix is made positive definite (modified Newton): the
+    exact Hessian is factorised by Cholesky and, in every mode, a failed Cholesky grows
+    the shift (instead of an indefinite factorisation whose direction is kept whenever
+    it descends; contact pairs bring indefinite exact Hessians into the Gauss–Newton
+    modes too). Newton then does not converge to a saddle. Self-contact has them where a
+    node rests on another layer's edge (the barrier's ``b′∇²d`` along the edge): an 8x12
+    tube with contact ended at a minimum eigenvalue of −2.0 of the Hessian's scale, E
+    0.1585, and is stable at 0.1509 with it; on for a scene with self-contact
+    (:class:`~shelljax.model.Model`). Off elsewhere: from the flat sheet it led the
+    animal head into another minimum (E 3.74 against 1.72).
 
     ``contact``: a :class:`~shelljax.elements.contact.ContactSolver` (or anything with
     its ``assembler(x)``, ``step_limit(x, d)`` and ``check(x)``): the assembler is
@@ -296,6 +315,7 @@ def newton(
         switch_patience=switch_patience,
         switch_stall=switch_stall,
         lag=lag,
+        definite=definite,
     )
     x = as_state(x0, asm.n_nodes, "x0").copy()
     if contact is not None:
@@ -354,7 +374,7 @@ def newton(
             if H is None:  # the previous iteration assembled no Hessian (a chord step)
                 e, g, H = asm.evaluate(x, mode)
             d, factor, tau_rel, use_cholesky = _direction(
-                facs, H, g, ~asm.fixed_dof, tau_rel, tau_floor, use_cholesky, mode
+                facs, H, g, ~asm.fixed_dof, tau_rel, tau_floor, use_cholesky, mode, definite
             )
             spd = factor is not None and use_cholesky and mode != "exact"
             chord, chord_age = (factor if lag and spd and contact is None else None), 0

@@ -390,3 +390,19 @@ def test_contact_free_closing_that_passes_through_falls_back_to_contact():
     back = [h for h in r.history if h["phase"] == 1]
     assert back and all("stage" in h for h in back)  # the fallback's closing
     assert any(h["phase"] == 0 for h in r.history)
+
+
+def test_contact_solves_make_the_exact_hessian_definite_and_end_at_minima():
+    """A node resting on another layer's edge is a saddle of the barrier (its ``b′∇²d``
+    along the edge): kept indefinite, Newton converged to one on this coarse tube; with
+    the exact Hessian made positive definite (the default with self-contact) it does not,
+    and ends lower."""
+    s, opts = demos.tube(10, 14, pins=7)
+    sc = s.with_self_contact()
+    saddle = sj.solve(sc, definite=False, **opts)
+    assert saddle.converged and saddle.intersection_free and not saddle.stable
+    r = sj.solve(sc, **opts)
+    assert r.converged and r.intersection_free and r.stable, r.summary()
+    assert r.energy < saddle.energy - 1e-4
+    with pytest.raises(ValueError, match="definite"):
+        sj.solve(sc, definite=1, **opts)

@@ -74,6 +74,30 @@ def test_cholesky_refuses_indefinite_matrices_when_spd_is_asked(backend):
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
+def test_definite_factorizer_refuses_indefinite_matrices_on_every_backend(backend, rng):
+    """``definite=True`` (Newton's ``definite``) raises unless A + shift·I is positive
+    definite, SuperLU included (its pivots' signs are the inertia), and solves once the
+    shift makes it so."""
+    n = 12
+    M = rng.normal(size=(n, n))
+    A = sp.csr_matrix(M @ M.T - 2.0 * np.abs(M @ M.T).max() * np.diag(np.r_[1.0, np.zeros(n - 1)]))
+    lam = np.linalg.eigvalsh(A.toarray()).min()
+    assert lam < 0
+    fac = Factorizer(backend, definite=True)
+    with pytest.raises(FactorizationError):
+        fac(A)
+    with pytest.raises(FactorizationError):
+        fac(A, 0.5 * abs(lam))
+    b = rng.normal(size=n)
+    shift = 2.0 * abs(lam)
+    x = fac(A, shift)(b)
+    assert np.allclose((A.toarray() + shift * np.eye(n)) @ x, b, atol=1e-9)
+    # the plain one factorises the indefinite matrix
+    x = Factorizer(backend)(A)(b)
+    assert np.allclose(A @ x, b, atol=1e-8 * np.linalg.cond(A.toarray()))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_factorize_handles_symmetric_indefinite_matrices(backend, rng):
     n = 12
     M = rng.normal(size=(n, n))
