@@ -130,6 +130,11 @@ class _Problem:
         opts = {**_DEFAULTS, **options}
         self.polish = bool(opts.pop("polish", True))
         self.throw = bool(opts.pop("throw", True))
+        # from the flat sheet: close pins and drags as Model.solve does (its own Hessian
+        # treatment unless one is given), then solve and polish from the closed shape
+        self.close = bool(opts.pop("close", False))
+        self.stages = opts.pop("stages", 5)
+        self.close_hessian = options.get("hessian")
         check_options(**opts)
         self.options = opts
         self.cache: OrderedDict[bytes, dict] = OrderedDict()
@@ -175,6 +180,28 @@ class _Problem:
         user_cb = opts.pop("callback", None)
         X0 = m.full_state(x)
         g_start = float(np.abs(m.assembler_at(X0).energy_gradient(X0)[1]).max())
+        closed = 0  # iterations of the closing stages
+        if self.close:
+            pre_opts = {k: v for k, v in opts.items() if k != "hessian"}
+            if self.close_hessian is not None:
+                pre_opts["hessian"] = self.close_hessian
+
+            def bounded(it, xk, rec):  # max_iter bounds the closing's stages together
+                return (user_cb is not None and bool(user_cb(it, xk, rec))) or it >= budget
+
+            pre = m.solve(
+                x,
+                close=True,
+                stages=self.stages,
+                check=False,
+                max_iter=budget,
+                callback=bounded,
+                **{**pre_opts, "gtol": gtol, "rtol": rtol},
+            )
+            closed = pre.iterations
+            budget -= closed
+            if pre.status != Status.NON_FINITE:
+                X0 = m.full_state(pre.x, pre.aux)
 
         def run(xs, rtol_, cb, left):
             return m._newton(
@@ -207,6 +234,7 @@ class _Problem:
                     res = _polish(m, res, gtol, opts.get("linear_solver", "auto"), budget)
         else:
             res = run(X0, rtol, user_cb, budget)
+        res.iterations += closed
         self.last_result = m.last_result = self.model.last_result = res
         if not res.converged and self.throw:
             raise EquilibriumError(
@@ -515,6 +543,10 @@ def equilibrium(scene, params: dict | None = None, x0=None, **solve_options) -> 
             take the scene's values); arrays or tracers of the same shapes.
         x0: (n, 3) start of the Newton solve (default :meth:`Scene.initial_state`);
             not differentiated. Warm-starting from the previous x* speeds up loops.
+            From the default start pins and drags are closed in stages first, as
+            :meth:`~shelljax.model.Model.solve` does (``close``, ``stages``: its
+            options; each stage bounded by ``max_iter``), so that ``equilibrium`` and
+            ``solve`` reach the same shape (the tube: round, not a figure-eight).
         **solve_options: options of :func:`shelljax.newton.newton`. Defaults here:
             ``gtol=1e-10``, ``rtol=0``, ``hessian="gauss-newton"``, and
             ``polish=True`` (once the Gauss–Newton solve has reduced the gradient by
@@ -549,6 +581,9 @@ def equilibrium(scene, params: dict | None = None, x0=None, **solve_options) -> 
             )
         leaves.append(v)
     model = scene.compile()
+    close = solve_options.pop("close", None)
+    if close is None:
+        close = x0 is None and bool(scene.pins or scene.drags)
     if x0 is None:
         x0 = model.initial_state()
     elif not isinstance(x0, jax.core.Tracer):
@@ -556,7 +591,7 @@ def equilibrium(scene, params: dict | None = None, x0=None, **solve_options) -> 
     elif x0.shape != (scene.sheet.n_nodes, 3):
         raise ValueError(f"x0 must have shape ({scene.sheet.n_nodes}, 3), got {x0.shape}")
     x0 = jnp.asarray(x0, dtype=jnp.float64)
-    _, eq = _problem(model, keys, solve_options)
+    _, eq = _problem(model, keys, {**solve_options, "close": close})
     return eq(x0, tuple(leaves))[: scene.sheet.n_nodes]
 
 

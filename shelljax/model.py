@@ -367,7 +367,8 @@ class Model:
         the scene's, 0 or d̂ with self-contact) and every drag the
         target ``goal + s·(start - goal)``, ``s = 1 - k/stages``, and starts from the
         previous stage's shape; stages before the last stop at ``|g| <= stage_gtol``.
-        The last stage (s = 0) is the scene itself. Unless given, ``switch_patience`` is
+        The last stage (s = 0) is the scene itself; a callback that returns True stops
+        the solve, later stages included. Unless given, ``switch_patience`` is
         30 in the stages (see :func:`~shelljax.newton.newton`). Measured from the flat sheet
         (``benchmarks/RESULTS.md``): the tube round (0.1385, the cylinder start's
         energy) instead of the figure-eight (0.365), the animal head 1.721 instead of
@@ -401,9 +402,11 @@ class Model:
         options = dict(options)
         user_cb = options.pop("callback", None)
         done = [0]  # iterations of the earlier stages: the callback counts on across stages
+        stopped = [False]  # a callback that stops the solve stops the later stages too
 
         def callback(it, xk, rec, stage):
-            return user_cb(done[0] + it, xk, {**rec, "stage": stage})
+            stopped[0] = bool(user_cb(done[0] + it, xk, {**rec, "stage": stage}))
+            return stopped[0]
 
         results: list[Result] = []
         for k in range(1, stages + 1):
@@ -422,7 +425,7 @@ class Model:
             r = m._newton(m.assembler, m._contact, x, opts)
             done[0] += r.iterations
             results.append(r)
-            if r.status == "non_finite":
+            if r.status == "non_finite" or stopped[0]:
                 break
             x = r.x
         return _joined(results), results
@@ -439,8 +442,9 @@ class Model:
         x0. The result is an equilibrium of this model either way; its iterations and
         history are those of both phases (records have ``phase``: 0 contact-free, 1 with
         contact; phase-1 records with a ``stage`` are the fallback's closing) and the
-        callback counts on across both. Measured (``benchmarks/RESULTS.md``): tube 67 + 17 iterations, crown 248 +
-        21, boat 144 + 41, animal head 425 + 70.
+        callback counts on across both (a callback that stops phase 1 ends the solve
+        there). Measured (``benchmarks/RESULTS.md``): tube 67 + 17 iterations, crown
+        248 + 30, boat 144 + 84, animal head 425 + 69.
         """
         from .settle import self_intersections
 
@@ -449,9 +453,18 @@ class Model:
         free = self.scene.with_self_contact(False).compile()
         user_cb = options.pop("callback", None)
         opts1 = dict(options)
+        stopped = [False]
         if user_cb is not None:
-            opts1["callback"] = lambda it, xk, rec: user_cb(it, xk, {**rec, "phase": 0})
+
+            def cb1(it, xk, rec):
+                stopped[0] = bool(user_cb(it, xk, {**rec, "phase": 0}))
+                return stopped[0]
+
+            opts1["callback"] = cb1
         r1, _ = free.close(x0, stages=stages, stage_gtol=stage_gtol, **opts1)
+        if stopped[0]:  # the callback stopped the solve: no contact phase
+            r1.history = [{**rec, "phase": 0} for rec in r1.history]
+            return r1
         start, ok = r1.x, r1.status != "non_finite"
         if ok:
             crossing = self_intersections(free.scene, r1.x, min_angle=COINCIDENT_DEGREES)

@@ -215,3 +215,28 @@ def test_a_pendulum_under_gravity_is_not_a_free_rigid_motion():
     h = 1e-3
     fd = float((f(0.5 + h) - f(0.5 - h)) / (2 * h))
     assert d > 0 and abs(d - fd) <= 1e-4 * abs(fd)
+
+
+def test_equilibrium_from_the_flat_sheet_closes_pins_as_solve_does():
+    """From the default start equilibrium closes the pins in stages as solve does: the
+    same round tube (a plain Newton solve from flat lands elsewhere, E ~0.40), with
+    self-contact too (contact-free closing, then contact), equal to solve's to 1e-8."""
+    from shelljax.demos import tube
+    from shelljax.settle import rigid_modes
+
+    s, opts = tube()
+    for scene in (s, s.with_self_contact()):
+        # tight: the tube's softest mode (~2e-5 of the Hessian's scale) turns a residual
+        # of 1e-10 into ~3e-8 in x
+        r = sj.solve(scene, gtol=1e-11, rtol=0.0, **opts)
+        eq = np.asarray(sj.equilibrium(scene, gtol=1e-11, **opts))
+        assert r.converged and r.stable and r.intersection_free
+        # the same shape: the difference less its free rigid motion (the tube holds
+        # nothing; with contact the two solves drift apart by a 3e-8 rigid motion)
+        d = (eq - r.x).ravel()
+        R = rigid_modes(r.x)
+        assert np.abs(d - R @ (R.T @ d)).max() < 1e-8
+        from shelljax.adjoint import last_result
+
+        assert last_result(scene).iterations >= r.iterations - 2  # the closing's counted
+    assert sj.energy(s, np.asarray(sj.equilibrium(s, **opts))) < 0.146
