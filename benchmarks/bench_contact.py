@@ -11,6 +11,10 @@ layers 1.5 d̂ apart; the packaged crown solved) it times, per call:
   ``ipctk.compute_collision_free_stepsize`` (tight-inclusion CCD, same exclusions);
 * ``intersect``: the self-intersection test, ours vs ``ipctk.has_intersections``;
 
+with ``--designs`` (alone) every packaged design and three coarse tubes solved from the
+flat sheet without and with self-contact (contact-free closing first, then contact;
+Newton's ``definite`` on, and, for comparison, off), written to
+``benchmarks/results/contact_designs.md``;
 and, with ``--solves``, contact-on vs contact-off solves of a freely bending 20x30 sheet
 and of the tube demo (nothing within d̂: the cost of having contact switched on); with
 ``--stack`` (alone: the geometry rows are skipped) the contact stress test of
@@ -18,7 +22,7 @@ tests/test_contact_stack.py at a larger size: a strip folded into ten creased la
 1.5 d̂ apart, the bottom held, the top pressed down (iterations, time, compiles, max
 contact pairs, min gap, status, intersection-free).
 
-Run: ``PYTHONPATH=. python benchmarks/bench_contact.py [--solves] [--stack]``.
+Run: ``PYTHONPATH=. python benchmarks/bench_contact.py [--solves] [--stack] [--designs]``.
 """
 
 from __future__ import annotations
@@ -193,8 +197,55 @@ def stack_rows(sizes=((4, 2), (8, 4)), max_iter: int = 25) -> list[str]:
     return rows
 
 
+def _timed(scene, opts, **kw):
+    """The second of two solves (the first compiles): (seconds, result)."""
+    sj.solve(scene, **opts, **kw)
+    t0 = time.perf_counter()
+    r = sj.solve(scene, **opts, **kw)
+    return time.perf_counter() - t0, r
+
+
+def design_rows() -> list[str]:
+    """Designs from flat without and with self-contact (see the module docstring)."""
+    from shelljax.demos import DEMOS, tube
+
+    cases = [(n, *DEMOS[n]()) for n in ("tube", "crown", "boat", "animal")]
+    cases += [(f"tube {a}x{b}, {p} pins", *tube(a, b, p)) for a, b, p in ((8, 12, 6), (10, 14, 7))]
+    rows = [
+        "| design | contact-free | contact (free first) | ratio | contact, definite=False |",
+        "|---|---|---|---|---|",
+    ]
+
+    def cell(t, r):
+        phases = [sum(1 for h in r.history if h.get("phase") == k) for k in (0, 1)]
+        its = f"{phases[0]} + {phases[1]}" if phases[1] else f"{r.iterations}"
+        flags = ("free" if r.intersection_free else "INTERSECTING") + (
+            ", stable" if r.stable else ", SADDLE"
+        )
+        return f"{its} it, {t:.2f} s, E {r.energy:.6f}, {r.status}, {flags}"
+
+    for name, s, opts in cases:
+        opts = {k: v for k, v in opts.items() if k != "x0"}
+        t0, r0 = _timed(s, opts)
+        sc = s.with_self_contact()
+        t1, r1 = _timed(sc, opts)
+        t2, r2 = _timed(sc, opts, definite=False)
+        rows.append(
+            f"| {name} | {cell(t0, r0)} | {cell(t1, r1)} | x{t1 / t0:.2f} | {cell(t2, r2)} |"
+        )
+        print(rows[-1], flush=True)
+    return rows
+
+
 def main(argv: list[str]) -> None:
     print(f"load {open('/proc/loadavg').read().split()[:3]}, ipctk {geo.HAVE_IPCTK}")
+    if "--designs" in argv:
+        rows = design_rows()
+        load = open("/proc/loadavg").read().split()[:3]
+        out = Path(__file__).resolve().parent / "results" / "contact_designs.md"
+        out.write_text("\n".join([f"load {load}", "", *rows]) + "\n")
+        print(f"load {load}; wrote {out}")
+        return
     if "--stack" in argv:
         print(
             "| stack | iterations | time | max pairs | min gap | status | intersecting iterates |"
