@@ -793,6 +793,8 @@ class Session:
                 # closing stages from the flat sheet: this stage (from 0) of ``stages``
                 "stage": self.stats.get("stage") if self.closing else None,
                 "stages": self.stages if self.closing else None,
+                # with self-contact, closing from flat: 0 contact-free, 1 with contact
+                "contact_phase": self.stats.get("phase") if self.closing else None,
                 "checks": self.checks,
                 "energy": _num(self.stats.get("energy")),
                 "grad_norm": _num(self.stats.get("grad_norm")),

@@ -575,6 +575,37 @@ def test_from_the_flat_sheet_pins_close_in_stages_as_sj_solve_does(tmp_path):
     assert stages == set()
 
 
+def test_with_self_contact_the_page_hears_the_contact_free_closing_then_the_contact_phase(
+    tmp_path,
+):
+    from shelljax.demos import DEMOS
+
+    scene, _ = DEMOS["tube"]()
+    scene = scene.with_self_contact()
+    s = Session(scene, root=tmp_path)
+    seen = []
+    notify = s.changed.notify_all
+
+    def spy():
+        f = s.frame()
+        if f["phase"] == "solving" and f["contact_phase"] is not None:
+            seen.append((f["contact_phase"], f["stage"]))
+        notify()
+
+    s.changed.notify_all = spy
+    for _ in range(200):
+        s.step()
+        if s.settled:
+            break
+    assert s.settled
+    phases = [p for p, _ in seen]
+    assert phases and phases[0] == 0 and phases[-1] == 1 and phases == sorted(phases)
+    assert all(st is not None for p, st in seen if p == 0)  # stages of the free closing
+    ref = sj.solve(scene, check=False, max_step=0.1)
+    assert sj.energy(scene, s.x) == pytest.approx(ref.energy, rel=1e-4)
+    assert s.frame()["contact_phase"] is None  # settled: no closing any more
+
+
 def test_frames_carry_the_stretch_when_asked():
     s = small()
     assert "stretch" not in s.frame()

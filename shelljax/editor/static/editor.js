@@ -844,7 +844,11 @@ export function mount(root, transport, options = {}) {
     if (i.phase === "compiling") return "compiling the physics of this new kind of scene (a few seconds, once)…";
     if (i.phase === "error") return "stopped: see the message above";
     if (i.phase === "solving" && i.stage != null) {
-      return `closing pins and drags from the flat sheet: stage ${i.stage + 1} of ${i.stages}, iteration ${i.iteration || 0}, residual |g| ${g}`;
+      const free = i.contact_phase === 0 ? " (contact-free first)" : i.contact_phase === 1 ? " (with contact)" : "";
+      return `closing pins and drags from the flat sheet${free}: stage ${i.stage + 1} of ${i.stages}, iteration ${i.iteration || 0}, residual |g| ${g}`;
+    }
+    if (i.phase === "solving" && i.contact_phase === 1) {
+      return `settling with contact from the contact-free shape (layers held apart): iteration ${i.iteration || 0}, residual |g| ${g}`;
     }
     if (i.phase === "solving") return `solving… iteration ${i.iteration || 0}, residual |g| ${g}`;
     const words = STATUS_WORDS[i.status] || i.status || "";
