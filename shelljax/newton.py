@@ -116,8 +116,10 @@ def new_factorizers(linear_solver: str) -> dict:
     return {
         True: Factorizer(linear_solver, spd=True, refine=0),
         False: Factorizer(linear_solver, spd=False),
-        # the exact Hessian made positive definite by the shift (``definite``)
+        # ``definite``: every matrix checked positive definite (SuperLU by its pivots:
+        # unchecked, it factorises the indefinite contact Hessians of the PSD modes too)
         "definite": Factorizer(linear_solver, definite=True),
+        "definite_psd": Factorizer(linear_solver, refine=0, definite=True),
     }
 
 
@@ -203,7 +205,7 @@ def _direction(facs, H, g, free, tau_rel, tau_floor, use_cholesky, mode, definit
     gf = g.ravel()
     while tau_rel <= 1e8:
         spd = use_cholesky and mode != "exact"
-        key = "definite" if mode == "exact" and definite else spd
+        key = ("definite" if mode == "exact" else "definite_psd") if definite else spd
         try:
             factor = facs[key](H, tau_rel * dscale)
             d = -factor(gf)
@@ -338,7 +340,7 @@ def newton(
     # a solve may start with the factor of the previous solve on this pattern (the next
     # frame of a drag: a new target, a Hessian that hardly changed)
     chord, chord_age = None, 0
-    if lag and contact is None and mode != "exact":
+    if lag and contact is None and mode != "exact" and not definite:
         chord, chord_age = facs[True].latest(3 * asm.n_nodes), facs[True].lag_age
     use_chord = chord is not None and chord_age < lag
     if use_chord:
@@ -377,7 +379,10 @@ def newton(
                 facs, H, g, ~asm.fixed_dof, tau_rel, tau_floor, use_cholesky, mode, definite
             )
             spd = factor is not None and use_cholesky and mode != "exact"
-            chord, chord_age = (factor if lag and spd and contact is None else None), 0
+            chord, chord_age = (
+                (factor if lag and spd and contact is None and not definite else None),
+                0,
+            )
         gf = g.ravel()
         d = d.reshape(-1, 3)
         capped = False
