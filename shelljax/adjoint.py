@@ -133,8 +133,9 @@ class _Problem:
         # from the flat sheet: close pins and drags as Model.solve does (its own Hessian
         # treatment unless one is given), then solve and polish from the closed shape
         self.close = bool(opts.pop("close", False))
-        self.stages = opts.pop("stages", 5)
-        self.close_hessian = options.get("hessian")
+        # the closing's own options: its stages, and a Hessian treatment only if given
+        self.close_options = {k: options[k] for k in ("stages", "hessian") if k in options}
+        opts.pop("stages", None)
         check_options(**opts)
         self.options = opts
         self.cache: OrderedDict[bytes, dict] = OrderedDict()
@@ -183,8 +184,6 @@ class _Problem:
         closed = 0  # iterations of the closing stages
         if self.close:
             pre_opts = {k: v for k, v in opts.items() if k != "hessian"}
-            if self.close_hessian is not None:
-                pre_opts["hessian"] = self.close_hessian
 
             def bounded(it, xk, rec):  # max_iter bounds the closing's stages together
                 return (user_cb is not None and bool(user_cb(it, xk, rec))) or it >= budget
@@ -192,11 +191,10 @@ class _Problem:
             pre = m.solve(
                 x,
                 close=True,
-                stages=self.stages,
                 check=False,
                 max_iter=budget,
                 callback=bounded,
-                **{**pre_opts, "gtol": gtol, "rtol": rtol},
+                **{**pre_opts, **self.close_options, "gtol": gtol, "rtol": rtol},
             )
             closed = pre.iterations
             budget -= closed

@@ -314,7 +314,7 @@ class Model:
         stages: int = 5,
         stage_gtol: float = 1e-3,
         check: bool = True,
-        free_first: bool | None = None,
+        free_first: bool = True,
         **options,
     ) -> Result:
         """Static equilibrium from x0 (default :meth:`initial_state`); see :func:`newton`.
@@ -330,10 +330,10 @@ class Model:
                 its first steps reach (the tube: a self-crossing figure-eight at 2.6x
                 the round tube's energy); closing reaches the natural shape.
             stages, stage_gtol: of :meth:`close`.
-            free_first: with self-contact, close the contact-free scene first (its pins
-                resting at 0) and settle with contact from its result when that is
-                intersection-free (:meth:`close_free_first`). Default (None): when
-                closing a scene with self-contact. Closed with contact throughout, strip
+            free_first: when closing a scene with self-contact, close the contact-free
+                scene first (its pins resting at 0) and settle with contact from its
+                result when that is intersection-free (:meth:`close_free_first`;
+                False: closed with contact throughout). Closed with contact throughout, strip
                 ends that must pass each other on the way to their glued overlap stop on
                 each other (the crown: 1780 iterations, energy 247, against 21 contact
                 iterations after the contact-free closing).
@@ -345,12 +345,10 @@ class Model:
         if close is None:
             close = x0 is None and bool(self.scene.pins or self.scene.drags)
         x = self.place_fixed(self.initial_state() if x0 is None else x0)
-        if free_first is None:
-            free_first = close and self.scene.self_contact is not None
-        if close and free_first and self.scene.self_contact is not None:
-            res = self.close_free_first(x, stages=stages, stage_gtol=stage_gtol, **options)
-        elif close:
-            res = self.close(x, stages=stages, stage_gtol=stage_gtol, **options)[0]
+        if close:
+            res = self.close(
+                x, stages=stages, stage_gtol=stage_gtol, free_first=free_first, **options
+            )[0]
         else:
             res = self._newton(self.assembler, self._contact, x, options)
         if check and res.status != "non_finite":
@@ -359,7 +357,13 @@ class Model:
         return res
 
     def close(
-        self, x0, *, stages: int = 5, stage_gtol: float = 1e-3, **options
+        self,
+        x0,
+        *,
+        stages: int = 5,
+        stage_gtol: float = 1e-3,
+        free_first: bool = True,
+        **options,
     ) -> tuple[Result, list[Result]]:
         """Solve closing the pins (and drags) in ``stages`` solves.
 
@@ -375,12 +379,19 @@ class Model:
         1.742, a tube glued along its short edges 0.068 instead of 0.184 (self-crossing);
         the boat, the crown and a cone reach the same minimum either way.
 
+        With self-contact and ``free_first`` the scene is closed by
+        :meth:`close_free_first` instead (contact-free, then contact).
+
         Returns:
             (the final result, with the iterations and history of every stage; every
-            stage's own result).
+            stage's own result: with ``free_first`` and self-contact, the final result
+            alone).
         """
         if isinstance(stages, bool) or not isinstance(stages, int) or stages < 1:
             raise ValueError(f"stages must be an integer >= 1, got {stages!r}")
+        if free_first and self.scene.self_contact is not None:
+            res = self.close_free_first(x0, stages=stages, stage_gtol=stage_gtol, **options)
+            return res, [res]
         x = self.place_fixed(x0)
         P = self.params
         pins = next((s for s in self.sets if s.name == "pin"), None)
@@ -450,6 +461,7 @@ class Model:
 
         if self.scene.self_contact is None:
             return self.close(x0, stages=stages, stage_gtol=stage_gtol, **options)[0]
+        x0 = self.place_fixed(x0)
         free = self.scene.with_self_contact(False).compile()
         user_cb = options.pop("callback", None)
         opts1 = dict(options)
@@ -465,13 +477,13 @@ class Model:
         if stopped[0]:  # the callback stopped the solve: no contact phase
             r1.history = [{**rec, "phase": 0} for rec in r1.history]
             return r1
-        start, ok = r1.x, r1.status != "non_finite"
+        ok = r1.status != "non_finite"
         if ok:
             crossing = self_intersections(free.scene, r1.x, min_angle=COINCIDENT_DEGREES)
             ok = not len(crossing)
         if ok:
             try:
-                self.contact.check(start)
+                self.contact.check(r1.x)
             except ValueError:
                 ok = False
         opts2 = dict(options)
@@ -480,9 +492,9 @@ class Model:
                 r1.iterations + it, xk, {**rec, "phase": 1}
             )
         if ok:
-            r2 = self._newton(self.assembler, self._contact, start, opts2, aux=r1.aux)
+            r2 = self._newton(self.assembler, self._contact, r1.x, opts2, aux=r1.aux)
         else:  # it passed through itself (or touches): close with contact from x0 instead
-            r2 = self.close(x0, stages=stages, stage_gtol=stage_gtol, **opts2)[0]
+            r2 = self.close(x0, stages=stages, stage_gtol=stage_gtol, free_first=False, **opts2)[0]
         r2.history = [{**rec, "phase": 0} for rec in r1.history] + [
             {**rec, "phase": 1, "time": rec["time"] + r1.time} for rec in r2.history
         ]

@@ -79,14 +79,10 @@ def close_pins(
     """Solve ``scene`` closing its pins and drags in ``stages`` solves (rest length s·gap,
     drag targets moved from the dragged points' start positions); the scene's model's
     :meth:`~shelljax.model.Model.close`, which a plain ``solve(scene)`` from the flat
-    sheet uses; with self-contact its contact-free closing, then the contact solve
-    (:meth:`~shelljax.model.Model.close_free_first`, as ``solve`` does). Returns (final
+    sheet uses (with self-contact: contact-free first, then contact). Returns (final
     result, every stage's result; with self-contact the final result alone)."""
     m = scene.compile()
     x = m.initial_state() if x0 is None else x0
-    if scene.self_contact is not None:
-        res = m.close_free_first(x, stages=stages, stage_gtol=stage_gtol, **options)
-        return res, [res]
     return m.close(x, stages=stages, stage_gtol=stage_gtol, **options)
 
 

@@ -539,6 +539,22 @@ def test_contact_switches_on_and_off_as_undo_steps():
     assert s.scene.self_contact is not None and s.scene.ground is not None
 
 
+def _settle_watching_frames(s, look, steps: int = 200) -> None:
+    """Step s until settled, calling look(frame) at every published frame (each one
+    notifies: what would a page get now?)."""
+    notify = s.changed.notify_all
+
+    def spy():
+        look(s.frame())
+        notify()
+
+    s.changed.notify_all = spy
+    for _ in range(steps):
+        s.step()
+        if s.settled:
+            break
+
+
 def test_from_the_flat_sheet_pins_close_in_stages_as_sj_solve_does(tmp_path):
     from shelljax.demos import DEMOS
 
@@ -546,20 +562,13 @@ def test_from_the_flat_sheet_pins_close_in_stages_as_sj_solve_does(tmp_path):
     s = Session(scene, root=tmp_path, solve_options={"stages": 4})
     assert s.stages == 4
     stages = set()
-    notify = s.changed.notify_all
 
-    def spy():  # every published frame notifies: what would a page get now?
-        f = s.frame()
+    def look(f):
         if f["stage"] is not None:
             stages.add(f["stage"])
             assert f["stages"] == 4
-        notify()
 
-    s.changed.notify_all = spy
-    for _ in range(200):
-        s.step()
-        if s.settled:
-            break
+    _settle_watching_frames(s, look)
     assert s.settled and stages == {0, 1, 2, 3}
     ref = sj.solve(scene, check=False, stages=4, max_step=0.1)
     plain = sj.solve(scene, check=False, close=False, max_step=0.1)
@@ -584,19 +593,12 @@ def test_with_self_contact_the_page_hears_the_contact_free_closing_then_the_cont
     scene = scene.with_self_contact()
     s = Session(scene, root=tmp_path)
     seen = []
-    notify = s.changed.notify_all
 
-    def spy():
-        f = s.frame()
+    def look(f):
         if f["phase"] == "solving" and f["contact_phase"] is not None:
             seen.append((f["contact_phase"], f["stage"]))
-        notify()
 
-    s.changed.notify_all = spy
-    for _ in range(200):
-        s.step()
-        if s.settled:
-            break
+    _settle_watching_frames(s, look)
     assert s.settled
     phases = [p for p, _ in seen]
     assert phases and phases[0] == 0 and phases[-1] == 1 and phases == sorted(phases)
