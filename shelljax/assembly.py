@@ -799,8 +799,13 @@ def _summed(index: list, values: list, size: int) -> np.ndarray:
     return np.bincount(np.concatenate(index), np.concatenate(values), minlength=size).astype(float)
 
 
-#: elements per call of a :class:`Combined`'s kernels
+#: elements per call of a :class:`Combined`'s energy and activity kernels
 CHUNK = 256
+#: elements per call of its derivative kernels: their cost is linear in the chunk
+#: above ~64 elements (point–triangle 8-14 µs, edge–edge ~21 µs an element with the
+#: Hessian), and a few dozen active pairs is the usual case (the crown: ~40), where
+#: a padded 256-chunk tripled the contact iteration's kernel time
+DERIV_CHUNK = 64
 
 
 class Combined:
@@ -865,15 +870,17 @@ class Combined:
                 keep = ~(fixed_dof[d][:, :, None] | fixed_dof[d][:, None, :]).reshape(len(s), -1)
             self._parts.append((s, d, slots, keep))
 
-    def _chunks(self, s: ElementSet, x: np.ndarray, sel: np.ndarray | None = None):
-        """(rows, xl (C, k + r, 3), params) of each chunk of set s (its elements ``sel``,
-        default all) at x; the last chunk padded with copies of its first element."""
+    def _chunks(
+        self, s: ElementSet, x: np.ndarray, sel: np.ndarray | None = None, size: int = CHUNK
+    ):
+        """(rows, xl (size, k + r, 3), params) of each chunk of set s (its elements
+        ``sel``, default all) at x; the last chunk padded with copies of its first element."""
         sel = np.arange(len(s)) if sel is None else sel
         xl_all = np.asarray(s.local(x), dtype=self.dtype)
         params = jax.tree_util.tree_map(np.asarray, s.params)
-        for lo in range(0, len(sel), CHUNK):
-            rows = sel[lo : lo + CHUNK]
-            take = lambda a, rows=rows: _pad(a[rows], CHUNK)
+        for lo in range(0, len(sel), size):
+            rows = sel[lo : lo + size]
+            take = lambda a, rows=rows: _pad(a[rows], size)
             yield rows, take(xl_all), jax.tree_util.tree_map(take, params)
 
     def _kernels(self, s: ElementSet):
@@ -912,8 +919,9 @@ class Combined:
             out[k] = out.get(k, 0.0) + v
         return out
 
-    def _extra(self, x, hessian: bool, eliminate: bool):
-        """(energy, gradient (n, 3), Hessian data over the union pattern or None)."""
+    def _extra(self, x, hessian: bool, eliminate: bool, project: bool = False):
+        """(energy, gradient (n, 3), Hessian data over the union pattern or None);
+        ``project``: each element's Hessian clamped to its PSD part."""
         N = 3 * self.n_nodes
         E = 0.0
         gi, gv, hi, hv = [], [], [], []  # one bincount each at the end, not one per chunk
@@ -925,14 +933,13 @@ class Combined:
                 sel = np.flatnonzero(self._per_element(s, x, 3))
             # every chunk dispatched before any is read: JAX runs them while the host
             # prepares the next
-            runs = [
-                (rows, (k_egh if hess else k_eg)(xl, p)) for rows, xl, p in self._chunks(s, x, sel)
-            ]
+            k = k_egh if hess else k_eg
+            runs = [(rows, k(xl, p)) for rows, xl, p in self._chunks(s, x, sel, DERIV_CHUNK)]
             for rows, out in runs:
                 m = len(rows)
                 e, ge, *He = (np.asarray(a)[:m] for a in out)
                 if hess:
-                    w = He[0].reshape(m, -1)
+                    w = (_psd_projection(He[0]) if project else He[0]).reshape(m, -1)
                     hi.append(slots[rows].ravel())
                     hv.append((w * keep[rows] if eliminate else w).ravel())
                 E += float(e.sum())
@@ -954,10 +961,10 @@ class Combined:
     def evaluate(self, x, mode: str = "exact", eliminate: bool = True):
         """(energy, gradient (n, 3), Hessian CSR (3n, 3n)) at x (see :meth:`Assembler.evaluate`).
 
-        The sets have no Gauss–Newton or projected treatment of their own (contact:
-        the exact Hessian in every mode)."""
+        The sets' Hessians are exact in ``"exact"`` mode and projected per element to
+        their PSD parts in the others (IPC's treatment of contact barriers)."""
         e0, g0, H0 = self.base.evaluate(x, mode, eliminate)
-        e1, g1, data = self._extra(x, True, eliminate)
+        e1, g1, data = self._extra(x, True, eliminate, project=mode != "exact")
         data[self._map_base] += H0.data
         N = 3 * self.n_nodes
         H = sp.csr_matrix((data, self.indices, self.indptr), shape=(N, N))

@@ -144,6 +144,7 @@ class Model:
         self._step_cache = None
         self._problems: OrderedDict = OrderedDict()
         self._aux_asm = None
+        self._free_model: Model | None = None  # the contact-free model (close_free_first)
         if _base is None:
             self.structure = structure_key(scene)
             self.sets = scene.element_sets(self.params)
@@ -462,7 +463,10 @@ class Model:
         if self.scene.self_contact is None:
             return self.close(x0, stages=stages, stage_gtol=stage_gtol, **options)[0]
         x0 = self.place_fixed(x0)
-        free = self.scene.with_self_contact(False).compile()
+        if self._free_model is None:
+            # kept: compiling a new scene object locates its pins anew (the tube: ~70 ms)
+            self._free_model = self.scene.with_self_contact(False).compile()
+        free = self._free_model
         user_cb = options.pop("callback", None)
         opts1 = dict(options)
         stopped = [False]

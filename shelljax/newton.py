@@ -48,6 +48,9 @@ __all__ = ["Result", "Status", "solve", "step", "newton", "STATUS", "NEWTON_HESS
 NEWTON_HESSIANS = ("gauss-newton", "project", "exact", "hybrid")
 #: GN iterations over which ``switch_stall`` measures the energy's decrease
 STALL_RUN = 6
+#: under ``definite``, ``"hybrid"`` goes back to Gauss–Newton where the exact Hessian
+#: needs a larger relative shift than this
+EXACT_SHIFT_MAX = 1e-3
 
 #: status name -> what it means (the messages of :class:`Status`)
 STATUS = {s.value: s.message for s in Status}
@@ -279,7 +282,11 @@ def newton(
     node rests on another layer's edge (the barrier's ``b′∇²d`` along the edge): an 8x12
     tube with contact ended at a minimum eigenvalue of −2.0 of the Hessian's scale, E
     0.1585, and is stable at 0.1509 with it; on for a scene with self-contact
-    (:class:`~shelljax.model.Model`). Off elsewhere: from the flat sheet it led the
+    (:class:`~shelljax.model.Model`). With ``"hybrid"``, an exact Hessian that needs a
+    relative shift above :data:`EXACT_SHIFT_MAX` is not used: the iteration goes back to
+    Gauss–Newton, where contact Hessians are projected to their PSD parts
+    (:class:`~shelljax.assembly.Combined`), until full steps show the local regime again
+    (the boat's contact phase 84 → 33 iterations, the crown's 30 → 22). Off elsewhere: from the flat sheet it led the
     animal head into another minimum (E 3.74 against 1.72).
 
     ``contact``: a :class:`~shelljax.elements.contact.ContactSolver` (or anything with
@@ -378,6 +385,16 @@ def newton(
             d, factor, tau_rel, use_cholesky = _direction(
                 facs, H, g, ~asm.fixed_dof, tau_rel, tau_floor, use_cholesky, mode, definite
             )
+            if definite and hessian == "hybrid" and mode == "exact" and tau_rel > EXACT_SHIFT_MAX:
+                # the exact Hessian is far from definite here (contact: the barrier's
+                # b′∇²d at small gaps): its shifted step is a short gradient step, while
+                # the Gauss–Newton matrix with PSD-projected contact needs no shift
+                mode, local_steps, gn_run, gn_energies = "gauss-newton", 0, 0, []
+                e, g, H = asm.evaluate(x, mode)
+                tau_rel = tau_floor
+                d, factor, tau_rel, use_cholesky = _direction(
+                    facs, H, g, ~asm.fixed_dof, tau_rel, tau_floor, use_cholesky, mode, definite
+                )
             spd = factor is not None and use_cholesky and mode != "exact"
             chord, chord_age = (
                 (factor if lag and spd and contact is None and not definite else None),

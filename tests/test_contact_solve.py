@@ -2,8 +2,11 @@
 itself stops on itself (and goes through without contact), contact-set changes reuse
 the compiled kernels, scenes without contact pay nothing, scene options and files."""
 
+import functools
 import json
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -108,14 +111,48 @@ def test_contact_set_changes_do_not_recompile():
     assert all(a.base is sc.assembler for a in asms)
 
 
-def test_pairs_evaluated_apart_equal_the_assembler_of_the_pairs():
+@functools.cache
+def _pair_derivatives(energy, active):
+    """Jitted (activity, energy, jax.grad, jax.hessian) of an element energy, vmapped."""
+    f = lambda xl, p: (active(xl, p), energy(xl, p), jax.grad(energy)(xl, p),
+                       jax.hessian(energy)(xl, p))  # fmt: skip
+    return jax.jit(jax.vmap(f))
+
+
+def _pair_reference(sets, x, n):
+    """(energy, gradient (n, 3), exact Hessian (3n, 3n), its per-element PSD projection,
+    energy per set) of element sets summed element by element from ``jax.grad`` /
+    ``jax.hessian`` of their energies: the reference for :class:`assembly.Combined`."""
+    E, terms = 0.0, {}
+    g, H, P = np.zeros(3 * n), np.zeros((3 * n, 3 * n)), np.zeros((3 * n, 3 * n))
+    for es in sets:
+        xl = jnp.asarray(es.local(x))
+        act, e, ge, He = (
+            np.asarray(a) for a in _pair_derivatives(es.energy, es.active)(xl, es.params)
+        )
+        e, ge, He = np.where(act, e, 0.0), ge.reshape(len(es), -1), He.reshape(len(es), 12, 12)
+        w, V = np.linalg.eigh(He)
+        Pe = (V * np.maximum(w, 0)[:, None, :]) @ np.swapaxes(V, 1, 2)
+        terms[es.name] = float(e.sum())
+        E += terms[es.name]
+        d = es.dofs()
+        for k in np.flatnonzero(act):
+            g[d[k]] += ge[k]
+            H[np.ix_(d[k], d[k])] += He[k]
+            P[np.ix_(d[k], d[k])] += Pe[k]
+    return E, g.reshape(n, 3), H, P, terms
+
+
+def test_pairs_evaluated_apart_equal_the_sum_of_their_elements():
     """assembly.Combined (chunked pair kernels, derivatives of the pairs in the band
-    only, host-side sum into the union pattern) against the scene's assembler plus an
-    Assembler of the pair sets (its own fused kernel and pattern): values, gradients,
-    Hessians with and without the fixed-node elimination, energy per term,
-    connectivity. The folded sheet's aligned layers have exactly parallel edge pairs:
-    zero energy, non-zero Hessian."""
-    from shelljax.assembly import CHUNK, Assembler
+    only, host-side sum into the union pattern) against the scene's assembler plus the
+    pairs summed one by one from ``jax.grad`` / ``jax.hessian``: values, gradients,
+    Hessians (exact; per element projected to PSD in the other modes, IPC's treatment)
+    with and without the fixed-node elimination, energy per term, connectivity. The
+    folded sheet's aligned layers have exactly parallel edge pairs (zero energy) and put
+    nodes exactly on closest-feature boundaries, where the Hessian jumps with each
+    evaluation's rounding: Hessians are compared at a state jittered off them."""
+    from shelljax.assembly import CHUNK, DERIV_CHUNK
 
     s, x0, upper = _folded()
     sc = s.with_self_contact(dhat=0.01)
@@ -124,32 +161,37 @@ def test_pairs_evaluated_apart_equal_the_assembler_of_the_pairs():
     x = x0.copy()
     x[upper, 2] = 0.005
     c = solver.assembler(x)
-    assert max(len(es) for es in c.extra) > CHUNK  # several chunks
-    pairs = Assembler(c.n_nodes, c.extra)
-    e0, g0, H0 = base.evaluate(x, "exact", eliminate=False)
-    e2, g2, H2 = pairs.evaluate(x, "exact", eliminate=False)
-    H = H0 + H2
-    scale = abs(H).max()
-    e1, g1, H1 = c.evaluate(x, "exact", eliminate=False)
+    n = c.n_nodes
+    assert max(len(es) for es in c.extra) > CHUNK > DERIV_CHUNK  # several chunks
+    e0, g0, _ = base.evaluate(x, "exact", eliminate=False)
+    e2, g2, _, _, terms2 = _pair_reference(c.extra, x, n)
+    e1, g1, _ = c.evaluate(x, "exact", eliminate=False)
     assert e1 == pytest.approx(e0 + e2, rel=1e-13)
     np.testing.assert_allclose(g1, g0 + g2, rtol=0, atol=1e-12 * np.abs(g0 + g2).max())
-    assert abs(H1 - H).max() <= 1e-12 * scale and abs(H1 - H1.T).max() <= 1e-12 * scale
+    xj = x + 1e-6 * np.random.default_rng(0).standard_normal(x.shape)
+    _, _, H2, P2, _ = _pair_reference(c.extra, xj, n)
+    H = base.hessian(xj).toarray() + H2
+    scale = abs(H).max()
+    H1 = c.hessian(xj).toarray()
+    assert abs(H1 - H).max() <= 1e-9 * scale and abs(H1 - H1.T).max() <= 1e-12 * scale
     # elimination: identity on the fixed rows and columns, the free block unchanged
     free = ~base.fixed_dof
     _, ge, He = c.evaluate(x, "exact")
     assert np.all(ge[base.fixed] == 0) and np.allclose(ge[~base.fixed], g1[~base.fixed])
-    He = He.toarray()
-    assert abs(He[np.ix_(free, free)] - H.toarray()[np.ix_(free, free)]).max() <= 1e-12 * scale
+    He = c.evaluate(xj, "exact")[2].toarray()
+    assert abs(He[np.ix_(free, free)] - H[np.ix_(free, free)]).max() <= 1e-9 * scale
     np.testing.assert_array_equal(He[np.ix_(~free, ~free)], np.eye(int((~free).sum())))
     assert not He[np.ix_(~free, free)].any()
-    # Gauss–Newton treats the scene's terms only: the pairs enter with their exact Hessian
-    dH = c.hessian(x, "gauss-newton") - base.hessian(x, "gauss-newton")
-    assert abs(dH - H2).max() <= 1e-12 * scale
+    # the other modes: the pairs' share is PSD where their exact Hessian is not
+    dH = (c.hessian(xj, "gauss-newton") - base.hessian(xj, "gauss-newton")).toarray()
+    assert abs(dH - P2).max() <= 1e-9 * scale
+    assert np.linalg.eigvalsh(dH).min() >= -1e-9 * scale
+    assert np.linalg.eigvalsh(H2).min() < -1e-3 * scale
     assert c.energy(x) == pytest.approx(e0 + e2, rel=1e-13)
     np.testing.assert_allclose(c.energy_gradient(x, eliminate=False)[1], g1, atol=1e-12 * scale)
-    terms = c.energy_terms(x)
-    assert terms == pytest.approx({**base.energy_terms(x), **pairs.energy_terms(x)}, rel=1e-12)
-    np.testing.assert_array_equal(c._key, np.union1d(base._key, pairs._key))
+    assert c.energy_terms(x) == pytest.approx({**base.energy_terms(x), **terms2}, rel=1e-12)
+    keys = [(es.idx[:, :, None] * n + es.idx[:, None, :]).ravel() for es in c.extra]
+    np.testing.assert_array_equal(c._key, np.union1d(base._key, np.concatenate(keys)))
 
 
 def test_scene_without_contact_has_no_contact_set():
@@ -392,17 +434,17 @@ def test_contact_free_closing_that_passes_through_falls_back_to_contact():
     assert any(h["phase"] == 0 for h in r.history)
 
 
-def test_contact_solves_make_the_exact_hessian_definite_and_end_at_minima():
-    """A node resting on another layer's edge is a saddle of the barrier (its ``b′∇²d``
-    along the edge): kept indefinite, Newton converged to one on this coarse tube; with
-    the exact Hessian made positive definite (the default with self-contact) it does not,
-    and ends lower."""
-    s, opts = demos.tube(10, 14, pins=7)
+def test_contact_solves_of_coarse_tubes_end_at_stable_minima():
+    """A coarse tube, where nodes rest on another layer's edges (saddles of the barrier,
+    its ``b′∇²d`` along the edge): the contact solve (positive-definite Newton matrices,
+    contact Hessians projected while far, exact near the end) ends at a stable,
+    intersection-free minimum. This 8x12 tube with 12 pins jammed before the projection
+    (E 0.246, |g| 4.2 after 200 iterations)."""
+    s, opts = demos.tube(8, 12, pins=12)
     sc = s.with_self_contact()
-    saddle = sj.solve(sc, definite=False, **opts)
-    assert saddle.converged and saddle.intersection_free and not saddle.stable
     r = sj.solve(sc, **opts)
     assert r.converged and r.intersection_free and r.stable, r.summary()
-    assert r.energy < saddle.energy - 1e-4
+    assert r.energy < 0.15
+    assert any(h["hessian"] == "exact" for h in r.history if h["phase"] == 1)
     with pytest.raises(ValueError, match="definite"):
         sj.solve(sc, definite=1, **opts)

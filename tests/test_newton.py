@@ -352,3 +352,29 @@ def test_statuses_are_an_enum_that_compares_as_strings():
     res = sj.solve(PLAIN, max_iter=0)
     assert isinstance(res.status, sj.Status) and res.status == "max_iterations"
     assert res.message == sj.Status.MAX_ITERATIONS.message
+
+
+def _saddle_energy(x, p):
+    """``a² - b² + b⁴`` of one node's (a, b) = (x, y), plus ``z²``: a saddle at 0, minima
+    at b = ±1/√2."""
+    a, b, c = x[0]
+    return a * a - b * b + b**4 + c * c + 0.0 * p["w"]
+
+
+def test_definite_newton_does_not_stop_at_a_saddle():
+    """Newton with the exact Hessian steps onto the saddle from beside it (an indefinite
+    but descending direction); ``definite=True`` shifts the Hessian until it is positive
+    definite and goes down to a minimum instead."""
+    from shelljax.assembly import Assembler, ElementSet
+    from shelljax.newton import newton
+
+    es = ElementSet("saddle", _saddle_energy, np.array([[0]]), {"w": np.zeros(1)})
+    asm = Assembler(1, [es])
+    x0 = np.array([[0.1, 1e-3, 0.0]])
+    plain = newton(asm, x0, hessian="exact", gtol=1e-6, rtol=0.0)
+    assert plain.converged and abs(plain.x[0, 1]) < 1e-6  # at the saddle
+    assert np.linalg.eigvalsh(asm.hessian(plain.x).toarray()).min() < 0
+    r = newton(asm, x0, hessian="exact", gtol=1e-12, rtol=0.0, definite=True)
+    assert r.converged and abs(abs(r.x[0, 1]) - np.sqrt(0.5)) < 1e-9
+    assert r.energy == pytest.approx(-0.25, abs=1e-12) and plain.energy > -1e-12
+    assert np.linalg.eigvalsh(asm.hessian(r.x).toarray()).min() > 0
