@@ -291,6 +291,14 @@ def _swept_boxes(x, dx, prims, pad):
     return lo - pad, hi + pad
 
 
+def _overlapping(x, dx, prims_a, prims_b, pairs, pad):
+    """The rows of ``pairs`` whose primitives' boxes (node ids (P, k) and (P, l)), swept
+    over x → x + dx and padded by pad / 2, overlap."""
+    lo_a, hi_a = _swept_boxes(x, dx, prims_a, 0.5 * pad)
+    lo_b, hi_b = _swept_boxes(x, dx, prims_b, 0.5 * pad)
+    return pairs[np.all((lo_a <= hi_b) & (lo_b <= hi_a), axis=1)]
+
+
 def pt_distances(x: np.ndarray, pairs: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """Distances (P,) of node–triangle ``pairs`` (P, 2) [node, triangle] at x (n, 3)."""
     pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
@@ -521,6 +529,7 @@ def safe_step(
     reach: float = np.inf,
     pad: float = 0.0,
     candidates: dict | None = None,
+    pairs: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> float:
     """Largest α in (0, 1] such that the step ``x + α dx`` provably crosses no contact.
 
@@ -539,7 +548,10 @@ def safe_step(
     ``reach`` caps α·max|dx| first (keeps the search local). A ``candidates`` dict
     receives the swept step (``"sweep"``, (n, 3)) and the pairs that may come within
     ``pad`` on it (``"pt"``, ``"ee"``): every pair within ``pad`` at any point of the
-    step is among them (the solver's next active set is found there).
+    step is among them (the solver's next active set is found there). ``pairs`` ((P, 2)
+    node–triangle, (Q, 2) edge–edge): a superset of those pairs known to the caller (a
+    Verlet list, :class:`~shelljax.elements.contact.ContactSolver`): the broad phase is
+    skipped and they are the candidates.
     """
     x = np.asarray(x, float)
     dx = np.asarray(dx, float).reshape(x.shape)
@@ -562,13 +574,23 @@ def safe_step(
     jobs = []
     # pairs whose boxes swept over the step stay apart cannot touch on it
     sweep = alpha * dx
-    pairs, d = point_triangle_pairs(x, triangles, pad, excluded, nodes=nodes, dx=sweep)
+    given = pairs
+    if given is None:
+        pairs, d = point_triangle_pairs(x, triangles, pad, excluded, nodes=nodes, dx=sweep)
+    else:  # the listed pairs whose swept, padded boxes overlap (the broad phase's test)
+        pairs = _overlapping(x, sweep, given[0][:, :1], triangles[given[0][:, 1]], given[0], pad)
+        d = pt_distances(x, pairs, triangles)
     if len(pairs):
         jobs.append(("pt", pairs, d, pairs[:, :1], triangles[pairs[:, 1]]))
     if candidates is not None:
         candidates.update(sweep=sweep, pt=pairs, ee=np.zeros((0, 2), np.int64))
     if edges is not None and len(edges):
-        epairs, ed = edge_edge_pairs(x, edges, pad, excluded, dx=sweep)
+        if given is None:
+            epairs, ed = edge_edge_pairs(x, edges, pad, excluded, dx=sweep)
+        else:
+            e1 = given[1]
+            epairs = _overlapping(x, sweep, edges[e1[:, 0]], edges[e1[:, 1]], e1, pad)
+            ed = ee_distances(x, epairs, edges)
         if candidates is not None:
             candidates["ee"] = epairs
         if len(epairs):

@@ -398,8 +398,7 @@ def test_closing_with_self_contact_goes_contact_free_first():
     """From the flat sheet a self-contact scene is closed contact-free, then settled with
     the barrier on from that (intersection-free) shape: an equilibrium of the contact
     model, reported as such, each record saying its phase."""
-    # README's tube (on coarser tubes, 8x12 and 10x14, the contact phase ends at a
-    # saddle, which the result reports: UNSTABLE)
+    # README's tube
     s, opts = demos.tube()
     sc = s.with_self_contact()
     seen = []
@@ -412,13 +411,12 @@ def test_closing_with_self_contact_goes_contact_free_first():
     assert r.iterations == len(r.history)
     m = sc.compile()
     assert np.abs(m.gradient(r.x, eliminate=True)).max() < 1e-6
-    # the contact phase moved it: the pins rest at d̂, the layers are held apart
-    free = sj.solve(s, **opts)
-    assert abs(r.energy - free.energy) > 1e-4
-    assert r.iterations > free.iterations
-    # closed with contact throughout (the former route) reaches an equilibrium too
-    whole = sj.solve(sc, free_first=False, **opts)
-    assert whole.converged and not any("phase" in h for h in whole.history)
+    # the contact phase moved it: the pins rest at d̂, the layers are held apart (phase 0
+    # is the contact-free scene's own closing: closing with contact from the start, the
+    # fallback, is the next test's)
+    free = [h for h in r.history if h["phase"] == 0]
+    assert free[-1]["energy"] == pytest.approx(sj.solve(s, **opts).energy, rel=1e-9)
+    assert abs(r.energy - free[-1]["energy"]) > 1e-4 and r.iterations > len(free)
 
 
 def test_contact_free_closing_that_passes_through_falls_back_to_contact():
@@ -448,3 +446,47 @@ def test_contact_solves_of_coarse_tubes_end_at_stable_minima():
     assert any(h["hessian"] == "exact" for h in r.history if h["phase"] == 1)
     with pytest.raises(ValueError, match="definite"):
         sj.solve(sc, definite=1, **opts)
+
+
+def test_verlet_list_step_bounds_are_safe_and_hold_the_next_active_pairs():
+    """ContactSolver's step bound from its Verlet list (pairs within pad + skin at the
+    list's state, reused while no node has moved skin/2), over a walk of small steps
+    along and towards the lower layer (the list reused), a step too long for a list (the swept
+    broad phase) and more small ones: each bound is at least the swept broad phase's
+    (it considers fewer far pairs) and as safe (the full bounded step is strictly
+    feasible and crosses what the swept one's crosses), and every pair within the active radius at the
+    new state is among the step's candidates (the next active set is found there)."""
+    s, x0, upper = _folded()
+    sc = s.with_self_contact(dhat=0.01)
+    listed = contact.ContactSolver(sc, sc.assembler)
+    swept = contact.ContactSolver(sc, sc.assembler)
+    swept._listed = lambda x, dx: None
+    tris = listed.triangles
+    rng = np.random.default_rng(3)
+    x = x0.copy()
+    x[upper, 2] = 0.012
+    h = listed.skin / 0.25
+    builds = used = 0
+    for k in range(14):
+        scale = 2.0 * h if k == 9 else 0.04 * h  # step 9 too long for a list
+        dx = np.zeros_like(x)  # the upper layer slid along and pressed down, wobbling
+        dx[upper] = 0.2 * scale * rng.standard_normal(x[upper].shape)
+        dx[upper, 1] += scale
+        dx[upper, 2] -= 0.3 * scale
+        before = listed._list
+        a, b = listed.step_limit(x, dx), swept.step_limit(x, dx)
+        assert a >= b * (1 - 1e-12) and a > 0
+        builds += listed._list is not before
+        used += listed._list is before and k != 9
+        xn = x + a * dx
+        listed.check(xn)
+        # (this rough walk folds the sheet's own neighbourhood into itself either way)
+        crossing = {tuple(p) for p in geo.intersecting_triangle_pairs(x + b * dx, tris)}
+        assert {tuple(p) for p in geo.intersecting_triangle_pairs(xn, tris)} == crossing
+        pt, _ = geo.point_triangle_pairs(xn, tris, listed.radius, listed.excluded, listed.nodes)
+        ee, _ = geo.edge_edge_pairs(xn, listed.edges, listed.radius, listed.excluded)
+        for kind, now in (("pt", pt), ("ee", ee)):
+            cand = {tuple(p) for p in listed._cand[1][kind]}
+            assert {tuple(p) for p in now} <= cand
+        x = x + 0.5 * a * dx
+    assert builds >= 2 and used >= 8

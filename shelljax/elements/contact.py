@@ -205,6 +205,7 @@ class ContactSolver:
         self._key = b""
         self._asm = base
         self._cand = None
+        self._list = None  # the Verlet list: (x_ref (n, 3), skin, pt pairs, ee pairs)
         if self.self_contact is None:
             return
         sc = self.self_contact
@@ -234,6 +235,9 @@ class ContactSolver:
         self.nodes = np.unique(self.triangles)
         lengths = np.linalg.norm(np.diff(rest[sheet.edges], axis=1)[:, 0], axis=1)
         self.reach = 2.0 * float(lengths.mean()) + 4.0 * sc.dhat
+        # a quarter edge: a sheet's own 2-ring (~0.9 edge away in its plane) stays out of
+        # the list; a whole edge put ~20 pairs a node in it
+        self.skin = 0.25 * float(lengths.mean())
         self.fixed = fixed
 
     def _pairs(self, x, radius):
@@ -325,11 +329,43 @@ class ContactSolver:
         self._asm = a.Combined(b, sets)
         return self._asm
 
+    def _listed(self, x, dx):
+        """The Verlet list's (pt, ee) pairs if they hold every pair that may come within
+        the step bound's pad on the step x → x + dx (rebuilt at x when they may not), or
+        None when the step is too long for a list.
+
+        A list built at x_ref holds the pairs closer than ``pad + skin`` there; while no
+        node of the step's segment is farther than ``skin / 2`` from x_ref, no other
+        pair comes within ``pad`` (each side moves at most skin/2). Over a Newton tail
+        the nodes hardly move: one broad phase serves many steps.
+        """
+        x = np.asarray(x, float)
+        dx = np.asarray(dx, float).reshape(x.shape)
+        vmax = float(np.sqrt((dx * dx).sum(1)).max())
+        cap = min(1.0, self.reach / vmax) if vmax > 0 else 1.0
+        pad = self.radius * (1.0 + 2e-7)
+        lst = self._list
+        if lst is not None and lst[0].shape == x.shape:
+            x_ref, skin = lst[0], lst[1]
+            far = np.maximum(((x - x_ref) ** 2).sum(1), ((x + cap * dx - x_ref) ** 2).sum(1))
+            if float(far.max()) <= 0.25 * skin * skin:
+                return lst[2], lst[3]
+        skin = max(self.skin, 2.5 * cap * vmax)
+        if skin > 2.0 * self.skin:  # a long step: the swept broad phase instead
+            return None
+        pt, _ = point_triangle_pairs(x, self.triangles, pad + skin, self.excluded, nodes=self.nodes)
+        ee = np.zeros((0, 2), np.int64)
+        if self.edges is not None:
+            ee, _ = edge_edge_pairs(x, self.edges, pad + skin, self.excluded)
+        self._list = (x.copy(), skin, pt, ee)
+        return pt, ee
+
     def step_limit(self, x, dx) -> float:
         """Largest safe fraction α in (0, 1] of the step dx (see :func:`safe_step`)."""
         g = None if self.ground is None else (self.free, self.ground.height)
         sc = self.self_contact is not None
         cand = {} if sc else None
+        listed = self._listed(x, dx) if sc else None
         alpha = safe_step(
             x,
             dx,
@@ -343,6 +379,7 @@ class ContactSolver:
             # _from_step) on the step: the next iterate's active set is among them
             pad=self.radius * (1.0 + 2e-7) if sc else 0.0,
             candidates=cand,
+            pairs=listed,
         )
         self._cand = (np.array(x, float), cand) if cand else None
         return alpha

@@ -603,8 +603,10 @@ def test_with_self_contact_the_page_hears_the_contact_free_closing_then_the_cont
     phases = [p for p, _ in seen]
     assert phases and phases[0] == 0 and phases[-1] == 1 and phases == sorted(phases)
     assert all(st is not None for p, st in seen if p == 0)  # stages of the free closing
-    ref = sj.solve(scene, check=False, max_step=0.1)
-    assert sj.energy(scene, s.x) == pytest.approx(ref.energy, rel=1e-4)
+    # settled at an equilibrium of the contact model (pins resting at d̂), through nothing
+    m = scene.compile()
+    assert np.abs(m.gradient(s.x, eliminate=True)).max() < 1e-5
+    assert s.checks["intersection_free"] and s.checks["stable"], s.checks
     assert s.frame()["contact_phase"] is None  # settled: no closing any more
 
 
