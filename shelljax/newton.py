@@ -51,6 +51,9 @@ STALL_RUN = 6
 #: under ``definite``, ``"hybrid"`` goes back to Gauss–Newton where the exact Hessian
 #: needs a larger relative shift than this
 EXACT_SHIFT_MAX = 1e-3
+#: under ``definite``, this many consecutive Gauss–Newton steps cut by the line search make
+#: ``"hybrid"`` take the exact Hessian whatever shift it needs
+CUT_RUN = 2
 
 #: status name -> what it means (the messages of :class:`Status`)
 STATUS = {s.value: s.message for s in Status}
@@ -194,7 +197,9 @@ def _at_roundoff(gn: float, slope: float, e: float, tol: float, g0: float) -> bo
     return gn <= 1e3 * tol or (-slope <= 1e-11 * max(abs(e), 1.0) and gn <= 1e-4 * g0)
 
 
-def _direction(facs, H, g, free, tau_rel, tau_floor, use_cholesky, mode, definite=False):
+def _direction(
+    facs, H, g, free, tau_rel, tau_floor, use_cholesky, mode, definite=False, tau_max=1e8
+):
     """Newton direction ``-(H + τ·mean|diag H|)⁻¹ g``, raising τ until it descends
     (with ``definite``: until ``H + τ·mean|diag H|`` is positive definite).
 
@@ -206,7 +211,7 @@ def _direction(facs, H, g, free, tau_rel, tau_floor, use_cholesky, mode, definit
     dscale = dscale if dscale > 0 and np.isfinite(dscale) else 1.0
     tau_rel = max(tau_rel, tau_floor)
     gf = g.ravel()
-    while tau_rel <= 1e8:
+    while tau_rel <= tau_max:
         spd = use_cholesky and mode != "exact"
         key = ("definite" if mode == "exact" else "definite_psd") if definite else spd
         try:
@@ -285,8 +290,11 @@ def newton(
     (:class:`~shelljax.model.Model`). With ``"hybrid"``, an exact Hessian that needs a
     relative shift above :data:`EXACT_SHIFT_MAX` is not used: the iteration goes back to
     Gauss–Newton, where contact Hessians are projected to their PSD parts
-    (:class:`~shelljax.assembly.Combined`), until full steps show the local regime again
-    (the boat's contact phase 84 → 33 iterations, the crown's 30 → 22). Off elsewhere: from the flat sheet it led the
+    (:class:`~shelljax.assembly.Combined`), until twice as many full steps as before
+    show the local regime again; but after :data:`CUT_RUN` Gauss–Newton steps cut by the
+    line search in a row the exact Hessian is taken whatever its shift (Gauss–Newton's
+    model is poor there). Measured on the designs' contact phases (2026-12-22): the boat
+    84 → 45 iterations, the crown 30 → 22, the tube 17 → 13, the animal head 69 → 20. Off elsewhere: from the flat sheet it led the
     animal head into another minimum (E 3.74 against 1.72).
 
     ``contact``: a :class:`~shelljax.elements.contact.ContactSolver` (or anything with
@@ -341,6 +349,8 @@ def newton(
     # Hessian once `switch_after` consecutive full, uncapped steps show the local regime
     mode = "gauss-newton" if hessian == "hybrid" else hessian
     local_steps = 0
+    exact_after = switch_after  # full GN steps before the exact Hessian (see definite)
+    cut_run, uncapped = 0, False  # consecutive cut GN steps; exact tried whatever its shift
     gn_run, patience = 0, switch_patience  # consecutive GN iterations; when to try exact
     gn_energies: list[float] = []  # the energies of the current run of GN iterations
     # the lagged factor (lag > 0), the iterations it has served, whether the next uses it;
@@ -382,14 +392,20 @@ def newton(
         if factorised:
             if H is None:  # the previous iteration assembled no Hessian (a chord step)
                 e, g, H = asm.evaluate(x, mode)
+            # under definite the hybrid's exact Hessian is tried up to EXACT_SHIFT_MAX only
+            capped_exact = definite and hessian == "hybrid" and mode == "exact" and not uncapped
             d, factor, tau_rel, use_cholesky = _direction(
-                facs, H, g, ~asm.fixed_dof, tau_rel, tau_floor, use_cholesky, mode, definite
-            )
-            if definite and hessian == "hybrid" and mode == "exact" and tau_rel > EXACT_SHIFT_MAX:
+                facs, H, g, ~asm.fixed_dof, tau_rel, tau_floor, use_cholesky, mode, definite,
+                EXACT_SHIFT_MAX if capped_exact else 1e8,
+            )  # fmt: skip
+            if capped_exact and factor is None:
                 # the exact Hessian is far from definite here (contact: the barrier's
                 # b′∇²d at small gaps): its shifted step is a short gradient step, while
-                # the Gauss–Newton matrix with PSD-projected contact needs no shift
+                # the Gauss–Newton matrix with PSD-projected contact needs no shift. The
+                # next try waits twice as many full steps (it cost an evaluation and ~5
+                # failed factorisations; the tube alternated GN and failed exact tries)
                 mode, local_steps, gn_run, gn_energies = "gauss-newton", 0, 0, []
+                exact_after *= 2
                 e, g, H = asm.evaluate(x, mode)
                 tau_rel = tau_floor
                 d, factor, tau_rel, use_cholesky = _direction(
@@ -464,6 +480,7 @@ def newton(
         if hessian == "hybrid":
             local_steps = local_steps + 1 if (alpha == 1.0 and not capped) else 0
             gn_run = gn_run + 1 if mode == "gauss-newton" else 0
+            cut_run = cut_run + 1 if (mode == "gauss-newton" and alpha < 1.0) else 0
             gn_energies = gn_energies[-(STALL_RUN - 1) :] + [float(en)] if gn_run else []
             # also try the exact Hessian after `patience` GN iterations: capped or cut
             # steps can keep GN crawling far from the flat start (stiff pins, the
@@ -478,8 +495,15 @@ def newton(
                 and len(gn_energies) == STALL_RUN
                 and gn_energies[0] - gn_energies[-1] <= switch_stall * (e_start - gn_energies[-1])
             )
+            # under definite, GN steps cut by the line search twice running: its model is
+            # poor here, and the exact Hessian is taken however large its shift (the animal
+            # head's contact phase: 68 iterations, 59 of them cut GN steps; exact: 19)
+            uncapped = definite and cut_run >= CUT_RUN
             if mode == "gauss-newton" and (
-                local_steps >= switch_after or (patience and gn_run >= patience) or stalled
+                local_steps >= exact_after
+                or (patience and gn_run >= patience)
+                or stalled
+                or uncapped
             ):
                 mode = "exact"
         if contact is not None:
