@@ -53,7 +53,7 @@ STALL_RUN = 6
 EXACT_SHIFT_MAX = 1e-3
 #: under ``definite``, this many consecutive Gauss–Newton steps cut by the line search make
 #: ``"hybrid"`` take the exact Hessian whatever shift it needs
-CUT_RUN = 2
+CUT_RUN = 4
 
 #: status name -> what it means (the messages of :class:`Status`)
 STATUS = {s.value: s.message for s in Status}
@@ -294,7 +294,8 @@ def newton(
     show the local regime again; but after :data:`CUT_RUN` Gauss–Newton steps cut by the
     line search in a row the exact Hessian is taken whatever its shift (Gauss–Newton's
     model is poor there). Measured on the designs' contact phases (2026-12-22): the boat
-    84 → 45 iterations, the crown 30 → 22, the tube 17 → 13, the animal head 69 → 20. Off elsewhere: from the flat sheet it led the
+    84 → 25 iterations, the crown 30 → 22, the tube 17 → 13, the animal head 69 → 22
+    (:data:`CUT_RUN` 2: the boat 45, the animal 20; 3: 33, 23; 5: 25, 28). Off elsewhere: from the flat sheet it led the
     animal head into another minimum (E 3.74 against 1.72).
 
     ``contact``: a :class:`~shelljax.elements.contact.ContactSolver` (or anything with
@@ -495,7 +496,7 @@ def newton(
                 and len(gn_energies) == STALL_RUN
                 and gn_energies[0] - gn_energies[-1] <= switch_stall * (e_start - gn_energies[-1])
             )
-            # under definite, GN steps cut by the line search twice running: its model is
+            # under definite, CUT_RUN GN steps cut by the line search in a row: its model is
             # poor here, and the exact Hessian is taken however large its shift (the animal
             # head's contact phase: 68 iterations, 59 of them cut GN steps; exact: 19)
             uncapped = definite and cut_run >= CUT_RUN
