@@ -197,12 +197,16 @@ def stack_rows(sizes=((4, 2), (8, 4)), max_iter: int = 25) -> list[str]:
     return rows
 
 
-def _timed(scene, opts, **kw):
-    """The second of two solves (the first compiles): (seconds, result)."""
+def _timed(scene, opts, repeat: int = 3, **kw):
+    """The fastest of ``repeat`` solves after one that compiles: (seconds, result). (On
+    this shared 2-core machine single timings of one solve varied by up to 1.6x.)"""
     sj.solve(scene, **opts, **kw)
-    t0 = time.perf_counter()
-    r = sj.solve(scene, **opts, **kw)
-    return time.perf_counter() - t0, r
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        r = sj.solve(scene, **opts, **kw)
+        best = min(best, time.perf_counter() - t0)
+    return best, r
 
 
 def design_rows() -> list[str]:
@@ -210,7 +214,8 @@ def design_rows() -> list[str]:
     from shelljax.demos import DEMOS, tube
 
     cases = [(n, *DEMOS[n]()) for n in ("tube", "crown", "boat", "animal")]
-    cases += [(f"tube {a}x{b}, {p} pins", *tube(a, b, p)) for a, b, p in ((8, 12, 6), (10, 14, 7))]
+    coarse = ((8, 12, 6), (10, 14, 7), (8, 12, 12))
+    cases += [(f"tube {a}x{b}, {p} pins", *tube(a, b, p)) for a, b, p in coarse]
     rows = [
         "| design | contact-free | contact (free first) | ratio | contact, definite=False |",
         "|---|---|---|---|---|",
@@ -238,12 +243,15 @@ def design_rows() -> list[str]:
 
 
 def main(argv: list[str]) -> None:
-    print(f"load {open('/proc/loadavg').read().split()[:3]}, ipctk {geo.HAVE_IPCTK}")
+    load0 = open("/proc/loadavg").read().split()[:3]
+    print(f"load {load0}, ipctk {geo.HAVE_IPCTK}")
     if "--designs" in argv:
         rows = design_rows()
         load = open("/proc/loadavg").read().split()[:3]
         out = Path(__file__).resolve().parent / "results" / "contact_designs.md"
-        out.write_text("\n".join([f"load {load}", "", *rows]) + "\n")
+        stamp = f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load {load0} -> {load}"
+        note = "times: the fastest of three solves after one that compiles"
+        out.write_text("\n".join([stamp, "", note, "", *rows]) + "\n")
         print(f"load {load}; wrote {out}")
         return
     if "--stack" in argv:
