@@ -455,8 +455,8 @@ class Model:
         history are those of both phases (records have ``phase``: 0 contact-free, 1 with
         contact; phase-1 records with a ``stage`` are the fallback's closing) and the
         callback counts on across both (a callback that stops phase 1 ends the solve
-        there). Measured (``benchmarks/RESULTS.md``): tube 67 + 17 iterations, crown
-        248 + 30, boat 144 + 84, animal head 425 + 69.
+        there). Measured (``benchmarks/RESULTS.md``): tube 67 + 13 iterations, crown
+        248 + 22, boat 144 + 25, animal head 425 + 22.
         """
         from .settle import self_intersections
 

@@ -295,8 +295,9 @@ def newton(
     line search in a row the exact Hessian is taken whatever its shift (Gauss–Newton's
     model is poor there). Measured on the designs' contact phases (2026-12-22): the boat
     84 → 25 iterations, the crown 30 → 22, the tube 17 → 13, the animal head 69 → 22
-    (:data:`CUT_RUN` 2: the boat 45, the animal 20; 3: 33, 23; 5: 25, 28). Off elsewhere: from the flat sheet it led the
-    animal head into another minimum (E 3.74 against 1.72).
+    (:data:`CUT_RUN` 2: the boat 45, the animal 20; 3: 33, 23; 5: 25, 28). Off
+    elsewhere: from the flat sheet it led the animal head into another minimum (E 3.74
+    against 1.72).
 
     ``contact``: a :class:`~shelljax.elements.contact.ContactSolver` (or anything with
     its ``assembler(x)``, ``step_limit(x, d)`` and ``check(x)``): the assembler is

@@ -460,7 +460,7 @@ def test_verlet_list_step_bounds_are_safe_and_hold_the_next_active_pairs():
     sc = s.with_self_contact(dhat=0.01)
     listed = contact.ContactSolver(sc, sc.assembler)
     swept = contact.ContactSolver(sc, sc.assembler)
-    swept._listed = lambda x, dx: None
+    swept._listed = lambda x, dx, pad: None
     tris = listed.triangles
     rng = np.random.default_rng(3)
     x = x0.copy()

@@ -329,7 +329,7 @@ class ContactSolver:
         self._asm = a.Combined(b, sets)
         return self._asm
 
-    def _listed(self, x, dx):
+    def _listed(self, x, dx, pad: float):
         """The Verlet list's (pt, ee) pairs if they hold every pair that may come within
         the step bound's pad on the step x → x + dx (rebuilt at x when they may not), or
         None when the step is too long for a list.
@@ -342,8 +342,7 @@ class ContactSolver:
         x = np.asarray(x, float)
         dx = np.asarray(dx, float).reshape(x.shape)
         vmax = float(np.sqrt((dx * dx).sum(1)).max())
-        cap = min(1.0, self.reach / vmax) if vmax > 0 else 1.0
-        pad = self.radius * (1.0 + 2e-7)
+        cap = min(1.0, self.reach / vmax) if vmax > 0 else 1.0  # safe_step's reach cap
         lst = self._list
         if lst is not None and lst[0].shape == x.shape:
             x_ref, skin = lst[0], lst[1]
@@ -365,7 +364,10 @@ class ContactSolver:
         g = None if self.ground is None else (self.free, self.ground.height)
         sc = self.self_contact is not None
         cand = {} if sc else None
-        listed = self._listed(x, dx) if sc else None
+        # pairs that may come within the active radius (plus the tolerance of
+        # _from_step) on the step: the next iterate's active set is among them
+        pad = self.radius * (1.0 + 2e-7) if sc else 0.0
+        listed = self._listed(x, dx, pad) if sc else None
         alpha = safe_step(
             x,
             dx,
@@ -375,9 +377,7 @@ class ContactSolver:
             nodes=self.nodes if sc else None,
             edges=self.edges if sc else None,
             reach=self.reach if sc else np.inf,
-            # pairs that may come within the active radius (plus the tolerance of
-            # _from_step) on the step: the next iterate's active set is among them
-            pad=self.radius * (1.0 + 2e-7) if sc else 0.0,
+            pad=pad,
             candidates=cand,
             pairs=listed,
         )
