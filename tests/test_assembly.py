@@ -386,11 +386,12 @@ def test_a_chained_residual_gives_the_whole_elements_derivatives(rng, mode):
         p = jax.tree_util.tree_map(jnp.asarray, es.params)
         egh = jax.jit(jax.vmap(lambda u, v, md=md: md.CHAIN.egh(mode, u, v)))
         e, g, H = egh(xl, p)
-        e0, g0 = jax.vmap(jax.value_and_grad(md.energy))(xl, p)
+        # jitted: eager, each of the references' primitives dispatches apart (~3x slower)
+        e0, g0 = jax.jit(jax.vmap(jax.value_and_grad(md.energy)))(xl, p)
         np.testing.assert_allclose(e, e0, rtol=1e-12)
         np.testing.assert_allclose(g, g0, rtol=1e-10, atol=1e-12 * float(jnp.abs(g0).max()))
         if mode == "gauss-newton":
-            J = jax.vmap(jax.jacfwd(md.residual))(xl, p).reshape(len(xl), 3, -1)
+            J = jax.jit(jax.vmap(jax.jacfwd(md.residual)))(xl, p).reshape(len(xl), 3, -1)
             H0 = 2.0 * jnp.einsum("eri,erj->eij", J, J)
             np.testing.assert_allclose(H, H0, rtol=1e-10, atol=1e-12 * float(jnp.abs(H0).max()))
         else:

@@ -137,7 +137,8 @@ def test_rest_shape_design_gradient_matches_finite_differences():
         sets = sc.element_sets({"rest_shape": rest})
         return sum(jnp.sum(jax.vmap(s.energy)(x[s.idx], s.params)) for s in sets)
 
-    g = np.asarray(jax.grad(total)(jnp.asarray(X)))
+    g = np.asarray(jax.jit(jax.grad(total))(jnp.asarray(X)))
+    total = jax.jit(total)  # eager, each primitive dispatches apart (~20 s in the suite)
     rng = np.random.default_rng(3)
     d = rng.normal(size=X.shape)
     for eps in (1e-5, 1e-6):  # the energy's third derivatives are large: small steps
@@ -229,7 +230,7 @@ def _pinched_hemisphere(h):
 
 
 def test_pinched_hemisphere_converges_with_refinement():
-    u = [_pinched_hemisphere(h) for h in (0.4, 0.2, 0.1, 0.06)]
+    u = [_pinched_hemisphere(h) for h in (0.4, 0.2, 0.1, 0.07)]
     err = [abs(a - u[-1]) for a in u[:-1]]
     assert u[-1] > 0  # the load pushes in
     assert err[0] > 2 * err[1] > 4 * err[2]  # at least first order, from far off

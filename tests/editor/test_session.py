@@ -737,9 +737,9 @@ def test_a_settled_scene_compiles_a_first_drag_and_pin_ahead_quietly(monkeypatch
         asm.energy_gradient(x)
         asm.evaluate(x, "gauss-newton")
     assert compile_count() == after
-    # a scene with both has nothing to guess
+    # a scene with both has nothing to guess (its own kernels, never compiled, would
+    # count: a guess made anyway fails this)
     t = Session(s.scene.drag(5, (0.5, 0.5, 0.3)).add_pin(*pin))
-    t.step()
     after = compile_count()
     t._warm_ahead(t.scene, threading.Event())
     assert compile_count() == after
