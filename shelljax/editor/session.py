@@ -50,6 +50,14 @@ MATERIAL_KEYS = ("lam", "mu", "kb", "kp", "density")
 #: ``sj.solve``; _warm_up compiles both)
 HESSIAN = "gauss-newton"
 SETTLE_HESSIAN = "hybrid"
+#: an edit of a settled contact-free sheet (a pin moved, rotated or deleted, a drag
+#: released, the material) settles with the exact Hessian made positive definite by a
+#: shift: the glued tube's pin move in 32 iterations instead of the hybrid's 61
+#: (Gauss–Newton's steps cut to 1/8-1/2 there), its move back 14 instead of 35, to the
+#: same minima (benchmarks/RESULTS.md). A cut keeps the hybrid (its transferred state
+#: starts near the new equilibrium: 8 iterations against 13), and so does contact (the
+#: barrier's exact Hessian can need shifts of 10 at small gaps).
+EDIT_HESSIAN = "exact"
 #: frames that may reuse the last factorisation while a drag is held (Session's ``lag``)
 LAG = 4
 STOP = (
@@ -136,6 +144,9 @@ class Session:
         self.solve_options = dict(solve_options or {})
         self.close_iter = 400  # most Newton iterations per closing stage
         self.close_from_flat = True  # x is the flat sheet: the next solve closes in stages
+        # the settle from the flat sheet is under way (sj.solve's treatment, to its shape)
+        self.opening = True
+        self._settled_topology = -1  # the sheet of the last settled shape
         self.closing = False
         self.show_stretch = False  # frames carry each triangle's stretch (the page colours it)
         self._ready: Scene | None = None
@@ -460,7 +471,7 @@ class Session:
     def start_from(self, x) -> None:
         """Solve on from positions x (n, 3) (a stored shape), or the flat sheet if None."""
         with self._lock:
-            self.close_from_flat = x is None
+            self.close_from_flat = self.opening = x is None
             self.x = self.scene.initial_state() if x is None else np.array(x, dtype=float)
             for n, p in self.scene.fixed:
                 self.x[n] = p
@@ -582,15 +593,23 @@ class Session:
             # lagged factor; anything else settles with the hybrid's quadratic tail (the
             # Gauss-Newton tail took 299 iterations, 4.6 s, after a pin move on the tube)
             held = any(not d.permanent for d in scene.drags)
+            edit = not (
+                held
+                or self.opening
+                or scene.self_contact is not None
+                or topo != self._settled_topology  # a cut: see EDIT_HESSIAN
+            )
             opts = dict(
                 check=False,  # frames: the checks run once settled (not per burst)
                 max_step=self.max_step,
-                hessian=HESSIAN if held else SETTLE_HESSIAN,
+                hessian=HESSIAN if held else EDIT_HESSIAN if edit else SETTLE_HESSIAN,
                 lag=self.lag if held else 0,
                 gtol=1e-7,
                 rtol=0.0,
                 callback=publish,
             )
+            if edit:
+                opts["definite"] = True
             model = scene.compile()
             if close:
                 res = model.solve(
@@ -615,7 +634,7 @@ class Session:
             self.stats.update(energy=res.energy, grad_norm=res.grad_norm)
             settled = scene is self.scene and res.status in STOP
             if settled:
-                self.settled = True
+                self.settled, self.opening, self._settled_topology = True, False, topo
                 self.checking += int(self.check_settled)
             self.info_id += 1
             self.changed.notify_all()

@@ -743,3 +743,43 @@ def test_a_settled_scene_compiles_a_first_drag_and_pin_ahead_quietly(monkeypatch
     after = compile_count()
     t._warm_ahead(t.scene, threading.Event())
     assert compile_count() == after
+
+
+def test_an_edit_of_a_settled_scene_settles_to_a_minimum_with_the_exact_hessian():
+    """The opening settle is sj.solve's (hybrid, closing in stages); an edit from a settled
+    shape takes the exact Hessian made definite: the same minimum as sj.solve's from the
+    same start in fewer iterations (a pin moved 0.05 on this tube: 30 against 157; at
+    20x30 32 against 61)."""
+    from shelljax.demos import tube
+
+    scene, opts = tube(10, 15, pins=8)
+    start = sj.solve(scene, **opts).x
+    s = Session(scene)
+    s.check_settled = False
+    s.start_from(start)
+    while s.step():
+        pass
+    assert s.settled and not s.opening
+    used = []
+    # the Hessian of each iteration's frame (a settled state's stats keep the last one)
+    look = lambda f: s.stats["status"] == "running" and used.append(s.stats["hessian"])  # noqa: E731
+    before = s.iteration
+    ok(s, {"type": "move_pin", "pin": 4, "handle": "b", "center": [2.02, 1.7375]})
+    _settle_watching_frames(s, look)
+    assert s.settled and s.stats["status"] == "converged"
+    assert set(used) == {"exact"}, used
+    moved = scene.move_pin(4, "b", (2.02, 1.7375))
+    ref = sj.solve(moved, start, check=False, **opts)
+    assert sj.energy(moved, s.x) == pytest.approx(ref.energy, rel=1e-8)
+    assert s.iteration - before < ref.iterations / 2
+    m = moved.compile()
+    res = m.solve(s.x, check=False)
+    assert res.iterations <= 1  # s.x is the equilibrium
+    m.check(res)
+    assert res.stable and res.intersection_free
+    # a cut (a new sheet, its state transferred) settles with the hybrid, as sj.solve
+    used.clear()
+    ok(s, {"type": "cut_polyline", "points": [[1.05, 3.0], [1.05, 2.6]]})
+    _settle_watching_frames(s, look)
+    assert s.settled and s.stats["status"] == "converged"
+    assert used[0] == "gauss-newton", used
