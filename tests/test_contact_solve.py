@@ -490,3 +490,37 @@ def test_verlet_list_step_bounds_are_safe_and_hold_the_next_active_pairs():
             assert {tuple(p) for p in now} <= cand
         x = x + 0.5 * a * dx
     assert builds >= 2 and used >= 8
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="open (issue 11): a rest-close pair excludes its node against every triangle "
+    "at its corners, so a strip ~2 cells wide beside every cut never touches the other side",
+)
+def test_the_lips_of_a_cut_leave_out_only_what_is_within_dhat_at_rest():
+    """Across a cut only what is within d̂ at rest may be left out of contact: a node on one
+    lip and a triangle a cell away on the other side (0.1 apart at rest) must meet.
+
+    Found 2026-12-22: the exclusions are node pairs, and a pair of nodes within d̂ at
+    rest (a lip and its twin) joins the 1-ring rule "a node and any corner", so the node
+    is never in contact with any triangle at the twin's 1-ring. The animal head closed
+    with contact from flat (its fallback path) ended with 64 crossing triangle pairs,
+    0.15-0.21 apart at rest, while ``contact.check`` found it feasible."""
+    sc = sj.Scene.rectangle(1.0, 1.0, 10, 10).cut_polyline([(0.5, 0.0), (0.5, 0.6)])
+    sc = sc.with_self_contact(dhat=0.01)
+    cs = sc.compile().contact
+    v = sc.sheet.vertices
+    x = sc.sheet.flat_state(0.0)
+    lip = np.flatnonzero((np.abs(v[:, 0] - 0.5) < 1e-9) & (np.abs(v[:, 1] - 0.3) < 1e-9))
+    c = v[sc.sheet.triangles].mean(1)
+    far = np.flatnonzero((c[:, 0] > 0.6) & (c[:, 0] < 0.7) & (np.abs(c[:, 1] - 0.3) < 0.06))
+    assert len(lip) == 2 and len(far)  # the lip's node and its twin; a triangle a cell on
+    # the left lip's copy (its triangles left of the cut): the triangle is on the other side
+    left = [i for i in lip if (c[(sc.sheet.triangles == i).any(1), 0] < 0.5).all()]
+    assert len(left) == 1
+    i, t = left[0], int(far[0])
+    y = x.copy()
+    y[i] = [c[t, 0], c[t, 1], 0.5 * cs.dhat]  # hovering d̂/2 over the triangle
+    # (the barrier of contact.point_triangle_energy would act here: nothing excludes it)
+    pairs, _ = contact.point_triangle_pairs(y, cs.triangles, cs.dhat, cs.excluded)
+    assert any((p == [i, t]).all() for p in pairs), (i, t)
