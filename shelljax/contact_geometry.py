@@ -23,6 +23,7 @@ NumPy path, which is the reference the tests compare it with.
 from __future__ import annotations
 
 from fractions import Fraction
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -41,6 +42,7 @@ __all__ = [
     "pt_distances",
     "ee_distances",
     "exclusion_keys",
+    "Exclusions",
     "mesh_edges",
     "box_pairs",
     "point_triangle_pairs",
@@ -218,6 +220,34 @@ def exclusion_keys(n_nodes: int, edges: np.ndarray, rest_close: np.ndarray | Non
     return np.unique(i * n + j)
 
 
+class Exclusions(NamedTuple):
+    """What never contacts: node pairs (:func:`exclusion_keys`, each a node and the
+    primitives at its 1-ring) and, exactly, the point–triangle and edge–edge pairs within
+    d̂ at rest (the two lips of a cut, parts of a curved rest shape).
+
+    Rest-close pairs are kept apart from the node pairs: as node pairs (a lip's node and
+    its twin) the 1-ring rule would leave the node out of contact with every triangle at
+    the twin's 1-ring, a strip two cells wide beside every cut (the animal head closed
+    with contact passed through itself there, 2026-12-22).
+    """
+
+    nodes: np.ndarray  # sorted keys i·n + j
+    point_triangle: np.ndarray  # sorted keys node·m + triangle (m triangles)
+    edge_edge: np.ndarray  # sorted keys a·E + b, a < b (E edges)
+
+
+def _node_keys(excluded) -> np.ndarray:
+    return excluded.nodes if isinstance(excluded, Exclusions) else excluded
+
+
+def _member(keys: np.ndarray, listed: np.ndarray) -> np.ndarray:
+    """(P,) whether each key (P,) is in the sorted ``listed``."""
+    if not len(listed) or not keys.size:
+        return np.zeros(keys.shape, bool)
+    pos = np.searchsorted(listed, keys).clip(0, len(listed) - 1)
+    return listed[pos] == keys
+
+
 def _excluded(keys: np.ndarray, excluded: np.ndarray) -> np.ndarray:
     """(P,) whether any key of each row of keys (P, k) is in the sorted ``excluded``."""
     if not len(excluded) or not keys.size:
@@ -329,7 +359,7 @@ def point_triangle_pairs(
     ``radius / 2``; narrow phase: exact distances. With ``dx`` (n, 3) the boxes are swept
     over the step x → x + dx and every pair that may come within ``radius`` on it is
     returned (with its distance at x, not filtered). ``excluded``: keys from
-    :func:`exclusion_keys`; ``nodes``: the nodes that may touch (default: every node of
+    :func:`exclusion_keys`, or :class:`Exclusions`; ``nodes``: the nodes that may touch (default: every node of
     a triangle). Returns (pairs (P, 2) [node, triangle] sorted, distances (P,)).
     """
     x = np.asarray(x, float)
@@ -344,7 +374,9 @@ def point_triangle_pairs(
         *_swept_boxes(x, dx, tri, 0.5 * radius),
     )
     i, t = nodes[near[:, 0]], near[:, 1]
-    hit = _excluded(i[:, None] * n + tri[t], excluded)
+    hit = _excluded(i[:, None] * n + tri[t], _node_keys(excluded))
+    if isinstance(excluded, Exclusions):
+        hit |= _member(i * len(tri) + t, excluded.point_triangle)
     i, t = i[~hit], t[~hit]
     d = pt_distances(x, np.stack([i, t], axis=1), tri)
     keep = d < radius if dx is None else np.ones(len(d), bool)
@@ -366,7 +398,7 @@ def edge_edge_pairs(
     over x → x + dx with ``dx``, as in :func:`point_triangle_pairs`); narrow phase:
     exact segment distances. ``edges`` (E, 2); ``excluded``: keys from
     :func:`exclusion_keys` (any endpoint pair excluded excludes the pair; this covers
-    edges sharing a node). Returns (pairs (P, 2) [edge, edge], first < second, sorted,
+    edges sharing a node), or :class:`Exclusions`. Returns (pairs (P, 2) [edge, edge], first < second, sorted,
     distances (P,)).
     """
     x = np.asarray(x, float)
@@ -377,7 +409,9 @@ def edge_edge_pairs(
     ij = box_pairs(*_swept_boxes(x, dx, e, 0.5 * radius))
     i, j = ij[:, 0], ij[:, 1]
     keys = (e[i][:, :, None] * n + e[j][:, None, :]).reshape(-1, 4)
-    hit = _excluded(keys, excluded)
+    hit = _excluded(keys, _node_keys(excluded))
+    if isinstance(excluded, Exclusions):
+        hit |= _member(np.minimum(i, j) * len(e) + np.maximum(i, j), excluded.edge_edge)
     i, j = i[~hit], j[~hit]
     d = ee_distances(x, np.stack([i, j], axis=1), e)
     keep = d < radius if dx is None else np.ones(len(d), bool)

@@ -456,7 +456,7 @@ class Model:
         contact; phase-1 records with a ``stage`` are the fallback's closing) and the
         callback counts on across both (a callback that stops phase 1 ends the solve
         there). Measured (``benchmarks/RESULTS.md``): tube 67 + 13 iterations, crown
-        248 + 22, boat 144 + 25, animal head 425 + 22.
+        248 + 22, boat 144 + 33, animal head 425 + 22.
         """
         from .settle import self_intersections
 

@@ -492,20 +492,14 @@ def test_verlet_list_step_bounds_are_safe_and_hold_the_next_active_pairs():
     assert builds >= 2 and used >= 8
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="open (issue 11): a rest-close pair excludes its node against every triangle "
-    "at its corners, so a strip ~2 cells wide beside every cut never touches the other side",
-)
 def test_the_lips_of_a_cut_leave_out_only_what_is_within_dhat_at_rest():
-    """Across a cut only what is within d̂ at rest may be left out of contact: a node on one
-    lip and a triangle a cell away on the other side (0.1 apart at rest) must meet.
+    """Across a cut only what is within d̂ at rest is left out of contact: a node on one
+    lip and a triangle a cell away on the other side (0.1 apart at rest) meet, and at
+    rest no pair is in the band (the lips coincide: their pairs are excluded exactly).
 
-    Found 2026-12-22: the exclusions are node pairs, and a pair of nodes within d̂ at
-    rest (a lip and its twin) joins the 1-ring rule "a node and any corner", so the node
-    is never in contact with any triangle at the twin's 1-ring. The animal head closed
-    with contact from flat (its fallback path) ended with 64 crossing triangle pairs,
-    0.15-0.21 apart at rest, while ``contact.check`` found it feasible."""
+    (Until 2026-12-22 the rest-close pairs joined the node-pair keys, whose 1-ring rule
+    "a node and any corner" then left the lip's node out of contact with every triangle
+    at its twin's 1-ring.)"""
     sc = sj.Scene.rectangle(1.0, 1.0, 10, 10).cut_polyline([(0.5, 0.0), (0.5, 0.6)])
     sc = sc.with_self_contact(dhat=0.01)
     cs = sc.compile().contact
@@ -524,3 +518,7 @@ def test_the_lips_of_a_cut_leave_out_only_what_is_within_dhat_at_rest():
     # (the barrier of contact.point_triangle_energy would act here: nothing excludes it)
     pairs, _ = contact.point_triangle_pairs(y, cs.triangles, cs.dhat, cs.excluded)
     assert any((p == [i, t]).all() for p in pairs), (i, t)
+    # at rest: nothing within d̂ (the coincident lips' pairs, both kinds, excluded)
+    assert not len(contact.point_triangle_pairs(x, cs.triangles, cs.dhat, cs.excluded)[0])
+    assert not len(contact.edge_edge_pairs(x, cs.edges, cs.dhat, cs.excluded)[0])
+    assert len(contact.edge_edge_pairs(x, cs.edges, cs.dhat, cs.excluded.nodes)[0])

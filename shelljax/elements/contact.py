@@ -39,6 +39,7 @@ from .. import contact_geometry as geo
 from ..contact_geometry import (
     EE_CASES,
     PT_CASES,
+    Exclusions,
     edge_edge_pairs,
     ee_distances,
     exclusion_keys,
@@ -215,23 +216,22 @@ class ContactSolver:
         self.k = sc.stiffness * scene.rest_nodal_areas
         self.edges = np.asarray(sheet.edges, np.int64) if edge_edge else None
         # pairs already within d̂ at rest (the two lips of a cut; parts of a curved rest
-        # shape) are not in contact with each other: their node pairs join the 1-ring
-        # exclusions
+        # shape) are not in contact with each other: those pairs exactly (Exclusions)
         rest = np.asarray(scene.rest_positions)
         ring = exclusion_keys(n, sheet.edges)
         close, _ = point_triangle_pairs(rest, self.triangles, sc.dhat, ring)
-        extra = [np.column_stack([np.repeat(close[:, 0], 3), self.triangles[close[:, 1]].ravel()])]
+        pt_keys = np.unique(close[:, 0] * len(self.triangles) + close[:, 1])
+        ee_keys = np.zeros(0, np.int64)
         if edge_edge:
             e = self.edges
             eclose, _ = edge_edge_pairs(rest, e, sc.dhat, ring)
-            a, b = e[eclose[:, 0]], e[eclose[:, 1]]
-            extra.append(np.column_stack([np.repeat(a, 2, axis=1).ravel(), np.tile(b, 2).ravel()]))
+            ee_keys = np.unique(eclose.min(1) * len(e) + eclose.max(1))
             et = np.asarray(sheet.edge_triangles)
             areas = triangle_areas(rest, self.triangles)
             area3 = np.where(et >= 0, areas[np.maximum(et, 0)], 0.0).sum(1) / 3.0
             self.k_edge = sc.stiffness * area3
             self.len2_rest = ((rest[e[:, 1]] - rest[e[:, 0]]) ** 2).sum(1)
-        self.excluded = exclusion_keys(n, sheet.edges, np.concatenate(extra))
+        self.excluded = Exclusions(ring, pt_keys, ee_keys)
         self.nodes = np.unique(self.triangles)
         lengths = np.linalg.norm(np.diff(rest[sheet.edges], axis=1)[:, 0], axis=1)
         self.reach = 2.0 * float(lengths.mean()) + 4.0 * sc.dhat
