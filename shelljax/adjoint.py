@@ -133,9 +133,12 @@ class _Problem:
         # from the flat sheet: close pins and drags as Model.solve does (its own Hessian
         # treatment unless one is given), then solve and polish from the closed shape
         self.close = bool(opts.pop("close", False))
-        # the closing's own options: its stages, and a Hessian treatment only if given
-        self.close_options = {k: options[k] for k in ("stages", "hessian") if k in options}
+        # the closing's own options: its stages and restarts, a Hessian treatment only if
+        # given
+        closing = ("stages", "restarts", "hessian")
+        self.close_options = {k: options[k] for k in closing if k in options}
         opts.pop("stages", None)
+        opts.pop("restarts", None)
         check_options(**opts)
         self.options = opts
         self.cache: OrderedDict[bytes, dict] = OrderedDict()

@@ -74,6 +74,7 @@ SOLVE_OPTIONS = {
     "switch_stall": float,
     "definite": bool,
     "stages": int,  # Model.solve: closing stages from the flat sheet
+    "restarts": int,  # Model.solve: closings tried again when one passes through itself
 }
 _HEADER = ("format", "version", "template", "sheet_check", "solve", "state")
 #: version of the optional ``state`` record (the simulated positions stored beside the scene)
@@ -735,6 +736,8 @@ def _solve_rule(name: str, v) -> str | None:
 
     if name == "stages":  # Model.solve's, not Newton's
         return None if v >= 1 else f"stages must be an integer >= 1, got {v}"
+    if name == "restarts":
+        return None if v >= 0 else f"restarts must be an integer >= 0, got {v}"
     try:
         check_options(**{name: v})
     except ValueError as e:

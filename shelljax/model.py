@@ -316,6 +316,7 @@ class Model:
         stage_gtol: float = 1e-3,
         check: bool = True,
         free_first: bool = True,
+        restarts: int = 0,
         **options,
     ) -> Result:
         """Static equilibrium from x0 (default :meth:`initial_state`); see :func:`newton`.
@@ -341,21 +342,62 @@ class Model:
             check: report on the result whether it is intersection-free
                 (``Result.intersection_free``) and a stable minimum
                 (``Result.min_eigenvalue``, ``Result.stable``); see :meth:`check`.
+            restarts: when a closing (``close``) ends in a state that passes through itself
+                or is not a stable minimum, close again from the start plus a smooth
+                height field (:func:`~shelljax.settle.perturbed_start`, seeds 1, 2, …:
+                another buckling direction), up to ``restarts`` times; the first
+                intersection-free stable result is kept, else the lowest in energy. A
+                closing path can be chaotic: the animal head's, from starts 1e-9 apart,
+                reaches its shape (E 1.7211) from about half of them (11 of 21) and a
+                self-crossing one (1.8-5.3) from the rest; with 2 restarts 7 of 10
+                starts end intersection-free (benchmarks/RESULTS.md). The result's iterations,
+                time and history (records with ``restart``: 0, 1, ...) are those of
+                every try. Off (0) by default: a design that cannot close
+                intersection-free (the thesis' three-pin tube) would pay every try.
             options: of :func:`~shelljax.newton.newton`; ``max_iter`` bounds each stage.
         """
+        if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 0:
+            raise ValueError(f"restarts must be an integer >= 0, got {restarts!r}")
         if close is None:
             close = x0 is None and bool(self.scene.pins or self.scene.drags)
         x = self.place_fixed(self.initial_state() if x0 is None else x0)
         if close:
-            res = self.close(
-                x, stages=stages, stage_gtol=stage_gtol, free_first=free_first, **options
-            )[0]
+            res = self._closed(x, restarts, stages=stages, stage_gtol=stage_gtol,
+                               free_first=free_first, **options)  # fmt: skip
         else:
             res = self._newton(self.assembler, self._contact, x, options)
-        if check and res.status != "non_finite":
+        if check and res.status != "non_finite" and res.intersection_free is None:
             self.check(res)
         self.last_result = res
         return res
+
+    def _closed(self, x, restarts: int, **options) -> Result:
+        """:meth:`close` from x (n, 3), again from seeded perturbations of x while the
+        result passes through itself or is unstable (``restarts`` tries at most)."""
+        res = self.close(x, **options)[0]
+        if not restarts or res.status == "non_finite":
+            return res
+        from .settle import perturbed_start
+
+        tries = [res]
+        flat = self.scene.initial_state()
+        while True:
+            self.check(res)
+            if res.intersection_free and res.stable:
+                break
+            k = len(tries)
+            if k > restarts:
+                break
+            start = x + (perturbed_start(self.scene, k) - flat)  # a bowl, cylinder or saddle
+            res = self.close(self.place_fixed(start), **options)[0]
+            tries.append(res)
+        ok = [r for r in tries if r.intersection_free and r.stable]
+        best = ok[0] if ok else min(tries, key=lambda r: r.energy)
+        if len(tries) > 1:
+            best.history = [{**rec, "restart": k} for k, r in enumerate(tries) for rec in r.history]
+            best.iterations = sum(r.iterations for r in tries)
+            best.time = sum(r.time for r in tries)
+        return best
 
     def close(
         self,

@@ -251,3 +251,23 @@ def test_a_tab_glued_at_three_points_crosses_itself_and_is_flagged():
     assert len(self_intersections(glued, r.x)) == 0
     with pytest.raises(ValueError, match="pins must be an integer"):
         tube(pins=0)
+
+
+def test_restarts_close_again_from_perturbed_starts_only_when_a_closing_crosses_itself():
+    # the thesis' three-pin tube crosses itself from every start: each restart is tried
+    # (from perturbed_start's bowls, as settle's starts) and the lowest energy kept
+    three, opts = tube(8, 12, pins=3)
+    m = three.compile()
+    r = m.solve(restarts=1, **opts)
+    assert not r.intersection_free
+    assert {rec["restart"] for rec in r.history} == {0, 1}
+    tries = [m.solve(**opts), m.solve(perturbed_start(three, 1), close=True, **opts)]
+    assert r.energy == min(t.energy for t in tries)
+    assert r.iterations == sum(t.iterations for t in tries)
+    # glued along its tab it closes intersection-free at once: no restart
+    glued, opts = tube(8, 12, pins=12)
+    r = glued.compile().solve(restarts=2, **opts)
+    assert r.intersection_free and r.stable
+    assert all("restart" not in rec for rec in r.history)
+    with pytest.raises(ValueError, match="restarts must be"):
+        glued.compile().solve(restarts=-1)

@@ -246,8 +246,10 @@ def animal_head() -> tuple[Scene, dict]:
     # 1.70-15.6 depending on the machine's round-off and the linear solver, most of them
     # self-crossing); on this machine 5 stages reach the intersection-free 1.7211 with
     # both PARDISO and SuperLU (10: 1.698 with PARDISO, a self-crossing 5.34 with
-    # SuperLU; benchmarks/RESULTS.md)
-    return s, {**SOLVE, "max_iter": 800, "switch_patience": 60, "stages": 5}
+    # SuperLU; benchmarks/RESULTS.md). From starts 1e-9 apart 5 stages reach it from about
+    # half of them (2026-12-22), so a closing that passes through itself is tried again
+    # from perturbed starts (restarts 2, Model.solve: 3 -> 7 starts of 10)
+    return s, {**SOLVE, "max_iter": 800, "switch_patience": 60, "stages": 5, "restarts": 2}
 
 
 # ---------------------------------------------------------------------------- files
