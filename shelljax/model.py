@@ -352,8 +352,10 @@ class Model:
                 self-crossing one (1.8-5.3) from the rest; with 2 restarts 7 of 10
                 starts end intersection-free (benchmarks/RESULTS.md). The result's iterations,
                 time and history (records with ``restart``: 0, 1, ...) are those of
-                every try. Off (0) by default: a design that cannot close
-                intersection-free (the thesis' three-pin tube) would pay every try.
+                every try. Only converged closings are tried again (one stopped by the
+                callback or ``max_iter`` is not). Off (0) by default: a design that
+                cannot close intersection-free (the thesis' three-pin tube) would pay
+                every try.
             options: of :func:`~shelljax.newton.newton`; ``max_iter`` bounds each stage.
         """
         if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 0:
@@ -375,24 +377,23 @@ class Model:
         """:meth:`close` from x (n, 3), again from seeded perturbations of x while the
         result passes through itself or is unstable (``restarts`` tries at most)."""
         res = self.close(x, **options)[0]
-        if not restarts or res.status == "non_finite":
-            return res
+        if not restarts or not res.status.converged:
+            return res  # (a try stopped by the callback or max_iter is not tried again)
         from .settle import perturbed_start
 
         tries = [res]
         flat = self.scene.initial_state()
-        while True:
+        while res.status.converged:
             self.check(res)
-            if res.intersection_free and res.stable:
+            if res.intersection_free and res.stable or len(tries) > restarts:
                 break
             k = len(tries)
-            if k > restarts:
-                break
             start = x + (perturbed_start(self.scene, k) - flat)  # a bowl, cylinder or saddle
             res = self.close(self.place_fixed(start), **options)[0]
             tries.append(res)
-        ok = [r for r in tries if r.intersection_free and r.stable]
-        best = ok[0] if ok else min(tries, key=lambda r: r.energy)
+        done = [r for r in tries if r.status.converged]
+        ok = [r for r in done if r.intersection_free and r.stable]
+        best = ok[0] if ok else min(done, key=lambda r: r.energy)
         if len(tries) > 1:
             best.history = [{**rec, "restart": k} for k, r in enumerate(tries) for rec in r.history]
             best.iterations = sum(r.iterations for r in tries)
