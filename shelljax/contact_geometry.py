@@ -199,24 +199,20 @@ def mesh_edges(triangles: np.ndarray) -> np.ndarray:
     return np.unique(e, axis=0)
 
 
-def exclusion_keys(n_nodes: int, edges: np.ndarray, rest_close: np.ndarray | None = None):
+def exclusion_keys(n_nodes: int, edges: np.ndarray):
     """Sorted int64 keys ``i·n + j`` (both orders) of node pairs that never contact.
 
     A node i excludes itself and its 1-ring neighbours j (from ``edges`` (E, 2)). A
     node–triangle pair is excluded if the node and any corner are; an edge–edge pair
     if any endpoint of one and any endpoint of the other are. This leaves the fold of
     a hinge to the bending energy (its opposite vertices and edges come within d̂ of
-    the other triangle when it folds flat). ``rest_close`` (P, 2) adds node pairs
-    (e.g. nodes near each other in the template on both sides of a cut).
+    the other triangle when it folds flat). Pairs within d̂ at rest are excluded as
+    pairs, not as node pairs: :class:`Exclusions`.
     """
     n = n_nodes
     e = np.asarray(edges, np.int64).reshape(-1, 2)
     i = np.concatenate([np.arange(n), e[:, 0], e[:, 1]])
     j = np.concatenate([np.arange(n), e[:, 1], e[:, 0]])
-    if rest_close is not None and len(rest_close):
-        rc = np.asarray(rest_close, np.int64).reshape(-1, 2)
-        i = np.concatenate([i, rc[:, 0], rc[:, 1]])
-        j = np.concatenate([j, rc[:, 1], rc[:, 0]])
     return np.unique(i * n + j)
 
 
@@ -241,7 +237,7 @@ def _node_keys(excluded) -> np.ndarray:
 
 
 def _member(keys: np.ndarray, listed: np.ndarray) -> np.ndarray:
-    """(P,) whether each key (P,) is in the sorted ``listed``."""
+    """Whether each of ``keys`` (any shape) is in the sorted ``listed``."""
     if not len(listed) or not keys.size:
         return np.zeros(keys.shape, bool)
     pos = np.searchsorted(listed, keys).clip(0, len(listed) - 1)
@@ -250,10 +246,7 @@ def _member(keys: np.ndarray, listed: np.ndarray) -> np.ndarray:
 
 def _excluded(keys: np.ndarray, excluded: np.ndarray) -> np.ndarray:
     """(P,) whether any key of each row of keys (P, k) is in the sorted ``excluded``."""
-    if not len(excluded) or not keys.size:
-        return np.zeros(len(keys), bool)
-    pos = np.searchsorted(excluded, keys).clip(0, len(excluded) - 1)
-    return (excluded[pos] == keys).any(1)
+    return _member(keys, excluded).any(1)
 
 
 # ---------------------------------------------------------------------------- broad phase
@@ -359,8 +352,8 @@ def point_triangle_pairs(
     ``radius / 2``; narrow phase: exact distances. With ``dx`` (n, 3) the boxes are swept
     over the step x → x + dx and every pair that may come within ``radius`` on it is
     returned (with its distance at x, not filtered). ``excluded``: keys from
-    :func:`exclusion_keys`, or :class:`Exclusions`; ``nodes``: the nodes that may touch (default: every node of
-    a triangle). Returns (pairs (P, 2) [node, triangle] sorted, distances (P,)).
+    :func:`exclusion_keys`, or :class:`Exclusions`; ``nodes``: the nodes that may touch
+    (default: every node of a triangle). Returns (pairs (P, 2) [node, triangle] sorted, distances (P,)).
     """
     x = np.asarray(x, float)
     tri = np.asarray(triangles, np.int64).reshape(-1, 3)
@@ -398,8 +391,8 @@ def edge_edge_pairs(
     over x → x + dx with ``dx``, as in :func:`point_triangle_pairs`); narrow phase:
     exact segment distances. ``edges`` (E, 2); ``excluded``: keys from
     :func:`exclusion_keys` (any endpoint pair excluded excludes the pair; this covers
-    edges sharing a node), or :class:`Exclusions`. Returns (pairs (P, 2) [edge, edge], first < second, sorted,
-    distances (P,)).
+    edges sharing a node), or :class:`Exclusions`. Returns (pairs (P, 2) [edge, edge],
+    first < second, sorted, distances (P,)).
     """
     x = np.asarray(x, float)
     e = np.asarray(edges, np.int64).reshape(-1, 2)

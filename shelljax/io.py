@@ -732,14 +732,12 @@ def _plan_state(v):
 
 def _solve_rule(name: str, v) -> str | None:
     """Why solver option ``name`` cannot be ``v`` (None if it can): the solver's own rule."""
+    from .model import check_closing
     from .newton import check_options
 
-    if name == "stages":  # Model.solve's, not Newton's
-        return None if v >= 1 else f"stages must be an integer >= 1, got {v}"
-    if name == "restarts":
-        return None if v >= 0 else f"restarts must be an integer >= 0, got {v}"
     try:
-        check_options(**{name: v})
+        # stages and restarts are Model.solve's, the rest Newton's
+        (check_closing if name in ("stages", "restarts") else check_options)(**{name: v})
     except ValueError as e:
         return str(e)
     return None

@@ -42,10 +42,10 @@ from . import elements
 from .assembly import Assembler, ElementSet
 from .elements import spring
 from .elements.contact import ContactSolver
-from .newton import Result, check_options, new_factorizers, newton
+from .newton import Result, _int_option, check_options, new_factorizers, newton
 from .values import as_state
 
-__all__ = ["Model", "compile_scene", "ModelCache", "MODELS", "structure_key"]
+__all__ = ["Model", "compile_scene", "check_closing", "ModelCache", "MODELS", "structure_key"]
 
 
 def _digest(h, *items) -> None:
@@ -121,6 +121,13 @@ class _Shared:
         if f is None:
             f = self.factorizers[linear_solver] = new_factorizers(linear_solver)
         return f
+
+
+def check_closing(*, stages: int = 5, restarts: int = 0) -> None:
+    """Raise ``ValueError`` naming a bad closing option of :meth:`Model.solve` (its own,
+    not Newton's: :func:`~shelljax.newton.check_options`)."""
+    _int_option(stages, "stages", 1)
+    _int_option(restarts, "restarts", 0)
 
 
 class Model:
@@ -358,8 +365,7 @@ class Model:
                 every try.
             options: of :func:`~shelljax.newton.newton`; ``max_iter`` bounds each stage.
         """
-        if isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 0:
-            raise ValueError(f"restarts must be an integer >= 0, got {restarts!r}")
+        check_closing(stages=stages, restarts=restarts)
         if close is None:
             close = x0 is None and bool(self.scene.pins or self.scene.drags)
         x = self.place_fixed(self.initial_state() if x0 is None else x0)
@@ -382,14 +388,13 @@ class Model:
         from .settle import perturbed_start
 
         tries = [res]
-        flat = self.scene.initial_state()
         while res.status.converged:
             self.check(res)
             if res.intersection_free and res.stable or len(tries) > restarts:
                 break
             k = len(tries)
-            start = x + (perturbed_start(self.scene, k) - flat)  # a bowl, cylinder or saddle
-            res = self.close(self.place_fixed(start), **options)[0]
+            start = perturbed_start(self.scene, k, base=x)  # a bowl, cylinder or saddle
+            res = self.close(start, **options)[0]
             tries.append(res)
         done = [r for r in tries if r.status.converged]
         ok = [r for r in done if r.intersection_free and r.stable]
@@ -431,8 +436,7 @@ class Model:
             stage's own result: with ``free_first`` and self-contact, the final result
             alone).
         """
-        if isinstance(stages, bool) or not isinstance(stages, int) or stages < 1:
-            raise ValueError(f"stages must be an integer >= 1, got {stages!r}")
+        check_closing(stages=stages)
         if free_first and self.scene.self_contact is not None:
             res = self.close_free_first(x0, stages=stages, stage_gtol=stage_gtol, **options)
             return res, [res]

@@ -340,15 +340,16 @@ class Settled:
         return ", ".join(parts) + f", {self.time:.2f} s"
 
 
-def perturbed_start(scene, seed: int, amplitude: float = 0.05) -> np.ndarray:
-    """(n, 3) ``scene.initial_state()`` plus a random smooth quadratic height field.
+def perturbed_start(scene, seed: int, amplitude: float = 0.05, base=None) -> np.ndarray:
+    """(n, 3) ``base`` (default ``scene.initial_state()``) plus a random smooth quadratic
+    height field, fixed nodes at their positions.
 
     The height is ``amplitude/2·(a x'² + b y'² + c x'y')/L`` with ``(a, b, c)`` standard
     normal (x', y' centred template coordinates, L the sheet size): the default bowl's
     size, in a random mix of bowl, cylinder and saddle, which picks a different buckling
     direction per seed.
     """
-    x = scene.initial_state()
+    x = scene.initial_state() if base is None else np.array(base, dtype=float)
     v = scene.sheet.vertices
     c = v - 0.5 * (v.min(0) + v.max(0))
     L = float(np.ptp(v, axis=0).max())
@@ -391,9 +392,7 @@ def settle(
     angle = 0.0 if scene.self_contact is not None else min_angle
     best, total = None, 0
     for k in range(starts):
-        xs = x0 if k == 0 else perturbed_start(scene, k)
-        if k and x0 is not None:
-            xs = np.asarray(x0, float) + (xs - scene.initial_state())
+        xs = x0 if k == 0 else perturbed_start(scene, k, base=x0)
         res, sts = close_pins(scene, xs, stages=stages, **options)
         total += sum(r.iterations for r in sts)
         stab = inter = None

@@ -144,9 +144,8 @@ class Session:
         self.solve_options = dict(solve_options or {})
         self.close_iter = 400  # most Newton iterations per closing stage
         self.close_from_flat = True  # x is the flat sheet: the next solve closes in stages
-        # the settle from the flat sheet is under way (sj.solve's treatment, to its shape)
-        self.opening = True
-        self._settled_topology = -1  # the sheet of the last settled shape
+        # the sheet (topology) of the last settled shape; -1: none since the flat sheet
+        self._settled_topology = -1
         self.closing = False
         self.show_stretch = False  # frames carry each triangle's stretch (the page colours it)
         self._ready: Scene | None = None
@@ -464,6 +463,12 @@ class Session:
         return {"n_nodes": scene.sheet.n_nodes, "stored_shape": x is not None}
 
     @property
+    def opening(self) -> bool:
+        """Whether no shape has settled since the flat sheet (the opening settle is
+        ``sj.solve``'s; edits of a settled shape take :data:`EDIT_HESSIAN`)."""
+        return self._settled_topology < 0
+
+    @property
     def stages(self) -> int:
         """Closing stages of a solve from the flat sheet (the file's ``stages``, else 5)."""
         return int(self.solve_options.get("stages", 5))
@@ -471,7 +476,9 @@ class Session:
     def start_from(self, x) -> None:
         """Solve on from positions x (n, 3) (a stored shape), or the flat sheet if None."""
         with self._lock:
-            self.close_from_flat = self.opening = x is None
+            self.close_from_flat = x is None
+            if x is None:
+                self._settled_topology = -1  # the opening settle: sj.solve's, to its shape
             self.x = self.scene.initial_state() if x is None else np.array(x, dtype=float)
             for n, p in self.scene.fixed:
                 self.x[n] = p
@@ -590,15 +597,12 @@ class Session:
             # the scene's model: the same physics (contact included) as sj.solve; a moved
             # drag target reuses the pattern and kernels of the model cache
             # a held drag (its target moves with the mouse): Gauss-Newton frames with a
-            # lagged factor; anything else settles with the hybrid's quadratic tail (the
-            # Gauss-Newton tail took 299 iterations, 4.6 s, after a pin move on the tube)
+            # lagged factor; an edit of a shape settled on this sheet: EDIT_HESSIAN; the
+            # rest (the settle from flat, after a cut, with contact) the hybrid's
+            # quadratic tail (the Gauss-Newton tail took 299 iterations, 4.6 s, after a
+            # pin move on the tube)
             held = any(not d.permanent for d in scene.drags)
-            edit = not (
-                held
-                or self.opening
-                or scene.self_contact is not None
-                or topo != self._settled_topology  # a cut: see EDIT_HESSIAN
-            )
+            edit = not held and scene.self_contact is None and topo == self._settled_topology
             opts = dict(
                 check=False,  # frames: the checks run once settled (not per burst)
                 max_step=self.max_step,
@@ -608,7 +612,7 @@ class Session:
                 rtol=0.0,
                 callback=publish,
             )
-            if edit:
+            if edit:  # (only then: Model.solve's own default turns it on with contact)
                 opts["definite"] = True
             model = scene.compile()
             if close:
@@ -634,7 +638,7 @@ class Session:
             self.stats.update(energy=res.energy, grad_norm=res.grad_norm)
             settled = scene is self.scene and res.status in STOP
             if settled:
-                self.settled, self.opening, self._settled_topology = True, False, topo
+                self.settled, self._settled_topology = True, topo
                 self.checking += int(self.check_settled)
             self.info_id += 1
             self.changed.notify_all()
