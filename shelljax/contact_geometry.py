@@ -9,7 +9,7 @@ kernels), so the host and the kernels classify closest features identically.
   (segment–segment), each returning (squared distance, closest-feature case);
 * broad phase: :func:`point_triangle_pairs`, :func:`edge_edge_pairs` (a grid hash of
   the primitives' boxes, :func:`box_pairs`, static or swept over a step, then exact
-  distances), filtered by the node-pair keys of :func:`exclusion_keys`;
+  distances); pairs sharing a node never, and those listed in :class:`Exclusions`;
 * CCD: :func:`pt_toi`, :func:`ee_toi` (roots of the coplanarity cubic of linear
   trajectories), combined into the conservative line-search bound :func:`safe_step`;
 * intersection: :func:`intersecting_triangle_pairs`, :func:`is_intersection_free`
@@ -41,7 +41,6 @@ __all__ = [
     "ee_distance2",
     "pt_distances",
     "ee_distances",
-    "exclusion_keys",
     "Exclusions",
     "mesh_edges",
     "box_pairs",
@@ -199,41 +198,26 @@ def mesh_edges(triangles: np.ndarray) -> np.ndarray:
     return np.unique(e, axis=0)
 
 
-def exclusion_keys(n_nodes: int, edges: np.ndarray):
-    """Sorted int64 keys ``i·n + j`` (both orders) of node pairs that never contact.
-
-    A node i excludes itself and its 1-ring neighbours j (from ``edges`` (E, 2)). A
-    node–triangle pair is excluded if the node and any corner are; an edge–edge pair
-    if any endpoint of one and any endpoint of the other are. This leaves the fold of
-    a hinge to the bending energy (its opposite vertices and edges come within d̂ of
-    the other triangle when it folds flat). Pairs within d̂ at rest are excluded as
-    pairs, not as node pairs: :class:`Exclusions`.
-    """
-    n = n_nodes
-    e = np.asarray(edges, np.int64).reshape(-1, 2)
-    i = np.concatenate([np.arange(n), e[:, 0], e[:, 1]])
-    j = np.concatenate([np.arange(n), e[:, 1], e[:, 0]])
-    return np.unique(i * n + j)
-
-
 class Exclusions(NamedTuple):
-    """What never contacts: node pairs (:func:`exclusion_keys`, each a node and the
-    primitives at its 1-ring) and, exactly, the point–triangle and edge–edge pairs within
-    d̂ at rest (the two lips of a cut, parts of a curved rest shape).
+    """The pairs that never contact besides those sharing a node (a node and a triangle
+    it is a corner of, two edges with a common endpoint: always excluded, IPC's rule):
+    exactly the point–triangle and edge–edge pairs within d̂ at rest (the two lips of a
+    cut, a hinge's opposite corner on a mesh finer than d̂, parts of a curved rest shape).
 
-    Rest-close pairs are kept apart from the node pairs: as node pairs (a lip's node and
-    its twin) the 1-ring rule would leave the node out of contact with every triangle at
-    the twin's 1-ring, a strip two cells wide beside every cut (the animal head closed
-    with contact passed through itself there, 2026-12-22).
+    Until 2026-12-22 every node's 1-ring neighbours were excluded as well: a hinge
+    folded past flat then passed through its neighbours unseen (the animal head closed
+    with contact from flat: 75 crossing triangle pairs, 73 of them within that rule), and
+    before that the rest-close pairs were node pairs too, leaving a strip two cells wide
+    beside every cut out of contact with the other side.
     """
 
-    nodes: np.ndarray  # sorted keys i·n + j
     point_triangle: np.ndarray  # sorted keys node·m + triangle (m triangles)
     edge_edge: np.ndarray  # sorted keys a·E + b, a < b (E edges)
 
-
-def _node_keys(excluded) -> np.ndarray:
-    return excluded.nodes if isinstance(excluded, Exclusions) else excluded
+    @classmethod
+    def none(cls) -> Exclusions:
+        """Only the pairs sharing a node excluded."""
+        return cls(np.zeros(0, np.int64), np.zeros(0, np.int64))
 
 
 def _member(keys: np.ndarray, listed: np.ndarray) -> np.ndarray:
@@ -242,11 +226,6 @@ def _member(keys: np.ndarray, listed: np.ndarray) -> np.ndarray:
         return np.zeros(keys.shape, bool)
     pos = np.searchsorted(listed, keys).clip(0, len(listed) - 1)
     return listed[pos] == keys
-
-
-def _excluded(keys: np.ndarray, excluded: np.ndarray) -> np.ndarray:
-    """(P,) whether any key of each row of keys (P, k) is in the sorted ``excluded``."""
-    return _member(keys, excluded).any(1)
 
 
 # ---------------------------------------------------------------------------- broad phase
@@ -342,7 +321,7 @@ def point_triangle_pairs(
     x: np.ndarray,
     triangles: np.ndarray,
     radius: float,
-    excluded: np.ndarray,
+    excluded: Exclusions | None = None,
     nodes: np.ndarray | None = None,
     dx: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -351,13 +330,13 @@ def point_triangle_pairs(
     Broad phase: :func:`box_pairs` on the nodes' and triangles' boxes padded by
     ``radius / 2``; narrow phase: exact distances. With ``dx`` (n, 3) the boxes are swept
     over the step x → x + dx and every pair that may come within ``radius`` on it is
-    returned (with its distance at x, not filtered). ``excluded``: keys from
-    :func:`exclusion_keys`, or :class:`Exclusions`; ``nodes``: the nodes that may touch
-    (default: every node of a triangle). Returns (pairs (P, 2) [node, triangle] sorted, distances (P,)).
+    returned (with its distance at x, not filtered). A node is never paired with a
+    triangle it is a corner of; ``excluded``: further pairs left out; ``nodes``: the
+    nodes that may touch (default: every node of a triangle). Returns (pairs (P, 2)
+    [node, triangle] sorted, distances (P,)).
     """
     x = np.asarray(x, float)
     tri = np.asarray(triangles, np.int64).reshape(-1, 3)
-    n = len(x)
     if nodes is None:
         nodes = np.unique(tri)
     if len(tri) == 0 or len(nodes) == 0 or not radius >= 0:
@@ -367,8 +346,8 @@ def point_triangle_pairs(
         *_swept_boxes(x, dx, tri, 0.5 * radius),
     )
     i, t = nodes[near[:, 0]], near[:, 1]
-    hit = _excluded(i[:, None] * n + tri[t], _node_keys(excluded))
-    if isinstance(excluded, Exclusions):
+    hit = (tri[t] == i[:, None]).any(1)
+    if excluded is not None:
         hit |= _member(i * len(tri) + t, excluded.point_triangle)
     i, t = i[~hit], t[~hit]
     d = pt_distances(x, np.stack([i, t], axis=1), tri)
@@ -382,28 +361,25 @@ def edge_edge_pairs(
     x: np.ndarray,
     edges: np.ndarray,
     radius: float,
-    excluded: np.ndarray,
+    excluded: Exclusions | None = None,
     dx: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Edge–edge pairs closer than ``radius`` at x (n, 3), and their distances.
 
     Broad phase: :func:`box_pairs` on the edges' boxes padded by ``radius / 2`` (swept
     over x → x + dx with ``dx``, as in :func:`point_triangle_pairs`); narrow phase:
-    exact segment distances. ``edges`` (E, 2); ``excluded``: keys from
-    :func:`exclusion_keys` (any endpoint pair excluded excludes the pair; this covers
-    edges sharing a node), or :class:`Exclusions`. Returns (pairs (P, 2) [edge, edge],
+    exact segment distances. ``edges`` (E, 2); edges sharing a node are never paired;
+    ``excluded``: further pairs left out. Returns (pairs (P, 2) [edge, edge],
     first < second, sorted, distances (P,)).
     """
     x = np.asarray(x, float)
     e = np.asarray(edges, np.int64).reshape(-1, 2)
-    n = len(x)
     if len(e) < 2 or not radius >= 0:
         return np.zeros((0, 2), np.int64), np.zeros(0)
     ij = box_pairs(*_swept_boxes(x, dx, e, 0.5 * radius))
     i, j = ij[:, 0], ij[:, 1]
-    keys = (e[i][:, :, None] * n + e[j][:, None, :]).reshape(-1, 4)
-    hit = _excluded(keys, _node_keys(excluded))
-    if isinstance(excluded, Exclusions):
+    hit = (e[i][:, :, None] == e[j][:, None, :]).any((1, 2))
+    if excluded is not None:
         hit |= _member(np.minimum(i, j) * len(e) + np.maximum(i, j), excluded.edge_edge)
     i, j = i[~hit], j[~hit]
     d = ee_distances(x, np.stack([i, j], axis=1), e)
@@ -549,7 +525,7 @@ def safe_step(
     *,
     ground: tuple[np.ndarray, float] | None = None,
     triangles: np.ndarray | None = None,
-    excluded: np.ndarray | None = None,
+    excluded: Exclusions | None = None,
     nodes: np.ndarray | None = None,
     edges: np.ndarray | None = None,
     fraction: float = 0.8,
@@ -597,7 +573,6 @@ def safe_step(
     if not vmax > 0:
         return max(alpha, 0.0)
     alpha = min(alpha, reach / vmax)
-    excluded = np.zeros(0, np.int64) if excluded is None else excluded
     jobs = []
     # pairs whose boxes swept over the step stay apart cannot touch on it
     sweep = alpha * dx

@@ -301,11 +301,12 @@ class Scene:
     def with_self_contact(
         self, on: bool = True, *, dhat: float = 0.01, stiffness: float = 100.0
     ) -> Scene:
-        """New scene with point–triangle self-contact switched on (or off).
+        """New scene with self-contact switched on (or off).
 
-        Node–triangle pairs closer than ``dhat`` repel by a log barrier; the solvers
-        detect them as the sheet moves and never step through a triangle (a node's own
-        triangles and those of its 1-ring neighbours are exempt; see ``docs/contact.md``).
+        Node–triangle and edge–edge pairs closer than ``dhat`` repel by a log barrier;
+        the solvers detect them as the sheet moves and never step through a triangle or
+        an edge (pairs sharing a node, and pairs already within ``dhat`` at rest, are
+        exempt; see ``docs/contact.md``).
         """
         if not on:
             return self._with(self_contact=None)

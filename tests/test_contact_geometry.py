@@ -11,18 +11,14 @@ import shelljax as sj
 from shelljax import contact_geometry as geo
 
 
-def test_edge_edge_pairs_find_every_unexcluded_pair():
+def test_edge_edge_pairs_find_every_pair_sharing_no_node():
     sheet = sj.Sheet.rectangle(1.0, 1.0, 4, 4)
     x = sheet.flat_state(0.0)
     e = sheet.edges
-    ex = geo.exclusion_keys(sheet.n_nodes, e)
+    ex = geo.Exclusions.none()
     pairs, d = geo.edge_edge_pairs(x, e, 10.0, ex)
-    nb = {i: set(e[(e == i).any(1)].ravel()) | {i} for i in range(sheet.n_nodes)}
     want = {
-        (i, j)
-        for i in range(len(e))
-        for j in range(i + 1, len(e))
-        if not (set(e[j]) & (nb[e[i, 0]] | nb[e[i, 1]]))
+        (i, j) for i in range(len(e)) for j in range(i + 1, len(e)) if not (set(e[j]) & set(e[i]))
     }
     assert {tuple(p) for p in pairs.tolist()} == want
     assert np.all(pairs[:, 0] < pairs[:, 1])
@@ -52,7 +48,7 @@ def _cross_scene():
     )
     tris = np.array([[0, 1, 2], [3, 4, 5]])
     edges = geo.mesh_edges(tris)
-    return x, tris, edges, geo.exclusion_keys(6, edges)
+    return x, tris, edges, geo.Exclusions.none()
 
 
 def test_edge_edge_ccd_time_of_impact():

@@ -521,4 +521,28 @@ def test_the_lips_of_a_cut_leave_out_only_what_is_within_dhat_at_rest():
     # at rest: nothing within d̂ (the coincident lips' pairs, both kinds, excluded)
     assert not len(contact.point_triangle_pairs(x, cs.triangles, cs.dhat, cs.excluded)[0])
     assert not len(contact.edge_edge_pairs(x, cs.edges, cs.dhat, cs.excluded)[0])
-    assert len(contact.edge_edge_pairs(x, cs.edges, cs.dhat, cs.excluded.nodes)[0])
+    assert len(contact.edge_edge_pairs(x, cs.edges, cs.dhat)[0])
+
+
+def test_a_hinge_folded_past_flat_stops_on_its_neighbour():
+    """Two triangles on a hinge a-b, (a, b, c) and (b, a, d) with (a, b, d) held flat, c
+    folded up to 90° and dragged to below the held triangle: c must fold through the
+    held triangle to get there (its mirror over a-b lies inside it). With self-contact
+    the barrier between c and (b, a, d), which share two nodes but not c, stops it on
+    the triangle, at every iterate; without contact the hinge folds through.
+
+    (Until 2026-12-22 a node's 1-ring neighbours were excluded from contact: a and b
+    are c's, so the pair was never seen and the hinge folded through with contact on.)
+    """
+    v = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.5], [0.5, -0.8]])
+    s = sj.Scene(sj.Sheet(v, np.array([[0, 1, 2], [1, 0, 3]])))
+    x0 = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.0, 0.5], [0.5, -0.8, 0.0]])
+    s = s.fix([0, 1, 3], x0[[0, 1, 3]]).drag(2, (0.5, -0.5, -0.1))
+    free = sj.solve(s, x0)
+    assert free.converged and free.x[2, 2] < -0.05  # through the held triangle
+    sc = s.with_self_contact(dhat=0.01)
+    seen = []
+    r = sj.solve(sc, x0, callback=lambda i, x, rec: seen.append(x[2, 2]))
+    assert r.converged, r.summary()
+    assert min(seen) > 0 and r.x[2, 2] < 0.01 and r.x[2, 1] == pytest.approx(-0.5, abs=0.01)
+    assert max(h["contact_pairs"] for h in r.history) > 0

@@ -42,7 +42,6 @@ from ..contact_geometry import (
     Exclusions,
     edge_edge_pairs,
     ee_distances,
-    exclusion_keys,
     point_triangle_pairs,
     pt_distances,
     safe_step,
@@ -61,7 +60,6 @@ __all__ = [
     "edge_edge_energy",
     "point_triangle_pairs",
     "edge_edge_pairs",
-    "exclusion_keys",
     "safe_step",
     "ContactSolver",
     "FACE",
@@ -210,33 +208,32 @@ class ContactSolver:
         if self.self_contact is None:
             return
         sc = self.self_contact
-        n = sheet.n_nodes
         self.dhat = sc.dhat
         self.radius = (1.0 + margin) * sc.dhat
         self.k = sc.stiffness * scene.rest_nodal_areas
         self.edges = np.asarray(sheet.edges, np.int64) if edge_edge else None
-        # pairs already within d̂ at rest (the two lips of a cut; parts of a curved rest
-        # shape) are not in contact with each other: those pairs exactly (Exclusions)
+        # pairs already within d̂ at rest (the two lips of a cut; a hinge's opposite corner
+        # on a mesh finer than d̂; parts of a curved rest shape) are not in contact with
+        # each other: those pairs exactly (Exclusions); pairs sharing a node never are
         rest = np.asarray(scene.rest_positions)
-        ring = exclusion_keys(n, sheet.edges)
-        close, _ = point_triangle_pairs(rest, self.triangles, sc.dhat, ring)
+        close, _ = point_triangle_pairs(rest, self.triangles, sc.dhat)
         pt_keys = np.unique(close[:, 0] * len(self.triangles) + close[:, 1])
         ee_keys = np.zeros(0, np.int64)
         if edge_edge:
             e = self.edges
-            eclose, _ = edge_edge_pairs(rest, e, sc.dhat, ring)
+            eclose, _ = edge_edge_pairs(rest, e, sc.dhat)
             ee_keys = np.unique(eclose.min(1) * len(e) + eclose.max(1))
             et = np.asarray(sheet.edge_triangles)
             areas = triangle_areas(rest, self.triangles)
             area3 = np.where(et >= 0, areas[np.maximum(et, 0)], 0.0).sum(1) / 3.0
             self.k_edge = sc.stiffness * area3
             self.len2_rest = ((rest[e[:, 1]] - rest[e[:, 0]]) ** 2).sum(1)
-        self.excluded = Exclusions(ring, pt_keys, ee_keys)
+        self.excluded = Exclusions(pt_keys, ee_keys)
         self.nodes = np.unique(self.triangles)
         lengths = np.linalg.norm(np.diff(rest[sheet.edges], axis=1)[:, 0], axis=1)
         self.reach = 2.0 * float(lengths.mean()) + 4.0 * sc.dhat
-        # a quarter edge: a sheet's own 2-ring (~0.9 edge away in its plane) stays out of
-        # the list; a whole edge put ~20 pairs a node in it
+        # a quarter edge: a sheet's own neighbours (a hinge's opposite corner ~0.7 edge
+        # away in its plane) stay out of the list; a whole edge put ~20 pairs a node in it
         self.skin = 0.25 * float(lengths.mean())
         self.fixed = fixed
 

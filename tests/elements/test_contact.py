@@ -143,29 +143,31 @@ def test_barrier_grows_without_bound_and_never_nan():
         assert np.all(np.isfinite(jax.grad(contact.point_triangle_energy)(x, P))), name
 
 
-def test_pairs_exclude_own_and_neighbour_triangles():
+def test_pairs_exclude_only_own_triangles_and_the_listed_pairs():
     import shelljax as sj
 
     sheet = sj.Sheet.rectangle(1.0, 1.0, 4, 4)
     x = sheet.flat_state(0.0)
-    ex = contact.exclusion_keys(sheet.n_nodes, sheet.edges)
-    pairs, d = contact.point_triangle_pairs(x, sheet.triangles, 10.0, ex)
-    tri = sheet.triangles[pairs[:, 1]]
-    nb = {i: set(sheet.edges[(sheet.edges == i).any(1)].ravel()) for i in range(sheet.n_nodes)}
-    for (i, _), t in zip(pairs, tri, strict=True):
-        assert not (set(t) & nb[i]) and i not in t
-    assert d.min() > 0.2  # a flat sheet: only pairs one cell apart or more
-    # every non-excluded pair is found (the broad phase misses nothing)
-    n_all = sum(
-        1 for i in range(sheet.n_nodes) for t in sheet.triangles if not (set(t) & (nb[i] | {i}))
-    )
+    pairs, d = contact.point_triangle_pairs(x, sheet.triangles, 10.0)
+    for i, t in pairs:
+        assert i not in sheet.triangles[t]
+    # a flat sheet of 0.25 cells: a hinge's opposite corner is a half diagonal from it
+    assert d.min() == pytest.approx(0.25 / np.sqrt(2))
+    # every pair of a node and a triangle it is not a corner of is found (the broad phase
+    # misses nothing)
+    n_all = sum(1 for i in range(sheet.n_nodes) for t in sheet.triangles if i not in t)
     assert len(pairs) == n_all
+    listed = geo.Exclusions(
+        np.sort(pairs[:5, 0] * len(sheet.triangles) + pairs[:5, 1]), np.zeros(0, int)
+    )
+    rest, _ = contact.point_triangle_pairs(x, sheet.triangles, 10.0, listed)
+    assert len(rest) == n_all - 5 and not {tuple(p) for p in pairs[:5]} & set(map(tuple, rest))
 
 
 def test_safe_step_stops_before_a_face_and_ground():
     x = np.vstack([[0.4, 0.3, 0.2], TRI])
     tris = np.array([[1, 2, 3]])
-    ex = contact.exclusion_keys(4, np.array([[1, 2], [2, 3], [1, 3]]))
+    ex = geo.Exclusions.none()
     nodes = np.arange(4)  # node 0 is on no triangle here
     dx = np.zeros((4, 3))
     dx[0, 2] = -1.0  # straight through the face (impact at α = 0.2)
