@@ -381,7 +381,13 @@ class Model:
 
     def _closed(self, x, restarts: int, **options) -> Result:
         """:meth:`close` from x (n, 3), again from seeded perturbations of x while the
-        result passes through itself or is unstable (``restarts`` tries at most)."""
+        result passes through itself or is unstable (``restarts`` tries at most). With
+        self-contact (and ``free_first``) the restarts are of the contact-free phase
+        (:meth:`close_free_first`): a try that crosses itself costs a contact-free
+        closing, not the contact closing from flat that follows it."""
+        if options.get("free_first", True) and self.scene.self_contact is not None:
+            options.pop("free_first", None)
+            return self.close_free_first(x, restarts=restarts, **options)
         res = self.close(x, **options)[0]
         if not restarts or not res.status.converged:
             return res  # (a try stopped by the callback or max_iter is not tried again)
@@ -490,7 +496,7 @@ class Model:
         return _joined(results), results
 
     def close_free_first(
-        self, x0, *, stages: int = 5, stage_gtol: float = 1e-3, **options
+        self, x0, *, stages: int = 5, stage_gtol: float = 1e-3, restarts: int = 0, **options
     ) -> Result:
         """With self-contact: close the contact-free scene, then settle with contact.
 
@@ -502,11 +508,14 @@ class Model:
         history are those of both phases (records have ``phase``: 0 contact-free, 1 with
         contact; phase-1 records with a ``stage`` are the fallback's closing) and the
         callback counts on across both (a callback that stops phase 1 ends the solve
-        there). Measured (``benchmarks/RESULTS.md``): tube 67 + 13 iterations, crown
+        there). ``restarts``: phase 1 is closed again from perturbed starts while it
+        crosses itself or is unstable (:meth:`solve`'s option; records have ``restart``),
+        the contact closing from x0 only when every try crosses. Measured (``benchmarks/RESULTS.md``): tube 67 + 13 iterations, crown
         248 + 22, boat 144 + 33, animal head 425 + 22.
         """
         from .settle import self_intersections
 
+        check_closing(stages=stages, restarts=restarts)
         if self.scene.self_contact is None:
             return self.close(x0, stages=stages, stage_gtol=stage_gtol, **options)[0]
         x0 = self.place_fixed(x0)
@@ -524,7 +533,7 @@ class Model:
                 return stopped[0]
 
             opts1["callback"] = cb1
-        r1, _ = free.close(x0, stages=stages, stage_gtol=stage_gtol, **opts1)
+        r1 = free._closed(x0, restarts, stages=stages, stage_gtol=stage_gtol, **opts1)
         if stopped[0]:  # the callback stopped the solve: no contact phase
             r1.history = [{**rec, "phase": 0} for rec in r1.history]
             return r1

@@ -546,3 +546,20 @@ def test_a_hinge_folded_past_flat_stops_on_its_neighbour():
     assert r.converged, r.summary()
     assert min(seen) > 0 and r.x[2, 2] < 0.01 and r.x[2, 1] == pytest.approx(-0.5, abs=0.01)
     assert max(h["contact_pairs"] for h in r.history) > 0
+
+
+def test_restarts_with_contact_close_contact_free_again_before_closing_with_contact():
+    """With self-contact a closing's restarts are of its contact-free phase: the thesis'
+    three-pin tube crosses itself from every start, so both contact-free tries are made
+    (restart 0 and 1) and then, once, the contact closing from flat (phase 1, in stages),
+    which is intersection-free. (Before, every restart paid that contact closing.)"""
+    three, opts = demos.tube(8, 12, pins=3)
+    r = three.with_self_contact().compile().solve(restarts=1, **opts)
+    assert r.status.converged and r.intersection_free
+    assert {rec["restart"] for rec in r.history if rec["phase"] == 0} == {0, 1}
+    contact = [rec for rec in r.history if rec["phase"] == 1]
+    assert contact and all("stage" in rec and "restart" not in rec for rec in contact)
+    glued, opts = demos.tube(8, 12, pins=12)  # closes intersection-free at once: no restart
+    r = glued.with_self_contact().compile().solve(restarts=2, **opts)
+    assert r.intersection_free and r.stable
+    assert all("restart" not in rec for rec in r.history)
