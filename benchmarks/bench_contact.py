@@ -11,8 +11,9 @@ layers 1.5 d̂ apart; the packaged crown solved) it times, per call:
   ``ipctk.compute_collision_free_stepsize`` (tight-inclusion CCD, same exclusions);
 * ``intersect``: the self-intersection test, ours vs ``ipctk.has_intersections``;
 
-with ``--designs`` (alone) every packaged design and three coarse tubes solved from the
-flat sheet without and with self-contact (contact-free closing first, then contact;
+with ``--designs`` (alone) every packaged design, three coarse tubes and the held-out
+designs (:func:`shelljax.designs.held_out`) solved from the flat sheet without and with
+self-contact (contact-free closing first, then contact;
 Newton's ``definite`` on, and, for comparison, off), written to
 ``benchmarks/results/contact_designs.md``;
 and, with ``--solves``, contact-on vs contact-off solves of a freely bending 20x30 sheet
@@ -212,10 +213,12 @@ def _timed(scene, opts, repeat: int = 3, **kw):
 def design_rows() -> list[str]:
     """Designs from flat without and with self-contact (see the module docstring)."""
     from shelljax.demos import DEMOS, tube
+    from shelljax.designs import held_out
 
     cases = [(n, *DEMOS[n]()) for n in ("tube", "crown", "boat", "animal")]
     coarse = ((8, 12, 6), (10, 14, 7), (8, 12, 12))
     cases += [(f"tube {a}x{b}, {p} pins", *tube(a, b, p)) for a, b, p in coarse]
+    cases += [(f"{n} (held out)", s, o) for n, (s, o) in held_out().items()]
     rows = [
         "| design | contact-free | contact (free first) | ratio | contact, definite=False |",
         "|---|---|---|---|---|",

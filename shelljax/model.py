@@ -43,6 +43,7 @@ from .assembly import Assembler, ElementSet
 from .elements import spring
 from .elements.contact import ContactSolver
 from .newton import Result, _int_option, check_options, new_factorizers, newton
+from .settle import COINCIDENT_DEGREES
 from .values import as_state
 
 __all__ = ["Model", "compile_scene", "check_closing", "ModelCache", "MODELS", "structure_key"]
@@ -80,9 +81,6 @@ def structure_key(scene, stencils=None) -> bytes:
     _digest(h, scene.ground, scene.self_contact)
     return h.digest()
 
-
-#: planes closer than this (degrees) are layers lying on each other in the result check
-COINCIDENT_DEGREES = 2.0
 
 #: scene fields that hold values a model depends on (beyond the design parameters)
 VALUE_FIELDS = (

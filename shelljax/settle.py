@@ -48,6 +48,7 @@ from .newton import Result
 from .pins import glued_regions
 
 __all__ = [
+    "COINCIDENT_DEGREES",
     "Settled",
     "Stability",
     "close_pins",
@@ -249,6 +250,10 @@ def stability(
 
 
 # ---------------------------------------------------------------------------- intersections
+#: planes closer than this (degrees) are layers lying on each other, not crossing, in the
+#: result checks of :meth:`Model.solve <shelljax.model.Model.solve>` and :func:`settle`
+#: without self-contact (glued layers coincide at round-off level there)
+COINCIDENT_DEGREES = 2.0
 
 
 def self_intersections(
@@ -367,7 +372,7 @@ def settle(
     stages: int = 5,
     starts: int = 1,
     check: bool = True,
-    min_angle: float = 30.0,
+    min_angle: float = COINCIDENT_DEGREES,
     **options,
 ) -> Settled:
     """Equilibrium of ``scene`` reached by closing its pins in stages, then checked.
@@ -383,7 +388,10 @@ def settle(
         check: compute :func:`stability` and :func:`self_intersections` at the result
             (needed to choose among several starts).
         min_angle: intersections between nearly parallel glued layers (planes less than
-            this many degrees apart) are left out when the scene has no self-contact.
+            this many degrees apart) are left out when the scene has no self-contact
+            (default: :meth:`Model.solve <shelljax.model.Model.solve>`'s rule; until
+            2026-12-22 it was 30°, which passed the layers of a tab glued at three points
+            crossing at 15-38° between the pins).
         options: :func:`~shelljax.newton.newton` options (e.g. ``max_step``).
     """
     t0 = time.perf_counter()

@@ -200,30 +200,32 @@ def test_settle_with_several_starts_keeps_an_admissible_lowest(tube_scene):
 
 
 def test_held_out_designs_from_flat():
-    # designs nothing here was tuned on: a tube glued along its short edges, a Möbius strip
-    from shelljax.designs import glue
+    # designs nothing here was tuned on (shelljax.designs.held_out): a tube glued along its
+    # short edges, a Möbius strip, a cone
+    from shelljax.designs import held_out
 
-    s = sj.Scene.rectangle(nx=14, ny=20)
-    for x in (0.4, 1.05, 1.7):
-        s = s.add_pin(sj.Handle((x, 0.08), size=0.05), sj.Handle((x, 2.92), size=0.05))
+    designs = held_out()
+    s, opts = designs["short_tube"]
     v = s.sheet.vertices
     th = (v[:, 1] - 0.08) / 2.84 * 2 * np.pi
     R = 2.84 / (2 * np.pi)
     cyl = sj.solve(s, x0=np.column_stack([v[:, 0], R * np.sin(th), R * (1 - np.cos(th))]))
-    out = settle(s, max_step=0.1)
+    out = settle(s, **opts)
     assert out.ok and abs(out.energy - cyl.energy) <= 0.01 * cyl.energy, out.summary()
-    plain = sj.solve(s, close=False, max_step=0.1)
+    plain = sj.solve(s, close=False, **opts)
     assert plain.energy > 2 * cyl.energy  # the plain solve crosses itself
     # Möbius: the ends glued with the paper turned over (the map reverses orientation)
-    m = sj.Scene.rectangle(3.0, 0.4, 40, 6)
-    for y in (0.1, 0.3):
-        m = glue(m, (0.08, y), lambda p: np.array([p[0] + 2.84, 0.4 - p[1]]), size=0.04)
+    m, opts = designs["moebius"]
     assert all(p.b.flip and not p.a.flip for p in m.pins)
-    out = settle(m, max_step=0.1)
+    out = settle(m, **opts)
     assert out.ok, out.summary()
     assert len(self_intersections(m, out.x)) == 0  # at any angle, away from the pins
     assert pin_gaps(m.assembler, out.x).max() < 5e-3
-    assert out.energy <= sj.solve(m, close=False, max_step=0.1).energy
+    assert out.energy <= sj.solve(m, close=False, **opts).energy
+    # a cone: a slit sheet, one lip glued 40° round onto the other side
+    c, opts = designs["cone"]
+    out = settle(c, **opts)
+    assert out.ok and len(c.sheet.vertices) > 17 * 17, out.summary()  # (the slit's copies)
 
 
 def test_a_plain_solve_from_flat_is_the_round_tube_and_says_so(tube_scene):

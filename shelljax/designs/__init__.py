@@ -21,7 +21,17 @@ import numpy as np
 from ..pins import Handle, handle_corners
 from ..scene import Scene
 
-__all__ = ["BUILDERS", "crown", "boat", "animal_head", "design", "glue", "mast_report", "build"]
+__all__ = [
+    "BUILDERS",
+    "crown",
+    "boat",
+    "animal_head",
+    "design",
+    "glue",
+    "held_out",
+    "mast_report",
+    "build",
+]
 
 NX, NY = 14, 20
 W, H = 2.1, 3.0
@@ -250,6 +260,36 @@ def animal_head() -> tuple[Scene, dict]:
     # half of them (2026-12-22), so a closing that passes through itself is tried again
     # from perturbed starts (restarts 2, Model.solve: 3 -> 7 starts of 10)
     return s, {**SOLVE, "max_iter": 800, "switch_patience": 60, "stages": 5, "restarts": 2}
+
+
+# ---------------------------------------------------------------------------- held out
+def held_out() -> dict[str, tuple[Scene, dict]]:
+    """Designs nothing in the solver was tuned on, the checks of "natural shapes from the
+    flat sheet" (tests/test_settle.py, benchmarks/bench_contact.py): name -> (scene,
+    solve options).
+
+    * ``short_tube``: the A4 sheet's short edges glued onto each other, a 0.16 tab with a
+      pin every 0.2 (a squat tube; the plain solve crosses itself, the closing is round:
+      the cylinder start's minimum). Glued at three points only, the tab's layers cross
+      between the pins (as the thesis' three-pin tube's);
+    * ``moebius``: a 3 x 0.4 strip whose ends are glued with the paper turned over;
+    * ``cone``: a 1 x 1 sheet slit from the middle of an edge to its centre, the left
+      lip glued 40° round onto the right side (the paper overlaps: a shallow cone).
+    """
+    short = Scene.rectangle(nx=NX, ny=NY)
+    for k in range(10):
+        x = 0.15 + 0.2 * k
+        short = short.add_pin(Handle((x, 0.08), size=0.05), Handle((x, 2.92), size=0.05))
+    moebius = Scene.rectangle(3.0, 0.4, 40, 6)
+    for y in (0.1, 0.3):
+        moebius = glue(moebius, (0.08, y), lambda p: np.array([p[0] + 2.84, 0.4 - p[1]]), 0.04)
+    cone = Scene.rectangle(1.0, 1.0, 16, 16).cut_polyline([(0.5, 0.0), (0.5, 0.5)])
+    c, a = np.array([0.5, 0.5]), np.radians(40.0)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    for y in (0.08, 0.2, 0.32):
+        cone = glue(cone, (0.44, y), lambda p: c + R @ (np.asarray(p) - c), size=0.04)
+    return {"short_tube": (short, dict(SOLVE)), "moebius": (moebius, dict(SOLVE)),
+            "cone": (cone, dict(SOLVE))}  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- files
