@@ -9,7 +9,8 @@ kernels), so the host and the kernels classify closest features identically.
   (segment–segment), each returning (squared distance, closest-feature case);
 * broad phase: :func:`point_triangle_pairs`, :func:`edge_edge_pairs` (a grid hash of
   the primitives' boxes, :func:`box_pairs`, static or swept over a step, then exact
-  distances); pairs sharing a node never, and those listed in :class:`Exclusions`;
+  distances), never returning pairs that share a node or are listed in
+  :class:`Exclusions`;
 * CCD: :func:`pt_toi`, :func:`ee_toi` (roots of the coplanarity cubic of linear
   trajectories), combined into the conservative line-search bound :func:`safe_step`;
 * intersection: :func:`intersecting_triangle_pairs`, :func:`is_intersection_free`

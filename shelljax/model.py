@@ -360,7 +360,8 @@ class Model:
                 every try. Only converged closings are tried again (one stopped by the
                 callback or ``max_iter`` is not). Off (0) by default: a design that
                 cannot close intersection-free (the thesis' three-pin tube) would pay
-                every try.
+                every try. With self-contact the tries are of the contact-free phase
+                (:meth:`close_free_first`).
             options: of :func:`~shelljax.newton.newton`; ``max_iter`` bounds each stage.
         """
         check_closing(stages=stages, restarts=restarts)
@@ -508,14 +509,15 @@ class Model:
         callback counts on across both (a callback that stops phase 1 ends the solve
         there). ``restarts``: phase 1 is closed again from perturbed starts while it
         crosses itself or is unstable (:meth:`solve`'s option; records have ``restart``),
-        the contact closing from x0 only when every try crosses. Measured (``benchmarks/RESULTS.md``): tube 67 + 13 iterations, crown
-        248 + 22, boat 144 + 33, animal head 425 + 22.
+        the contact closing from x0 only when every try crosses. Measured
+        (``benchmarks/RESULTS.md``): tube 67 + 13 iterations, crown 248 + 22, boat
+        144 + 29, animal head 425 + 22.
         """
         from .settle import self_intersections
 
         check_closing(stages=stages, restarts=restarts)
         if self.scene.self_contact is None:
-            return self.close(x0, stages=stages, stage_gtol=stage_gtol, **options)[0]
+            return self._closed(x0, restarts, stages=stages, stage_gtol=stage_gtol, **options)
         x0 = self.place_fixed(x0)
         if self._free_model is None:
             # kept: compiling a new scene object locates its pins anew (the tube: ~70 ms)

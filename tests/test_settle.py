@@ -266,6 +266,9 @@ def test_restarts_close_again_from_perturbed_starts_only_when_a_closing_crosses_
     tries = [m.solve(**opts), m.solve(perturbed_start(three, 1), close=True, **opts)]
     assert r.energy == min(t.energy for t in tries)
     assert r.iterations == sum(t.iterations for t in tries)
+    # close_free_first of a contact-free scene is its closing, restarts included
+    again = m.close_free_first(m.initial_state(), restarts=1, **opts)
+    assert again.energy == r.energy and again.iterations == r.iterations
     # glued along its tab it closes intersection-free at once: no restart
     glued, opts = tube(8, 12, pins=12)
     r = glued.compile().solve(restarts=2, **opts)
