@@ -200,10 +200,12 @@ def mesh_edges(triangles: np.ndarray) -> np.ndarray:
 
 
 class Exclusions(NamedTuple):
-    """The pairs that never contact besides those sharing a node (a node and a triangle
-    it is a corner of, two edges with a common endpoint: always excluded, IPC's rule):
-    exactly the point–triangle and edge–edge pairs within d̂ at rest (the two lips of a
-    cut, a hinge's opposite corner on a mesh finer than d̂, parts of a curved rest shape).
+    """Pairs left out of contact besides those sharing a node (a node and a triangle it
+    is a corner of, two edges with a common endpoint: always excluded, IPC's rule):
+    the solver's are the point–triangle and edge–edge pairs within d̂ at rest (a hinge's
+    opposite corner on a mesh finer than d̂, parts of a curved rest shape), and of
+    those touching at rest (a cut's two lips) the ones not yet released
+    (:class:`shelljax.elements.contact.Lips`).
 
     Until 2026-12-22 every node's 1-ring neighbours were excluded as well: a hinge
     folded past flat then passed through its neighbours unseen (the animal head closed

@@ -263,7 +263,8 @@ class Model:
         contact pairs active there."""
         if self.contact is None:
             return self.assembler
-        return self.contact.assembler(as_state(np.asarray(x)[: self.n_nodes], self.n_nodes))
+        x = as_state(np.asarray(x)[: self.n_nodes], self.n_nodes)
+        return self.contact.assembler(x, release=False)
 
     def energy(self, x) -> float:
         """Total energy at x (n, 3), contact included (auxiliary unknowns minimised)."""
@@ -702,7 +703,7 @@ class Model:
         # the auxiliary unknowns start from the current state's (x: the last step's result)
         aux = self.full_state(x)[n:] if self.n_aux else None
         if self.contact is not None:
-            contact = ContactSolver(self.scene, asm)
+            contact = ContactSolver(self.scene, asm, lips=self.contact.lips)
             if self.n_aux:
                 contact = _NodeRows(contact, n)
             res = self._newton(asm, contact, self.place_fixed(x), options, aux)

@@ -548,6 +548,56 @@ def test_a_hinge_folded_past_flat_stops_on_its_neighbour():
     assert max(h["contact_pairs"] for h in r.history) > 0
 
 
+def _lip_scene():
+    """Two triangles whose lips a-b and a'-b' coincide at rest (a cut sheet in small):
+    (a', b', d) held flat, (a, b, c) lifted 0.05 and shifted over it, b and c held, a
+    dragged to below (a', b', d). Returns (scene, start)."""
+    v = np.array([[0, 0], [1, 0], [0.5, 0.5], [0, 0], [1, 0], [0.5, -0.8]], float)
+    s = sj.Scene(sj.Sheet(v, np.array([[0, 1, 2], [4, 3, 5]])))
+    x0 = np.zeros((6, 3))
+    x0[:, :2] = v
+    x0[:3] += (0.3, -0.2, 0.05)
+    return s.fix([1, 2, 3, 4, 5], x0[1:]).drag(0, (0.3, -0.2, -0.1)), x0
+
+
+def test_the_lips_of_a_cut_once_apart_do_not_pass_through_each_other():
+    """Node a and triangle (a', b', d) touch at rest (a' is a's copy), so the pair is
+    held out of contact there; 0.05 apart at the start it is released, and the barrier
+    stops a on the triangle at every iterate. (Until 2026-12-22 such pairs were left out
+    for good: a went through, 4 iterations, self-intersecting.) Solved again from the
+    rest shape, where the lips touch, the same model holds them anew."""
+    s, x0 = _lip_scene()
+    free = sj.solve(s, x0)
+    assert free.converged and free.x[0, 2] < -0.05 and not free.intersection_free
+    m = s.with_self_contact(dhat=0.01).compile()
+    # a and b against (a', b', d), a' and b' against (a, b, c): keys node·2 + triangle
+    assert m.contact.lips.held()[0].tolist() == [1, 3, 6, 8]
+    seen = []
+    r = m.solve(x0, callback=lambda i, x, rec: seen.append(x[0, 2]))
+    assert r.converged and r.intersection_free, r.summary()
+    assert min(seen) > 0 and r.x[0, 2] < 0.01
+    assert m.contact.lips.held()[0].size == 0 and m.contact.lips.held()[1].size == 0
+    rest = np.zeros((6, 3))
+    rest[:, :2] = s.sheet.vertices
+    x = m.place_fixed(rest)  # b, c held where they are: a and a' touch again
+    m.contact.check(x)  # a solve's first step (raised "node 0 touches triangle 1" unheld)
+    assert 1 in m.contact.lips.held()[0]
+    assert m.solve(x).converged
+
+
+def test_implicit_euler_steps_keep_the_lips_a_solve_or_step_released():
+    """Each `Model.step` builds its own contact solver, sharing the model's lips: the
+    first step brings a onto (a', b', d) (within d̂ of it), and the steps after keep the
+    pair in contact. (With a solver of its own each step held it again and a passed
+    through in the second step: z -0.033.)"""
+    s, x0 = _lip_scene()
+    m = s.with_self_contact(dhat=0.01).compile()
+    x, v = x0.copy(), np.zeros_like(x0)
+    for _ in range(6):
+        x, v, r = m.step(x, v, 0.05)
+        assert r.converged and 0 < x[0, 2] < 0.01, x[0]
+
+
 def test_restarts_with_contact_close_contact_free_again_before_closing_with_contact():
     """With self-contact a closing's restarts are of its contact-free phase: the thesis'
     three-pin tube crosses itself from every start, so both contact-free tries are made

@@ -168,6 +168,57 @@ def edge_edge_active(x, p):
 
 
 # ---------------------------------------------------------------------------- solver side
+LIP_TOUCH = 1e-9  # pairs closer than this times the mean edge at rest touch there (lips)
+
+
+class Lips:
+    """The point–triangle and edge–edge pairs that touch at rest: a cut's two lips
+    (distance 0 there, where no barrier can act), and whatever else of the template
+    lies on itself. Each is held out of contact until it is first apart by more than
+    d̂, then in contact like any other pair (its barrier is zero when it is let in, so
+    the energy stays continuous), until a state where it touches again (a solve from
+    the flat sheet) holds it anew.
+
+    Mutable, and the only contact state that lasts between solves: the model keeps
+    one, so that the stages of a closing, the adjoint's polish, implicit-Euler steps and
+    the editor's frames see the lips that have opened. Lips that slide over each other
+    without first coming apart by d̂ stay out of contact (docs/contact.md).
+
+    Args:
+        point_triangle: (P,) keys node·m + triangle of the pairs (m triangles).
+        edge_edge: (Q,) keys a·E + b (a < b, E edges).
+    """
+
+    def __init__(self, point_triangle: np.ndarray, edge_edge: np.ndarray):
+        self.point_triangle = np.asarray(point_triangle, np.int64)
+        self.edge_edge = np.asarray(edge_edge, np.int64)
+        self.held_pt = np.ones(len(self.point_triangle), bool)
+        self.held_ee = np.ones(len(self.edge_edge), bool)
+        self.version = 0  # counts the changes (solvers sharing these rebuild on a new one)
+
+    def held(self) -> tuple[np.ndarray, np.ndarray]:
+        """The (point–triangle, edge–edge) keys held out of contact now (sorted)."""
+        return self.point_triangle[self.held_pt], self.edge_edge[self.held_ee]
+
+    def update(self, x, triangles, edges, dhat: float, touch: float) -> bool:
+        """Release the pairs apart by more than ``dhat`` at x (n, 3), hold those
+        closer than ``touch``; whether anything changed."""
+        changed = False
+        for keys, held, size, dist in (
+            (self.point_triangle, self.held_pt, len(triangles), pt_distances),
+            (self.edge_edge, self.held_ee, len(edges), ee_distances),
+        ):
+            if not len(keys):
+                continue
+            which = triangles if dist is pt_distances else edges
+            d = dist(x, np.stack([keys // size, keys % size], axis=1), which)
+            new = np.where(d > dhat, False, np.where(d <= touch, True, held))
+            changed |= bool((new != held).any())
+            held[:] = new
+        self.version += changed
+        return changed
+
+
 class ContactSolver:
     """What :func:`shelljax.newton.newton` needs for a scene with contact.
 
@@ -186,9 +237,14 @@ class ContactSolver:
             brings an untracked pair into the active band.
         edge_edge: include edge–edge pairs (default True; False gives the point–triangle
             model alone, e.g. to show what it misses).
+        lips: the :class:`Lips` to hold and release (shared with another solver of the
+            same scene, e.g. the model's with its implicit-Euler steps'); a new one
+            (every lip held) by default.
     """
 
-    def __init__(self, scene, base, margin: float = 1.0, edge_edge: bool = True):
+    def __init__(
+        self, scene, base, margin: float = 1.0, edge_edge: bool = True, lips: Lips | None = None
+    ):
         from .. import assembly
 
         self._assembly = assembly
@@ -205,6 +261,7 @@ class ContactSolver:
         self._asm = base
         self._cand = None
         self._list = None  # the Verlet list: (x_ref (n, 3), skin, pt pairs, ee pairs)
+        self.lips = lips
         if self.self_contact is None:
             return
         sc = self.self_contact
@@ -212,30 +269,57 @@ class ContactSolver:
         self.radius = (1.0 + margin) * sc.dhat
         self.k = sc.stiffness * scene.rest_nodal_areas
         self.edges = np.asarray(sheet.edges, np.int64) if edge_edge else None
-        # pairs already within d̂ at rest (the two lips of a cut; a hinge's opposite corner
-        # on a mesh finer than d̂; parts of a curved rest shape) are not in contact with
-        # each other: those pairs exactly (Exclusions); pairs sharing a node never are
+        # pairs already within d̂ at rest (a hinge's opposite corner on a mesh finer than
+        # d̂; parts of a curved rest shape) are not in contact with each other: those
+        # pairs exactly (Exclusions); pairs sharing a node never are. Those touching at
+        # rest (a cut's two lips) are held out only until they have been apart (Lips)
         rest = np.asarray(scene.rest_positions)
-        close, _ = point_triangle_pairs(rest, self.triangles, sc.dhat)
-        pt_keys = np.unique(close[:, 0] * len(self.triangles) + close[:, 1])
+        close, dpt = point_triangle_pairs(rest, self.triangles, sc.dhat)
+        m = len(self.triangles)
+        lengths = np.linalg.norm(np.diff(rest[sheet.edges], axis=1)[:, 0], axis=1)
+        touch = LIP_TOUCH * float(lengths.mean())
+        pt_keys = close[:, 0] * m + close[:, 1]
         ee_keys = np.zeros(0, np.int64)
+        ee_lip = np.zeros(0, np.int64)
         if edge_edge:
             e = self.edges
-            eclose, _ = edge_edge_pairs(rest, e, sc.dhat)
-            ee_keys = np.unique(eclose.min(1) * len(e) + eclose.max(1))
+            eclose, ded = edge_edge_pairs(rest, e, sc.dhat)
+            ee_all = eclose.min(1) * len(e) + eclose.max(1)
+            ee_keys, ee_lip = np.unique(ee_all[ded > touch]), np.unique(ee_all[ded <= touch])
             et = np.asarray(sheet.edge_triangles)
             areas = triangle_areas(rest, self.triangles)
             area3 = np.where(et >= 0, areas[np.maximum(et, 0)], 0.0).sum(1) / 3.0
             self.k_edge = sc.stiffness * area3
             self.len2_rest = ((rest[e[:, 1]] - rest[e[:, 0]]) ** 2).sum(1)
-        self.excluded = Exclusions(pt_keys, ee_keys)
+        self._static = Exclusions(np.unique(pt_keys[dpt > touch]), ee_keys)
+        self.lips = lips if lips is not None else Lips(np.unique(pt_keys[dpt <= touch]), ee_lip)
+        self._touch = touch
+        self._lips_version, self._excluded = -1, None
         self.nodes = np.unique(self.triangles)
-        lengths = np.linalg.norm(np.diff(rest[sheet.edges], axis=1)[:, 0], axis=1)
         self.reach = 2.0 * float(lengths.mean()) + 4.0 * sc.dhat
         # a quarter edge: a sheet's own neighbours (a hinge's opposite corner ~0.7 edge
         # away in its plane) stay out of the list; a whole edge put ~20 pairs a node in it
         self.skin = 0.25 * float(lengths.mean())
         self.fixed = fixed
+
+    @property
+    def excluded(self) -> Exclusions:
+        """The pairs left out now: the rest-close ones and the lips still held."""
+        if self._lips_version != self.lips.version:  # changed here or by a solver sharing them
+            held_pt, held_ee = self.lips.held()
+            self._excluded = Exclusions(
+                np.union1d(self._static.point_triangle, held_pt),
+                np.union1d(self._static.edge_edge, held_ee),
+            )
+            self._lips_version = self.lips.version
+            self._list = self._cand = None  # found under the old exclusions
+        return self._excluded
+
+    def _update_lips(self, x) -> None:
+        """Release the lips apart by more than d̂ at x, hold those touching again."""
+        e = self.edges if self.edges is not None else np.zeros((0, 2), np.int64)
+        self.lips.update(x, self.triangles, e, self.dhat, self._touch)
+        self.excluded  # noqa: B018 (rebuilt now if they changed, the lists dropped)
 
     def _pairs(self, x, radius):
         """((pt pairs (P, 2), distances), (ee pairs (Q, 2), distances)) within radius;
@@ -245,6 +329,7 @@ class ContactSolver:
         candidates hold every such pair: only their distances are computed then.
         """
         no = np.zeros((0, 2), np.int64)
+        self.excluded  # noqa: B018 (a solver sharing the lips may have changed them)
         cand = self._from_step(x) if radius == self.radius else None
         if cand is not None:
             pt, ee = cand
@@ -278,11 +363,16 @@ class ContactSolver:
             return None
         return c["pt"], c["ee"]
 
-    def assembler(self, x):
-        """The assembler for the contact sets at x (the same object while they are unchanged)."""
+    def assembler(self, x, release: bool = True):
+        """The assembler for the contact sets at x (the same object while they are
+        unchanged); with ``release`` (Newton's accepted iterates) the :class:`Lips` are
+        updated at x first, without (an energy looked at) they are as they stand."""
         if self.self_contact is None:
             return self.base
-        (pt, _), (ee, _) = self._pairs(np.asarray(x, float), self.radius)
+        x = np.asarray(x, float)
+        if release:
+            self._update_lips(x)
+        (pt, _), (ee, _) = self._pairs(x, self.radius)
         key = pt.tobytes() + b"|" + ee.tobytes()
         if key == self._key:
             return self._asm
@@ -360,6 +450,8 @@ class ContactSolver:
         """Largest safe fraction α in (0, 1] of the step dx (see :func:`safe_step`)."""
         g = None if self.ground is None else (self.free, self.ground.height)
         sc = self.self_contact is not None
+        if sc:
+            self.excluded  # noqa: B018 (a solver sharing the lips may have changed them)
         cand = {} if sc else None
         # pairs that may come within the active radius (plus the tolerance of
         # _from_step) on the step: the next iterate's active set is among them
@@ -393,6 +485,7 @@ class ContactSolver:
                     f"{self.ground.height:.6g}); start above it"
                 )
         if self.self_contact is not None:
+            self._update_lips(x)
             (pt, d), (ee, ed) = self._pairs(x, self.dhat)
             if len(pt) and d.min() <= 0:
                 p, t = pt[int(np.argmin(d))]
