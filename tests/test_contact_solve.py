@@ -548,15 +548,15 @@ def test_a_hinge_folded_past_flat_stops_on_its_neighbour():
     assert max(h["contact_pairs"] for h in r.history) > 0
 
 
-def _lip_scene():
+def _lip_scene(lift: float = 0.05):
     """Two triangles whose lips a-b and a'-b' coincide at rest (a cut sheet in small):
-    (a', b', d) held flat, (a, b, c) lifted 0.05 and shifted over it, b and c held, a
-    dragged to below (a', b', d). Returns (scene, start)."""
+    (a', b', d) held flat, (a, b, c) lifted by ``lift`` and shifted over it, b and c
+    held, a dragged to below (a', b', d). Returns (scene, start)."""
     v = np.array([[0, 0], [1, 0], [0.5, 0.5], [0, 0], [1, 0], [0.5, -0.8]], float)
     s = sj.Scene(sj.Sheet(v, np.array([[0, 1, 2], [4, 3, 5]])))
     x0 = np.zeros((6, 3))
     x0[:, :2] = v
-    x0[:3] += (0.3, -0.2, 0.05)
+    x0[:3] += (0.3, -0.2, lift)
     return s.fix([1, 2, 3, 4, 5], x0[1:]).drag(0, (0.3, -0.2, -0.1)), x0
 
 
@@ -583,6 +583,21 @@ def test_the_lips_of_a_cut_once_apart_do_not_pass_through_each_other():
     m.contact.check(x)  # a solve's first step (raised "node 0 touches triangle 1" unheld)
     assert 1 in m.contact.lips.held()[0]
     assert m.solve(x).converged
+
+
+def test_a_lip_over_the_other_within_dhat_is_in_contact():
+    """Lifted d̂/2 only (never apart by d̂), a is over the face of (a', b', d): released
+    there (apart by more than LIP_OVER·d̂), it stops on the triangle. (Held until apart
+    by d̂, it went through: the lips that slid over each other in the animal head.)"""
+    s, x0 = _lip_scene(lift=0.005)
+    seen = []
+    r = (
+        s.with_self_contact(dhat=0.01)
+        .compile()
+        .solve(x0, callback=lambda i, x, rec: seen.append(x[0, 2]))
+    )
+    assert r.converged and r.intersection_free, r.summary()
+    assert min(seen) > 0 and r.x[0, 2] < 0.005
 
 
 def test_implicit_euler_steps_keep_the_lips_a_solve_or_step_released():

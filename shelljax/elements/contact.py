@@ -169,20 +169,26 @@ def edge_edge_active(x, p):
 
 # ---------------------------------------------------------------------------- solver side
 LIP_TOUCH = 1e-9  # pairs closer than this times the mean edge at rest touch there (lips)
+# a lip over the other's interior is let in from this fraction of d̂: a barrier there is
+# finite (its energy a jump of κA·d̂²·4.5 at most), and lips that slide over each other
+# within d̂ (never apart by d̂) no longer pass through (the animal head from flat)
+LIP_OVER = 0.01
 
 
 class Lips:
     """The point–triangle and edge–edge pairs that touch at rest: a cut's two lips
     (distance 0 there, where no barrier can act), and whatever else of the template
     lies on itself. Each is held out of contact until it is first apart by more than
-    d̂, then in contact like any other pair (its barrier is zero when it is let in, so
-    the energy stays continuous), until a state where it touches again (a solve from
-    the flat sheet) holds it anew.
+    d̂ (its barrier zero when it is let in), or over the other's interior (a node over
+    the triangle's face, edges closest between their ends) and apart by more than
+    ``LIP_OVER·d̂``, then in contact like any other pair, until a state where it
+    touches again (a solve from the flat sheet) holds it anew.
 
     Mutable, and the only contact state that lasts between solves: the model keeps
     one, so that the stages of a closing, the adjoint's polish, implicit-Euler steps and
-    the editor's frames see the lips that have opened. Lips that slide over each other
-    without first coming apart by d̂ stay out of contact (docs/contact.md).
+    the editor's frames see the lips that have opened. A lip that passes through the
+    other near where they meet (closest to its twin's corner or edges, or closer than
+    ``LIP_OVER·d̂``) still does (docs/contact.md).
 
     Args:
         point_triangle: (P,) keys node·m + triangle of the pairs (m triangles).
@@ -201,22 +207,34 @@ class Lips:
         return self.point_triangle[self.held_pt], self.edge_edge[self.held_ee]
 
     def update(self, x, triangles, edges, dhat: float, touch: float) -> bool:
-        """Release the pairs apart by more than ``dhat`` at x (n, 3), hold those
-        closer than ``touch``; whether anything changed."""
+        """Release the pairs at x (n, 3) apart by more than ``dhat``, or over each
+        other's interior (a node over the triangle's face, two edges closest between
+        their ends) and apart by more than ``LIP_OVER·dhat``; hold those closer than
+        ``touch``. Whether anything changed."""
         changed = False
-        for keys, held, size, dist in (
-            (self.point_triangle, self.held_pt, len(triangles), pt_distances),
-            (self.edge_edge, self.held_ee, len(edges), ee_distances),
+        for keys, held, prims, dist2 in (
+            (self.point_triangle, self.held_pt, triangles, _pt_pairs_distance2),
+            (self.edge_edge, self.held_ee, edges, _ee_pairs_distance2),
         ):
             if not len(keys):
                 continue
-            which = triangles if dist is pt_distances else edges
-            d = dist(x, np.stack([keys // size, keys % size], axis=1), which)
-            new = np.where(d > dhat, False, np.where(d <= touch, True, held))
+            s, case = dist2(x, keys // len(prims), keys % len(prims), prims)
+            d = np.sqrt(np.maximum(s, 0.0))
+            out = (d > dhat) | ((case == 0) & (d > LIP_OVER * dhat))  # case 0: interiors
+            new = np.where(out, False, np.where(d <= touch, True, held))
             changed |= bool((new != held).any())
             held[:] = new
         self.version += changed
         return changed
+
+
+def _pt_pairs_distance2(x, node, tri, triangles):
+    return geo.pt_distance2(x[node], *np.moveaxis(x[triangles[tri]], 1, 0))
+
+
+def _ee_pairs_distance2(x, i, j, edges):
+    a, b = edges[i], edges[j]
+    return geo.ee_distance2(x[a[:, 0]], x[a[:, 1]], x[b[:, 0]], x[b[:, 1]])
 
 
 class ContactSolver:
@@ -316,7 +334,7 @@ class ContactSolver:
         return self._excluded
 
     def _update_lips(self, x) -> None:
-        """Release the lips apart by more than d̂ at x, hold those touching again."""
+        """Release the lips apart (or over each other) at x, hold those touching again."""
         e = self.edges if self.edges is not None else np.zeros((0, 2), np.int64)
         self.lips.update(x, self.triangles, e, self.dhat, self._touch)
         self.excluded  # noqa: B018 (rebuilt now if they changed, the lists dropped)
