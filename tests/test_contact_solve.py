@@ -600,6 +600,30 @@ def test_a_lip_over_the_other_within_dhat_is_in_contact():
     assert min(seen) > 0 and r.x[0, 2] < 0.005
 
 
+def test_equilibrium_with_a_lip_resting_on_the_other_is_solve_and_differentiates():
+    """a rests on (a', b', d) by the barrier of a released lip pair: equilibrium equals
+    solve, and the height it rests at, differentiated in the drag's target, equals
+    central differences of the contact-aware forward solve (each from the start, where
+    the pair is released again)."""
+    import jax
+    import jax.numpy as jnp
+
+    s, x0 = _lip_scene()
+    sc = s.with_self_contact(dhat=0.01)
+    r = sj.solve(sc, x0, gtol=1e-11, rtol=0.0)
+    eq = np.asarray(sj.equilibrium(sc, x0=x0, gtol=1e-11))
+    assert r.converged and 0 < r.x[0, 2] < 0.01
+    assert np.abs(eq - r.x).max() < 1e-8
+
+    def height(z):
+        t = jnp.array([[0.3, -0.2, 0.0]]) + jnp.array([[0.0, 0.0, 1.0]]) * z
+        return sj.equilibrium(sc, {"drag_targets": t}, x0, gtol=1e-11)[0, 2]
+
+    d, h = float(jax.grad(height)(-0.1)), 1e-4
+    fd = float((height(-0.1 + h) - height(-0.1 - h)) / (2 * h))
+    assert d > 0 and abs(d - fd) <= 1e-4 * abs(fd), (d, fd)
+
+
 def test_implicit_euler_steps_keep_the_lips_a_solve_or_step_released():
     """Each `Model.step` builds its own contact solver, sharing the model's lips: the
     first step brings a onto (a', b', d) (within d̂ of it), and the steps after keep the
