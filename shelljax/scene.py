@@ -42,6 +42,10 @@ __all__ = [
 ]
 
 BENDING_MODELS = ("hinge", "midedge", "midedge_dof")
+#: the default self-contact distance d̂ per mean rest edge length: the packaged designs'
+#: sheets (edges ~0.17) get ~0.0102, their measured d̂; a fine mesh a smaller one, so
+#: that a barrier never spans a cell (a hinge's neighbours stay out of it at rest)
+DHAT_PER_EDGE = 0.06
 
 
 @dataclass(frozen=True, eq=False)
@@ -299,17 +303,23 @@ class Scene:
         return self._with(ground=Ground(height, dhat, stiffness))
 
     def with_self_contact(
-        self, on: bool = True, *, dhat: float = 0.01, stiffness: float = 100.0
+        self, on: bool = True, *, dhat: float | None = None, stiffness: float = 100.0
     ) -> Scene:
         """New scene with self-contact switched on (or off).
 
         Node–triangle and edge–edge pairs closer than ``dhat`` repel by a log barrier;
         the solvers detect them as the sheet moves and never step through a triangle or
         an edge (pairs sharing a node, and pairs already within ``dhat`` at rest, are
-        exempt; see ``docs/contact.md``).
+        exempt; see ``docs/contact.md``). ``dhat`` defaults to :data:`DHAT_PER_EDGE`
+        (0.06) times the sheet's mean rest edge length, fixed then: the scene keeps the
+        value (later cuts do not change it; scene files store it).
         """
         if not on:
             return self._with(self_contact=None)
+        if dhat is None:
+            e = np.asarray(self.sheet.edges)
+            x = self.rest_positions
+            dhat = DHAT_PER_EDGE * float(np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1).mean())
         return self._with(self_contact=SelfContact(dhat, stiffness))
 
     @property

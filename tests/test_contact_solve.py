@@ -207,6 +207,26 @@ def test_scene_without_contact_has_no_contact_set():
     assert g.with_ground(None).ground is None and not g.with_ground(None).has_contact
 
 
+def test_the_default_dhat_follows_the_mesh_and_is_kept():
+    """d̂ defaults to DHAT_PER_EDGE times the mean rest edge: a sheet 100 times larger
+    gets a d̂ 100 times larger, a mesh twice as fine half of it (an absolute 0.01 was a
+    whole cell of an A4 sheet in metres at 20x30); a cut afterwards keeps the value."""
+    from shelljax.scene import DHAT_PER_EDGE
+
+    small = sj.Scene.rectangle(1.0, 1.0, 10, 10).with_self_contact().self_contact.dhat
+    big = sj.Scene.rectangle(100.0, 100.0, 10, 10).with_self_contact().self_contact.dhat
+    fine = sj.Scene.rectangle(1.0, 1.0, 20, 20).with_self_contact().self_contact.dhat
+    assert big == pytest.approx(100 * small) and fine == pytest.approx(0.5 * small, rel=0.01)
+    v = sj.Scene.rectangle(1.0, 1.0, 10, 10).sheet
+    e = v.vertices[v.edges]
+    assert small == pytest.approx(DHAT_PER_EDGE * np.linalg.norm(e[:, 1] - e[:, 0], axis=1).mean())
+    s = sj.Scene.rectangle(1.0, 1.0, 10, 10).with_self_contact()
+    assert s.cut_polyline([(0.5, 0.0), (0.5, 0.6)]).self_contact.dhat == small
+    assert (
+        sj.Scene.rectangle(1.0, 1.0, 10, 10).with_self_contact(dhat=0.02).self_contact.dhat == 0.02
+    )
+
+
 @pytest.mark.parametrize(
     "kw", [{"dhat": -0.01}, {"dhat": 0.0}, {"stiffness": np.nan}, {"stiffness": -1.0}]
 )
