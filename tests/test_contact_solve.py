@@ -332,9 +332,9 @@ def test_active_sets_from_the_step_bound_equal_a_fresh_detection(monkeypatch):
     checked = []
     orig = contact.ContactSolver._pairs
 
-    def spy(self, x, radius):
-        got = orig(self, x, radius)
-        if radius == self.radius and self._from_step(x) is not None:
+    def spy(self, x, radius, excluded=None):
+        got = orig(self, x, radius, excluded)
+        if radius == self.radius and excluded is None and self._from_step(x) is not None:
             cand, self._cand = self._cand, None
             fresh = orig(self, x, radius)
             self._cand = cand
@@ -642,6 +642,21 @@ def test_equilibrium_with_a_lip_resting_on_the_other_is_solve_and_differentiates
     d, h = float(jax.grad(height)(-0.1)), 1e-4
     fd = float((height(-0.1 + h) - height(-0.1 - h)) / (2 * h))
     assert d > 0 and abs(d - fd) <= 1e-4 * abs(fd), (d, fd)
+
+
+def test_the_energy_of_a_state_with_a_lip_resting_on_the_other_is_the_solves():
+    """A model that never solved (fresh: every lip held) looks at the solved state with
+    the lips released there (a over the face of (a', b', d)): the same energy and
+    gradient as the solve's, and looking does not release them."""
+    from shelljax.model import Model
+
+    s, x0 = _lip_scene()
+    sc = s.with_self_contact(dhat=0.01)
+    r = sc.compile().solve(x0)
+    fresh = Model(sc)
+    assert fresh.energy(r.x) == pytest.approx(r.energy, rel=1e-12)
+    assert np.abs(fresh.gradient(r.x, eliminate=True)).max() < 1e-8
+    assert fresh.contact.lips.held()[0].size == 4  # as it was
 
 
 def test_implicit_euler_steps_keep_the_lips_a_solve_or_step_released():

@@ -170,9 +170,10 @@ def edge_edge_active(x, p):
 # ---------------------------------------------------------------------------- solver side
 LIP_TOUCH = 1e-9  # pairs closer than this times the mean edge at rest touch there (lips)
 # a lip over the other's interior is let in from this fraction of d̂: a barrier there is
-# finite (its energy a jump of κA·d̂²·4.5 at most), and lips that slide over each other
-# within d̂ (never apart by d̂) no longer pass through (the animal head from flat)
-LIP_OVER = 0.01
+# finite (its energy a jump of κA·d̂²·6.9 at most), lips that slide over each other within
+# d̂ (never apart by d̂) no longer pass through (the animal head from flat), and a lip
+# pressed onto the other rests above it (a stiff drag: at 0.009 d̂; d̂/100 missed that)
+LIP_OVER = 1e-3
 
 
 class Lips:
@@ -202,30 +203,39 @@ class Lips:
         self.held_ee = np.ones(len(self.edge_edge), bool)
         self.version = 0  # counts the changes (solvers sharing these rebuild on a new one)
 
-    def held(self) -> tuple[np.ndarray, np.ndarray]:
-        """The (point–triangle, edge–edge) keys held out of contact now (sorted)."""
-        return self.point_triangle[self.held_pt], self.edge_edge[self.held_ee]
+    def held(self, masks=None) -> tuple[np.ndarray, np.ndarray]:
+        """The (point–triangle, edge–edge) keys held out of contact now (sorted), or
+        under ``masks`` (from :meth:`held_at`)."""
+        pt, ee = (self.held_pt, self.held_ee) if masks is None else masks
+        return self.point_triangle[pt], self.edge_edge[ee]
 
     def update(self, x, triangles, edges, dhat: float, touch: float) -> bool:
         """Release the pairs at x (n, 3) apart by more than ``dhat``, or over each
         other's interior (a node over the triangle's face, two edges closest between
         their ends) and apart by more than ``LIP_OVER·dhat``; hold those closer than
         ``touch``. Whether anything changed."""
-        changed = False
+        new = self.held_at(x, triangles, edges, dhat, touch)
+        changed = bool((new[0] != self.held_pt).any() or (new[1] != self.held_ee).any())
+        self.held_pt, self.held_ee = new
+        self.version += changed
+        return changed
+
+    def held_at(self, x, triangles, edges, dhat: float, touch: float):
+        """The (point–triangle, edge–edge) held masks :meth:`update` would leave at x,
+        without changing anything (an energy looked at)."""
+        out = []
         for keys, held, prims, dist2 in (
             (self.point_triangle, self.held_pt, triangles, _pt_pairs_distance2),
             (self.edge_edge, self.held_ee, edges, _ee_pairs_distance2),
         ):
             if not len(keys):
+                out.append(held.copy())
                 continue
             s, case = dist2(x, keys // len(prims), keys % len(prims), prims)
             d = np.sqrt(np.maximum(s, 0.0))
-            out = (d > dhat) | ((case == 0) & (d > LIP_OVER * dhat))  # case 0: interiors
-            new = np.where(out, False, np.where(d <= touch, True, held))
-            changed |= bool((new != held).any())
-            held[:] = new
-        self.version += changed
-        return changed
+            free = (d > dhat) | ((case == 0) & (d > LIP_OVER * dhat))  # case 0: interiors
+            out.append(np.where(free, False, np.where(d <= touch, True, held)))
+        return out[0], out[1]
 
 
 def _pt_pairs_distance2(x, node, tri, triangles):
@@ -324,14 +334,25 @@ class ContactSolver:
     def excluded(self) -> Exclusions:
         """The pairs left out now: the rest-close ones and the lips still held."""
         if self._lips_version != self.lips.version:  # changed here or by a solver sharing them
-            held_pt, held_ee = self.lips.held()
-            self._excluded = Exclusions(
-                np.union1d(self._static.point_triangle, held_pt),
-                np.union1d(self._static.edge_edge, held_ee),
-            )
+            self._excluded = self._with_held(self.lips.held())
             self._lips_version = self.lips.version
             self._list = self._cand = None  # found under the old exclusions
         return self._excluded
+
+    def _with_held(self, held) -> Exclusions:
+        return Exclusions(
+            np.union1d(self._static.point_triangle, held[0]),
+            np.union1d(self._static.edge_edge, held[1]),
+        )
+
+    def _observed(self, x) -> Exclusions | None:
+        """The exclusions with the lips :class:`Lips` would release at x (None: the
+        present ones), the lips left as they are."""
+        e = self.edges if self.edges is not None else np.zeros((0, 2), np.int64)
+        masks = self.lips.held_at(x, self.triangles, e, self.dhat, self._touch)
+        if (masks[0] == self.lips.held_pt).all() and (masks[1] == self.lips.held_ee).all():
+            return None
+        return self._with_held(self.lips.held(masks))
 
     def _update_lips(self, x) -> None:
         """Release the lips apart (or over each other) at x, hold those touching again."""
@@ -339,22 +360,24 @@ class ContactSolver:
         self.lips.update(x, self.triangles, e, self.dhat, self._touch)
         self.excluded  # noqa: B018 (rebuilt now if they changed, the lists dropped)
 
-    def _pairs(self, x, radius):
+    def _pairs(self, x, radius, excluded: Exclusions | None = None):
         """((pt pairs (P, 2), distances), (ee pairs (Q, 2), distances)) within radius;
-        pairs whose nodes are all fixed left out.
+        pairs whose nodes are all fixed left out; ``excluded``: other exclusions than
+        the solver's own.
 
         At an iterate on the last bounded step (the usual case) the step bound's swept
         candidates hold every such pair: only their distances are computed then.
         """
         no = np.zeros((0, 2), np.int64)
-        self.excluded  # noqa: B018 (a solver sharing the lips may have changed them)
-        cand = self._from_step(x) if radius == self.radius else None
+        own = self.excluded  # (a solver sharing the lips may have changed them)
+        cand = self._from_step(x) if radius == self.radius and excluded is None else None
+        excluded = own if excluded is None else excluded
         if cand is not None:
             pt, ee = cand
             d = pt_distances(x, pt, self.triangles)
             pt, d = pt[d < radius], d[d < radius]
         else:
-            pt, d = point_triangle_pairs(x, self.triangles, radius, self.excluded, nodes=self.nodes)
+            pt, d = point_triangle_pairs(x, self.triangles, radius, excluded, nodes=self.nodes)
         moving = ~(self.fixed[pt[:, 0]] & self.fixed[self.triangles[pt[:, 1]]].all(1))
         out = [(pt[moving], d[moving])]
         if self.edges is None:
@@ -363,7 +386,7 @@ class ContactSolver:
             ed = ee_distances(x, ee, self.edges)
             ee, ed = ee[ed < radius], ed[ed < radius]
         else:
-            ee, ed = edge_edge_pairs(x, self.edges, radius, self.excluded)
+            ee, ed = edge_edge_pairs(x, self.edges, radius, excluded)
         moving = ~self.fixed[self.edges[ee].reshape(-1, 4)].all(1)
         return out[0], (ee[moving], ed[moving])
 
@@ -384,13 +407,14 @@ class ContactSolver:
     def assembler(self, x, release: bool = True):
         """The assembler for the contact sets at x (the same object while they are
         unchanged); with ``release`` (Newton's accepted iterates) the :class:`Lips` are
-        updated at x first, without (an energy looked at) they are as they stand."""
+        updated at x first, without (an energy looked at) those they would release at
+        x are in contact too, the lips left as they are."""
         if self.self_contact is None:
             return self.base
         x = np.asarray(x, float)
         if release:
             self._update_lips(x)
-        (pt, _), (ee, _) = self._pairs(x, self.radius)
+        (pt, _), (ee, _) = self._pairs(x, self.radius, None if release else self._observed(x))
         key = pt.tobytes() + b"|" + ee.tobytes()
         if key == self._key:
             return self._asm
