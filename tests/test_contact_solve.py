@@ -654,6 +654,7 @@ def test_the_energy_of_a_state_with_a_lip_resting_on_the_other_is_the_solves():
     sc = s.with_self_contact(dhat=0.01)
     r = sc.compile().solve(x0)
     fresh = Model(sc)
+    assert r.energy - s.compile().energy(r.x) > 1e-3  # the resting pair's barrier
     assert fresh.energy(r.x) == pytest.approx(r.energy, rel=1e-12)
     assert np.abs(fresh.gradient(r.x, eliminate=True)).max() < 1e-8
     assert fresh.contact.lips.held()[0].size == 4  # as it was
