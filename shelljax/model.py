@@ -703,7 +703,7 @@ class Model:
         # the auxiliary unknowns start from the current state's (x: the last step's result)
         aux = self.full_state(x)[n:] if self.n_aux else None
         if self.contact is not None:
-            contact = ContactSolver(self.scene, asm, lips=self.contact.lips)
+            contact = self.contact.rebased(asm)  # its exclusions and lips
             if self.n_aux:
                 contact = _NodeRows(contact, n)
             res = self._newton(asm, contact, self.place_fixed(x), options, aux)

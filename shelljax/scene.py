@@ -282,6 +282,12 @@ class Scene:
         return X
 
     @cached_property
+    def rest_edge_length(self) -> float:
+        """The mean rest length of the sheet's edges."""
+        x, e = self.rest_positions, np.asarray(self.sheet.edges)
+        return float(np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1).mean())
+
+    @cached_property
     def rest_nodal_areas(self) -> np.ndarray:
         """(n,) lumped rest area per node (a third of each triangle's rest area)."""
         if self.rest_shape is None:
@@ -317,9 +323,7 @@ class Scene:
         if not on:
             return self._with(self_contact=None)
         if dhat is None:
-            e = np.asarray(self.sheet.edges)
-            x = self.rest_positions
-            dhat = DHAT_PER_EDGE * float(np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1).mean())
+            dhat = DHAT_PER_EDGE * self.rest_edge_length
         return self._with(self_contact=SelfContact(dhat, stiffness))
 
     @property

@@ -661,10 +661,10 @@ def test_the_energy_of_a_state_with_a_lip_resting_on_the_other_is_the_solves():
 
 
 def test_implicit_euler_steps_keep_the_lips_a_solve_or_step_released():
-    """Each `Model.step` builds its own contact solver, sharing the model's lips: the
-    first step brings a onto (a', b', d) (within d̂ of it), and the steps after keep the
-    pair in contact. (With a solver of its own each step held it again and a passed
-    through in the second step: z -0.033.)"""
+    """Each `Model.step` solves with the model's contact solver rebased on its inertia
+    term, sharing the lips: the first step brings a onto (a', b', d) (within d̂ of it),
+    and the steps after keep the pair in contact. (With a solver of its own each step
+    held it again and a passed through in the second step: z -0.033.)"""
     s, x0 = _lip_scene()
     m = s.with_self_contact(dhat=0.01).compile()
     x, v = x0.copy(), np.zeros_like(x0)

@@ -32,6 +32,8 @@ The host side (broad phase, CCD, intersection test) is :mod:`shelljax.contact_ge
 
 from __future__ import annotations
 
+import copy
+
 import jax.numpy as jnp
 import numpy as np
 
@@ -265,14 +267,12 @@ class ContactSolver:
             brings an untracked pair into the active band.
         edge_edge: include edge–edge pairs (default True; False gives the point–triangle
             model alone, e.g. to show what it misses).
-        lips: the :class:`Lips` to hold and release (shared with another solver of the
-            same scene, e.g. the model's with its implicit-Euler steps'); a new one
-            (every lip held) by default.
+
+    :meth:`rebased` gives the same solver over another base (an implicit-Euler step's
+    inertia term added): exclusions and :class:`Lips` shared, nothing recomputed.
     """
 
-    def __init__(
-        self, scene, base, margin: float = 1.0, edge_edge: bool = True, lips: Lips | None = None
-    ):
+    def __init__(self, scene, base, margin: float = 1.0, edge_edge: bool = True):
         from .. import assembly
 
         self._assembly = assembly
@@ -289,7 +289,7 @@ class ContactSolver:
         self._asm = base
         self._cand = None
         self._list = None  # the Verlet list: (x_ref (n, 3), skin, pt pairs, ee pairs)
-        self.lips = lips
+        self.lips = None
         if self.self_contact is None:
             return
         sc = self.self_contact
@@ -304,8 +304,8 @@ class ContactSolver:
         rest = np.asarray(scene.rest_positions)
         close, dpt = point_triangle_pairs(rest, self.triangles, sc.dhat)
         m = len(self.triangles)
-        lengths = np.linalg.norm(np.diff(rest[sheet.edges], axis=1)[:, 0], axis=1)
-        touch = LIP_TOUCH * float(lengths.mean())
+        h = scene.rest_edge_length
+        touch = LIP_TOUCH * h
         pt_keys = close[:, 0] * m + close[:, 1]
         ee_keys = np.zeros(0, np.int64)
         ee_lip = np.zeros(0, np.int64)
@@ -320,24 +320,39 @@ class ContactSolver:
             self.k_edge = sc.stiffness * area3
             self.len2_rest = ((rest[e[:, 1]] - rest[e[:, 0]]) ** 2).sum(1)
         self._static = Exclusions(np.unique(pt_keys[dpt > touch]), ee_keys)
-        self.lips = lips if lips is not None else Lips(np.unique(pt_keys[dpt <= touch]), ee_lip)
+        self.lips = Lips(np.unique(pt_keys[dpt <= touch]), ee_lip)
         self._touch = touch
+        self._lip_edges = self.edges if edge_edge else np.zeros((0, 2), np.int64)
         self._lips_version, self._excluded = -1, None
         self.nodes = np.unique(self.triangles)
-        self.reach = 2.0 * float(lengths.mean()) + 4.0 * sc.dhat
+        self.reach = 2.0 * h + 4.0 * sc.dhat
         # a quarter edge: a sheet's own neighbours (a hinge's opposite corner ~0.7 edge
         # away in its plane) stay out of the list; a whole edge put ~20 pairs a node in it
-        self.skin = 0.25 * float(lengths.mean())
+        self.skin = 0.25 * h
         self.fixed = fixed
+
+    def rebased(self, base) -> ContactSolver:
+        """This solver over the assembler ``base`` instead (its pair sets rebuilt on
+        it), sharing the exclusions and the :class:`Lips`."""
+        new = copy.copy(self)
+        new.base = new._asm = base
+        new._key, new._cand, new._list = b"", None, None
+        new.n_pairs = new.n_pt = new.n_ee = 0
+        return new
 
     @property
     def excluded(self) -> Exclusions:
         """The pairs left out now: the rest-close ones and the lips still held."""
-        if self._lips_version != self.lips.version:  # changed here or by a solver sharing them
+        self._sync()
+        return self._excluded
+
+    def _sync(self) -> None:
+        """Rebuild the exclusions if the lips changed (here or by a solver sharing
+        them), dropping the lists found under the old ones."""
+        if self._lips_version != self.lips.version:
             self._excluded = self._with_held(self.lips.held())
             self._lips_version = self.lips.version
-            self._list = self._cand = None  # found under the old exclusions
-        return self._excluded
+            self._list = self._cand = None
 
     def _with_held(self, held) -> Exclusions:
         return Exclusions(
@@ -348,17 +363,15 @@ class ContactSolver:
     def _observed(self, x) -> Exclusions | None:
         """The exclusions with the lips :class:`Lips` would release at x (None: the
         present ones), the lips left as they are."""
-        e = self.edges if self.edges is not None else np.zeros((0, 2), np.int64)
-        masks = self.lips.held_at(x, self.triangles, e, self.dhat, self._touch)
+        masks = self.lips.held_at(x, self.triangles, self._lip_edges, self.dhat, self._touch)
         if (masks[0] == self.lips.held_pt).all() and (masks[1] == self.lips.held_ee).all():
             return None
         return self._with_held(self.lips.held(masks))
 
     def _update_lips(self, x) -> None:
         """Release the lips apart (or over each other) at x, hold those touching again."""
-        e = self.edges if self.edges is not None else np.zeros((0, 2), np.int64)
-        self.lips.update(x, self.triangles, e, self.dhat, self._touch)
-        self.excluded  # noqa: B018 (rebuilt now if they changed, the lists dropped)
+        self.lips.update(x, self.triangles, self._lip_edges, self.dhat, self._touch)
+        self._sync()
 
     def _pairs(self, x, radius, excluded: Exclusions | None = None):
         """((pt pairs (P, 2), distances), (ee pairs (Q, 2), distances)) within radius;
@@ -369,9 +382,9 @@ class ContactSolver:
         candidates hold every such pair: only their distances are computed then.
         """
         no = np.zeros((0, 2), np.int64)
-        own = self.excluded  # (a solver sharing the lips may have changed them)
+        self._sync()  # before the step's candidates are trusted
         cand = self._from_step(x) if radius == self.radius and excluded is None else None
-        excluded = own if excluded is None else excluded
+        excluded = self._excluded if excluded is None else excluded
         if cand is not None:
             pt, ee = cand
             d = pt_distances(x, pt, self.triangles)
@@ -493,7 +506,7 @@ class ContactSolver:
         g = None if self.ground is None else (self.free, self.ground.height)
         sc = self.self_contact is not None
         if sc:
-            self.excluded  # noqa: B018 (a solver sharing the lips may have changed them)
+            self._sync()  # before the Verlet list is trusted
         cand = {} if sc else None
         # pairs that may come within the active radius (plus the tolerance of
         # _from_step) on the step: the next iterate's active set is among them
