@@ -252,14 +252,17 @@ def animal_head() -> tuple[Scene, dict]:
     # every step stays capped, so the hybrid would crawl in Gauss-Newton (800+
     # iterations at the tolerance's edge); trying the exact Hessian after 60 converges in
     # ~180 to a lower energy with the same look (docs/solver.md)
-    # closing in 5 stages: the head's closing path is chaotic (2-20 stages reach energies
-    # 1.70-15.6 depending on the machine's round-off and the linear solver, most of them
-    # self-crossing); on this machine 5 stages reach the intersection-free 1.7211 with
-    # both PARDISO and SuperLU (10: 1.698 with PARDISO, a self-crossing 5.34 with
-    # SuperLU; benchmarks/RESULTS.md). From starts 1e-9 apart 5 stages reach it from about
-    # half of them (2026-12-22), so a closing that passes through itself is tried again
-    # from perturbed starts (restarts 2, Model.solve: 3 -> 7 starts of 10)
-    return s, {**SOLVE, "max_iter": 800, "switch_patience": 60, "stages": 5, "restarts": 2}
+    # closing in 4 stages, up to 4 restarts: the head's closing path is chaotic (its
+    # intermediate stages pass through themselves even where the end does not; 2-20
+    # stages reach energies 1.70-15.6 depending on the machine's round-off and the linear
+    # solver). On 2026-12-22's machine 5 stages reached the intersection-free 1.7211
+    # with PARDISO and SuperLU; on 2026-12-24's (AVX-512 EPYC) 5 stages crossed itself
+    # with PARDISO at every start up to the fourth (E 3.71, 11.5, 2.84), and 4 stages reach
+    # the intersection-free 1.6981 with PARDISO at the first start and with SuperLU at
+    # the third (benchmarks/RESULTS.md). A closing that passes through itself is tried
+    # again from perturbed starts (Model.solve's restarts), so that a machine whose
+    # round-off picks a crossing path still gets the shape
+    return s, {**SOLVE, "max_iter": 800, "switch_patience": 60, "stages": 4, "restarts": 4}
 
 
 # ---------------------------------------------------------------------------- held out
