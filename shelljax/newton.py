@@ -55,6 +55,13 @@ EXACT_SHIFT_MAX = 1e-3
 #: ``"hybrid"`` take the exact Hessian whatever shift it needs
 CUT_RUN = 4
 
+#: under ``definite``, the relative shift tried after the floor's Cholesky failed (1e-6
+#: otherwise): each failed try costs a factorisation, and on the editor's edits of the
+#: glued tube (25 pin moves and rotations) shifts of 1e-6 and 1e-5 hardly ever made the
+#: matrix definite: the same minima (energies equal to 1e-15), 524 against 525
+#: iterations, 269 against 331 failed factorisations (benchmarks/RESULTS.md)
+DEFINITE_FIRST_SHIFT = 1e-4
+
 #: status name -> what it means (the messages of :class:`Status`)
 STATUS = {s.value: s.message for s in Status}
 
@@ -229,7 +236,7 @@ def _direction(
             # measured 6 ms per 16k-vector dot on the 2 shared cores
             if _dot(gf, d) < -1e-14 * np.sqrt(_dot(gf, gf) * _dot(d, d)):
                 return d, factor, tau_rel, use_cholesky
-        tau_rel = max(10.0 * tau_rel, 1e-6)
+        tau_rel = max(10.0 * tau_rel, DEFINITE_FIRST_SHIFT if definite else 1e-6)
     return -gf / dscale, None, tau_rel, use_cholesky  # steepest descent, diagonally scaled
 
 

@@ -270,6 +270,31 @@ def test_a_failing_cholesky_falls_back_to_the_indefinite_factorisation(monkeypat
     assert {h["shift"] for h in r.history} == {1e-9}  # the shift did not have to grow
 
 
+def test_definite_shift_goes_from_the_floor_to_its_first_try(monkeypatch):
+    """Under ``definite`` a failed Cholesky at the floor shift tries
+    DEFINITE_FIRST_SHIFT next, then tenfold (each try costs a factorisation)."""
+    from shelljax import linsolve
+    from shelljax.newton import DEFINITE_FIRST_SHIFT
+
+    shifts = []
+    real = linsolve.Factorizer.__call__
+
+    def spy(self, A, shift=0.0):
+        shifts.append(shift / np.abs(A.diagonal()).mean())
+        return real(self, A, shift)
+
+    monkeypatch.setattr(linsolve.Factorizer, "__call__", spy)
+    from shelljax.assembly import Assembler, ElementSet
+    from shelljax.newton import newton
+
+    es = ElementSet("saddle", _saddle_energy, np.array([[0]]), {"w": np.zeros(1)})
+    asm = Assembler(1, [es])
+    r = newton(asm, np.array([[0.1, 1e-3, 0.0]]), hessian="exact", max_iter=1, definite=True)
+    rel = np.array(shifts[:3]) / np.array([1e-9, DEFINITE_FIRST_SHIFT, 10 * DEFINITE_FIRST_SHIFT])
+    assert len(shifts) >= 3 and np.allclose(rel, 1.0, rtol=1e-6), shifts
+    assert r.history[0]["shift"] >= DEFINITE_FIRST_SHIFT
+
+
 def _lag_scene():
     s = sj.Scene.rectangle(1.0, 1.5, 4, 6).with_material(kb=0.02).fix([0, 1, 2, 3, 4])
     return s, s.sheet.n_nodes - 1
