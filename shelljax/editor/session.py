@@ -89,9 +89,10 @@ class Session:
             factorisation, assembling only energy and gradient (0: factorise every
             frame). An edit settling afterwards factorises every iteration.
         solve_options: the scene file's solver options (``shelljax.io.SOLVE_OPTIONS``),
-            saved back with the scene; their ``stages`` (default 5) are the closing
-            stages (:meth:`Model.close`) of a solve from the flat sheet with pins or drags
-            (at the start, after *Reset shape*, a load without a stored shape).
+            saved back with the scene; their ``stages`` (default 5) and ``restarts``
+            (default 0) are those of a solve from the flat sheet with pins or drags
+            (:meth:`Model.solve`; at the start, after *Reset shape*, a load without a
+            stored shape).
     """
 
     def __init__(
@@ -473,6 +474,13 @@ class Session:
         """Closing stages of a solve from the flat sheet (the file's ``stages``, else 5)."""
         return int(self.solve_options.get("stages", 5))
 
+    @property
+    def restarts(self) -> int:
+        """Closings tried again from perturbed starts while the closing from the flat
+        sheet passes through itself (the file's ``restarts``, else 0; as ``sj.solve``:
+        the packaged animal head's SuperLU closing crosses itself at the first two)."""
+        return int(self.solve_options.get("restarts", 0))
+
     def start_from(self, x) -> None:
         """Solve on from positions x (n, 3) (a stored shape), or the flat sheet if None."""
         with self._lock:
@@ -617,7 +625,12 @@ class Session:
             model = scene.compile()
             if close:
                 res = model.solve(
-                    x, close=True, stages=self.stages, max_iter=self.close_iter, **opts
+                    x,
+                    close=True,
+                    stages=self.stages,
+                    restarts=self.restarts,
+                    max_iter=self.close_iter,
+                    **opts,
                 )
             else:
                 res = model.solve(x, close=False, max_iter=self.iterations, **opts)

@@ -584,6 +584,24 @@ def test_from_the_flat_sheet_pins_close_in_stages_as_sj_solve_does(tmp_path):
     assert stages == set()
 
 
+def test_the_closing_from_flat_restarts_as_the_design_file_says():
+    # the design's "restarts" (the packaged animal head has 4): the thesis' three-pin tube
+    # crosses itself from every start, so the settle closes once more from a perturbed
+    # start and ends where sj.solve with the same options does
+    from shelljax.demos import tube
+
+    three, opts = tube(8, 12, pins=3)
+    s = Session(three, solve_options={"restarts": 1, "stages": 5})
+    assert s.restarts == 1 and Session(three).restarts == 0
+    s.check_settled = False
+    while s.step():
+        pass
+    ref = sj.solve(three, check=False, restarts=1, **opts)
+    assert {rec["restart"] for rec in ref.history} == {0, 1}
+    assert s.settled and sj.energy(three, s.x) == pytest.approx(ref.energy, rel=1e-6)
+    assert s.iteration == ref.iterations  # a frame for every iteration of both tries
+
+
 def test_with_self_contact_the_page_hears_the_contact_free_closing_then_the_contact_phase(
     tmp_path,
 ):
