@@ -20,7 +20,8 @@ step along ``d = -(H + τI)⁻¹ g``. The Hessian treatment ``hessian=`` is one 
 
 The shift τ is adaptive: a floor ``τ₀ = 1e-9·mean(diag H)`` keeps free rigid-body
 modes well posed; when a factorisation fails (a Cholesky backend meeting an
-indefinite matrix) or ``d`` is not a descent direction τ grows tenfold, and it
+indefinite matrix) or ``d`` is not a descent direction τ grows tenfold (from the
+floor to 1e-6, or :data:`DEFINITE_FIRST_SHIFT` under ``definite``), and it
 shrinks tenfold after each accepted step. One :class:`~shelljax.linsolve.Factorizer`
 per kind (Cholesky for the PSD treatments, symmetric-indefinite for the exact Hessian),
 kept per thread for the latest sparsity pattern, reuses the symbolic analysis across

@@ -274,7 +274,8 @@ def test_definite_shift_goes_from_the_floor_to_its_first_try(monkeypatch):
     """Under ``definite`` a failed Cholesky at the floor shift tries
     DEFINITE_FIRST_SHIFT next, then tenfold (each try costs a factorisation)."""
     from shelljax import linsolve
-    from shelljax.newton import DEFINITE_FIRST_SHIFT
+    from shelljax.assembly import Assembler, ElementSet
+    from shelljax.newton import DEFINITE_FIRST_SHIFT, newton
 
     shifts = []
     real = linsolve.Factorizer.__call__
@@ -284,9 +285,6 @@ def test_definite_shift_goes_from_the_floor_to_its_first_try(monkeypatch):
         return real(self, A, shift)
 
     monkeypatch.setattr(linsolve.Factorizer, "__call__", spy)
-    from shelljax.assembly import Assembler, ElementSet
-    from shelljax.newton import newton
-
     es = ElementSet("saddle", _saddle_energy, np.array([[0]]), {"w": np.zeros(1)})
     asm = Assembler(1, [es])
     r = newton(asm, np.array([[0.1, 1e-3, 0.0]]), hessian="exact", max_iter=1, definite=True)
