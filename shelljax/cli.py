@@ -117,10 +117,16 @@ def main(argv: list[str] | None = None) -> int:
         help="add the weight of 80 g/m² paper, starting from the weightless equilibrium",
     )
     d.add_argument(
+        "--no-contact",
+        action="store_true",
+        help="without self-contact (the thesis' model: layers may pass through each other); "
+        "by default a scene has it: closed contact-free, then settled with the barrier on "
+        "(glued layers rest one barrier distance apart)",
+    )
+    d.add_argument(
         "--contact",
         action="store_true",
-        help="self-contact on: closed contact-free, then settled with the barrier on "
-        "(glued layers rest one barrier distance apart)",
+        help="self-contact on (the default since 2026-12-24; kept for older scripts)",
     )
     t = sub.add_parser(
         "export-template", help="write a printable true-scale template (PDF or SVG) of a scene"
@@ -183,8 +189,10 @@ def main(argv: list[str] | None = None) -> int:
         # only plain solver options are stored (not e.g. a demo's x0)
         stored = {k: v for k, v in opts.items() if k in SOLVE_OPTIONS}
         label = f"{name}_gravity" if scene.gravity and not name.endswith("_gravity") else name
-        if args.contact:
-            scene, label = scene.with_self_contact(), f"{label}_contact"
+        if args.no_contact:
+            scene, label = scene.without_self_contact(), f"{label}_contact_free"
+        elif scene.self_contact is None:  # a scene file without it (older): switched on
+            scene = scene.with_self_contact()
         print(f"  wrote {save(scene, args.out / f'{label}.json', solve=stored)}")
         return _simulate(scene, opts, args.out, label, REPORTS.get(name))
     if args.cmd == "run":

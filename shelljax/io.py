@@ -13,6 +13,8 @@ Layout (version 2; a file without version-2 fields is written as version 1)::
                 "target": [x, y, z], "permanent": false}, ...],
      "fixed": [[node, [x, y, z]], ...], "loads": [...], "creases": [...],
      "material": {"lam": 0.5, ...}, "gravity": false, ...,
+     "self_contact": {"dhat": 0.0102, "stiffness": 100.0},  # or null: contact-free; a
+                                            # file without it (older) is contact-free too
      "rest_shape": [[x, y, z], ...],        # version 2, optional: one per node (after cuts)
      "sheet_check": {"n_nodes": n, "n_triangles": m},
      "solve": {"max_step": 0.1},            # optional solver options for ``shelljax run``
@@ -820,6 +822,9 @@ def _from_dict(data) -> tuple:
         )
     decoders = {k: _decoder(hints[k]) for k in fields} | {"rest_shape": _decode_points}
     kw = {k: _within(k, decoders[k], data[k]) for k in fields if k in data and k != "cuts"}
+    # files from before self-contact existed (no field) were contact-free, and stay so;
+    # every file written since stores the field (null: off)
+    kw.setdefault("self_contact", None)
     if "cuts" in data:
         kw["cuts"] = cuts
     solve = {} if data.get("solve") is None else _check_solve(data["solve"], "solve")
@@ -1049,7 +1054,7 @@ def _check_rest_shape(scene, rest):
 
 
 def _check_self_contact(scene, sc):
-    if sc is not None:
+    if sc is not None and sc.dhat is not None:  # None: relative to the mesh (the default)
         _coords([sc.dhat], "dhat")
     return sc
 

@@ -330,7 +330,8 @@ class Model:
         Args:
             x0: (n, 3) start; fixed nodes are placed at their positions. With contact,
                 every Newton step is bounded so that no iterate crosses a contact; x0
-                must then be strictly feasible (``ValueError`` otherwise).
+                must then be above a ground (``ValueError`` otherwise); pairs touching
+                at x0 are held out of contact until apart, like a cut's lips.
             close: close pins and drags in stages (:meth:`close`), the way hands close
                 paper. Default (None): when starting from the flat sheet (x0 None) and
                 the scene has pins or drags. From the flat sheet a plain solve lets the
@@ -503,7 +504,7 @@ class Model:
         Phase 1 is :meth:`close` on ``scene.with_self_contact(False)`` (the thesis' model:
         pins resting at 0; a ground, if any, kept); phase 2 is Newton on this model (the
         barrier on, pins resting at d̂) from phase 1's shape when that shape is free of
-        transversal crossings and strictly feasible, else :meth:`close` with contact from
+        transversal crossings (the pairs it leaves touching held until apart), else :meth:`close` with contact from
         x0. The result is an equilibrium of this model either way; its iterations and
         history are those of both phases (records have ``phase``: 0 contact-free, 1 with
         contact; phase-1 records with a ``stage`` are the fallback's closing) and the
@@ -544,7 +545,7 @@ class Model:
             ok = not len(crossing)
         if ok:
             try:
-                self.contact.check(r1.x)
+                self.contact.check(r1.x)  # layers on each other: held until apart
             except ValueError:
                 ok = False
         opts2 = dict(options)

@@ -311,7 +311,8 @@ def newton(
     its ``assembler(x)``, ``step_limit(x, d)`` and ``check(x)``): the assembler is
     taken from it at every accepted iterate (the contact set re-detected) and each
     Newton step is scaled by its conservative step bound before the line search, so no
-    trial point crosses a contact. x0 must then be strictly feasible (``ValueError``).
+    trial point crosses a contact. x0 must then be above a ground (``ValueError``); its
+    touching pairs are held out of contact until apart (``check``).
     Without it nothing of this runs.
 
     ``factorizers``: from :func:`new_factorizers`, to keep PARDISO's symbolic analysis

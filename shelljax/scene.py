@@ -48,6 +48,11 @@ BENDING_MODELS = ("hinge", "midedge", "midedge_dof")
 DHAT_PER_EDGE = 0.06
 
 
+def _mean_edge(x, edges) -> float:
+    e = np.asarray(edges)
+    return float(np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1).mean())
+
+
 @dataclass(frozen=True, eq=False)
 class Scene:
     """An immutable design.
@@ -63,7 +68,10 @@ class Scene:
         bending: bending model, ``"hinge"`` (thesis), ``"midedge"`` or ``"midedge_dof"``
             (convergent on every mesh; see :meth:`with_bending`).
         ground: a table the sheet rests on (:class:`Ground`), or None.
-        self_contact: self-contact barrier (:class:`SelfContact`), or None.
+        self_contact: self-contact barrier (:class:`SelfContact`), or None (the
+            thesis' contact-free model, :meth:`without_self_contact`). On by default:
+            ``SelfContact()`` (d̂ None) is given ``DHAT_PER_EDGE`` times the sheet's mean
+            rest edge length when the scene is made.
         extras: ((name, value), ...) data of element types outside the built-in ones
             (read by their terms' stencil builders; see ``docs/elements.md``).
         rest_shape: ((x, y, z), ...) per node, the 3D rest shape of a shell curved at
@@ -87,10 +95,16 @@ class Scene:
     cuts: tuple = ()
     bending: str = "hinge"
     ground: Ground | None = None
-    self_contact: SelfContact | None = None
+    self_contact: SelfContact | None = SelfContact()
     extras: tuple[tuple[str, object], ...] = ()
     rest_shape: tuple[tuple[float, float, float], ...] | None = None
     moments: tuple[Moment, ...] = ()
+
+    def __post_init__(self):
+        sc = self.self_contact
+        if sc is not None and sc.dhat is None:  # relative to this mesh, fixed from now on
+            dhat = DHAT_PER_EDGE * _mean_edge(self.rest_positions, self.sheet.edges)
+            object.__setattr__(self, "self_contact", SelfContact(dhat, sc.stiffness))
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -284,8 +298,7 @@ class Scene:
     @cached_property
     def rest_edge_length(self) -> float:
         """The mean rest length of the sheet's edges."""
-        x, e = self.rest_positions, np.asarray(self.sheet.edges)
-        return float(np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1).mean())
+        return _mean_edge(self.rest_positions, self.sheet.edges)
 
     @cached_property
     def rest_nodal_areas(self) -> np.ndarray:
@@ -322,9 +335,12 @@ class Scene:
         """
         if not on:
             return self._with(self_contact=None)
-        if dhat is None:
-            dhat = DHAT_PER_EDGE * self.rest_edge_length
         return self._with(self_contact=SelfContact(dhat, stiffness))
+
+    def without_self_contact(self) -> Scene:
+        """New scene without self-contact: the thesis' model, for comparison (its solves
+        may pass through themselves; ``Result.intersection_free`` says so)."""
+        return self._with(self_contact=None)
 
     @property
     def has_contact(self) -> bool:

@@ -175,12 +175,15 @@ class Ground:
 class SelfContact:
     """Self-contact barrier (:mod:`.elements.contact`).
 
-    dhat: activation distance d̂; stiffness: κ, scaled per pair by the node's rest area.
+    dhat: activation distance d̂, or None: relative to the mesh (a :class:`~.scene.Scene`
+    given one sets ``DHAT_PER_EDGE`` times its mean rest edge length); stiffness: κ,
+    scaled per pair by the node's rest area.
     """
 
-    dhat: float = 0.01
+    dhat: float | None = None
     stiffness: float = 100.0
 
     def __post_init__(self):
-        object.__setattr__(self, "dhat", positive(self.dhat, "self-contact dhat"))
+        if self.dhat is not None:
+            object.__setattr__(self, "dhat", positive(self.dhat, "self-contact dhat"))
         object.__setattr__(self, "stiffness", positive(self.stiffness, "self-contact stiffness"))

@@ -82,7 +82,10 @@ def test_gradient_matches_finite_differences_for_every_parameter(grads, seed):
         if k == "rest":  # moving clamped nodes' rest positions is allowed but keep it mild
             d *= 0.1
         scale = max(float(np.abs(P[k]).max()), 1e-2)
-        h = 1e-3 * scale / max(float(np.abs(d).max()), 1e-12)
+        # 1e-4: the contact barrier (on by default: 2 point–triangle and 5 edge–edge
+        # pairs in its band here) is C² at d̂, and steps of 1e-3 cross a pair's entry
+        # there, which spoils Richardson's O(h⁴) (rest: 3e-3 off; 1e-8 at 1e-4)
+        h = 1e-4 * scale / max(float(np.abs(d).max()), 1e-12)
         fd = _fd(loss, P, k, d, h, xs)
         an = float(np.sum(np.asarray(G[k]) * d))
         err = abs(an - fd) / max(abs(fd), 1e-8)

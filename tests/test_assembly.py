@@ -14,8 +14,9 @@ from shelljax.assembly import NNZ_MIN, capacity
 
 
 def _scene():
-    """A 2x3-cell sheet with every term: pin, node and surface drags, loads, gravity, crease."""
-    s = sj.Scene.rectangle(1.0, 1.5, nx=2, ny=3, pattern="alternating")
+    """A 2x3-cell sheet with every term: pin, node and surface drags, loads, gravity, crease
+    (the thesis' terms, against their oracles: contact-free, its pins resting at 0)."""
+    s = sj.Scene.rectangle(1.0, 1.5, nx=2, ny=3, pattern="alternating").without_self_contact()
     s = s.add_pin(sj.Handle((0.2, 0.3), size=0.08), sj.Handle((0.75, 1.2), angle=0.4, size=0.08))
     s = s.drag(0, (0.1, -0.2, 0.3)).drag((0.6, 0.8), (0.5, 0.9, 0.4), permanent=True)
     s = s.force([3, 7], (0.0, 0.2, -1.0)).with_gravity(True)

@@ -68,7 +68,7 @@ def _folded():
     for i in np.flatnonzero(np.isclose(u, 2.0)):
         s = s.drag(int(i), (x0[i, 0], y[i], -0.3))
     upper = np.flatnonzero(u > 1 + np.pi * R - 1e-9)  # over the lower layer
-    return s, x0, upper
+    return s.without_self_contact(), x0, upper
 
 
 def test_folded_sheet_pushed_through_itself_stops_on_itself():
@@ -195,7 +195,7 @@ def test_pairs_evaluated_apart_equal_the_sum_of_their_elements():
 
 
 def test_scene_without_contact_has_no_contact_set():
-    s = sj.Scene.rectangle(1.0, 1.0, 3, 3)
+    s = sj.Scene.rectangle(1.0, 1.0, 3, 3).without_self_contact()
     assert not s.has_contact and s.ground is None and s.self_contact is None
     names = [es.name for es in s.element_sets()]
     assert "ground" not in names and "self_contact" not in names
@@ -232,13 +232,14 @@ def test_the_default_dhat_follows_the_mesh_and_is_kept():
 )
 def test_bad_contact_options_are_refused(kw):
     s = sj.Scene.rectangle(1.0, 1.0, 2, 2)
+    before = s.self_contact
     with pytest.raises(sj.SceneError):
         s.with_ground(0.0, **kw)
     with pytest.raises(sj.SceneError):
         s.with_self_contact(**kw)
     with pytest.raises(sj.SceneError):
         s.with_ground(float("inf"))
-    assert s.ground is None and s.self_contact is None
+    assert s.ground is None and s.self_contact == before
 
 
 def test_infeasible_start_is_an_error():
@@ -301,7 +302,7 @@ def _flaps():
         s = s.drag(int(i), (x0[i, 0], y[i], 0.3))
     for i in np.flatnonzero(np.isclose(u, 2.0)):
         s = s.drag(int(i), (x0[i, 0], y[i], -0.3))
-    return s, x0
+    return s.without_self_contact(), x0
 
 
 def test_flaps_driven_through_each_other_stay_apart():
@@ -435,7 +436,8 @@ def test_closing_with_self_contact_goes_contact_free_first():
     # is the contact-free scene's own closing: closing with contact from the start, the
     # fallback, is the next test's)
     free = [h for h in r.history if h["phase"] == 0]
-    assert free[-1]["energy"] == pytest.approx(sj.solve(s, **opts).energy, rel=1e-9)
+    free_energy = sj.solve(s.without_self_contact(), **opts).energy
+    assert free[-1]["energy"] == pytest.approx(free_energy, rel=1e-9)
     assert abs(r.energy - free[-1]["energy"]) > 1e-4 and r.iterations > len(free)
 
 
@@ -555,7 +557,7 @@ def test_a_hinge_folded_past_flat_stops_on_its_neighbour():
     are c's, so the pair was never seen and the hinge folded through with contact on.)
     """
     v = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.5], [0.5, -0.8]])
-    s = sj.Scene(sj.Sheet(v, np.array([[0, 1, 2], [1, 0, 3]])))
+    s = sj.Scene(sj.Sheet(v, np.array([[0, 1, 2], [1, 0, 3]]))).without_self_contact()
     x0 = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.0, 0.5], [0.5, -0.8, 0.0]])
     s = s.fix([0, 1, 3], x0[[0, 1, 3]]).drag(2, (0.5, -0.5, -0.1))
     free = sj.solve(s, x0)
@@ -573,7 +575,7 @@ def _lip_scene(lift: float = 0.05):
     (a', b', d) held flat, (a, b, c) lifted by ``lift`` and shifted over it, b and c
     held, a dragged to below (a', b', d). Returns (scene, start)."""
     v = np.array([[0, 0], [1, 0], [0.5, 0.5], [0, 0], [1, 0], [0.5, -0.8]], float)
-    s = sj.Scene(sj.Sheet(v, np.array([[0, 1, 2], [4, 3, 5]])))
+    s = sj.Scene(sj.Sheet(v, np.array([[0, 1, 2], [4, 3, 5]]))).without_self_contact()
     x0 = np.zeros((6, 3))
     x0[:, :2] = v
     x0[:3] += (0.3, -0.2, lift)
@@ -688,3 +690,57 @@ def test_restarts_with_contact_close_contact_free_again_before_closing_with_cont
     r = glued.with_self_contact().compile().solve(restarts=2, **opts)
     assert r.intersection_free and r.stable
     assert all("restart" not in rec for rec in r.history)
+
+
+def test_self_contact_is_on_by_default_and_can_be_switched_off(tmp_path):
+    """Every new scene has self-contact (d̂ from its mesh); without_self_contact gives the
+    thesis' model; files keep what the scene had, and a file without the field (written
+    before contact existed) stays contact-free."""
+    from shelljax.scene import DHAT_PER_EDGE, SelfContact
+
+    s = sj.Scene.rectangle(1.0, 1.0, 10, 10)
+    assert s.self_contact == SelfContact(DHAT_PER_EDGE * s.rest_edge_length, 100.0)
+    assert s.has_contact and "self_contact" not in [es.name for es in s.element_sets()]
+    off = s.without_self_contact()
+    assert off.self_contact is None and s.with_self_contact(False).self_contact is None
+    assert s.cut_polyline([(0.5, 0.0), (0.5, 0.6)]).self_contact == s.self_contact
+    assert sj.load(sj.save(s, tmp_path / "on.json")).self_contact == s.self_contact
+    assert sj.load(sj.save(off, tmp_path / "off.json")).self_contact is None
+    d = json.loads((tmp_path / "on.json").read_text())
+    (tmp_path / "rel.json").write_text(json.dumps({**d, "self_contact": {"stiffness": 50.0}}))
+    assert sj.load(tmp_path / "rel.json").self_contact == SelfContact(s.self_contact.dhat, 50.0)
+
+
+def _rolled(nx=8, ny=6):
+    """A 1 x 0.6 sheet rolled into a closed cylinder: its x = 0 and x = 1 columns on
+    each other (every pair along the seam at distance 0)."""
+    s = sj.Scene.rectangle(1.0, 0.6, nx, ny)
+    v = s.sheet.vertices
+    a = 2 * np.pi * v[:, 0]
+    r = 1.0 / (2 * np.pi)
+    x = np.stack([r * np.sin(a), v[:, 1], r * (1 - np.cos(a))], 1)
+    left, right = np.flatnonzero(v[:, 0] < 1e-9), np.flatnonzero(v[:, 0] > 1 - 1e-9)
+    x[right] = x[left]  # exactly (sin 2π is not 0 in floating point)
+    return s, x
+
+
+def test_a_start_touching_itself_is_held_like_a_cut_lip():
+    """The seam of a sheet rolled shut touches itself at the start, where no barrier can
+    act: those pairs are held out of contact (like a cut's lips) until apart, instead
+    of refusing the start; without holding, the start is an error."""
+    s, x0 = _rolled()
+    m = s.compile()
+    with pytest.raises(ValueError, match="touches"):
+        m.contact.check(x0, hold=False)
+    held_before = [k.size for k in m.contact.lips.held()]
+    m.contact.check(x0)
+    held = m.contact.lips.held()
+    assert held[0].size > held_before[0] and held[1].size > held_before[1]
+    r = m.solve(x0, max_step=0.1, max_iter=400)
+    assert r.converged and r.intersection_free and r.stable, r.summary()
+    # the roll opens: the seam's pairs, apart by more than d̂, are let in again
+    v = s.sheet.vertices
+    left, right = np.flatnonzero(v[:, 0] < 1e-9), np.flatnonzero(v[:, 0] > 1 - 1e-9)
+    gap = np.linalg.norm(r.x[left] - r.x[right], axis=1)
+    assert gap.min() > s.self_contact.dhat
+    assert m.contact.lips.held()[0].size == held_before[0]

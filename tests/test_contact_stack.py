@@ -61,7 +61,7 @@ def accordion(
             np.where(flat, k * gap, k * gap + R * (1 - np.cos(phi))),
         ]
     )
-    scene = sj.Scene(sheet)
+    scene = sj.Scene(sheet).without_self_contact()  # the callers switch it on with their d̂
     th = np.asarray(jax.vmap(hinge.dihedral_angle)(x0[sheet.hinges]))
     for e, t in zip(sheet.hinge_edges, th, strict=True):
         if abs(t) > 1e-9:  # the U-turns' hinges: creased at their folded angle

@@ -165,12 +165,17 @@ def test_gravity_option_starts_from_the_weightless_equilibrium(monkeypatch):
     assert line.startswith("without gravity:")
 
 
-def test_demo_contact_option_simulates_with_self_contact(tmp_path, monkeypatch, capsys):
+def test_demos_simulate_with_self_contact_unless_told_not_to(tmp_path, monkeypatch, capsys):
     s = sj.Scene.rectangle(nx=3, ny=4).drag(0, (0.0, 0.0, 0.3)).drag(19, (2.0, 2.9, 0.3))
     monkeypatch.setitem(DEMOS, "tiny", lambda: (s, {"max_step": 0.5}))
-    assert main(["demo", "tiny", "--contact", "--out", str(tmp_path)]) == 0
-    assert (tmp_path / "tiny_contact.obj").stat().st_size > 0
+    assert main(["demo", "tiny", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "tiny.obj").stat().st_size > 0
     out = capsys.readouterr().out
-    assert "(contact-free)" in out and "intersection-free" in out
-    back = sj.load(tmp_path / "tiny_contact.json")
-    assert back.self_contact is not None
+    assert "(contact-free)" in out and "intersection-free" in out  # phase 0 of 2
+    assert sj.load(tmp_path / "tiny.json").self_contact == s.self_contact
+    assert main(["demo", "tiny", "--no-contact", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "(contact-free)" not in out and "intersection-free" in out  # one phase
+    assert sj.load(tmp_path / "tiny_contact_free.json").self_contact is None
+    # the old flag still runs (the default)
+    assert main(["demo", "tiny", "--contact", "--out", str(tmp_path)]) == 0

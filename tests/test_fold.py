@@ -271,7 +271,12 @@ def test_fold_fraction_scales_rest_angles_and_is_differentiable():
 
 
 def test_valley_diagonal_folds_flat_onto_itself():
-    scene = sj.read_fold(DATA / "diagonal.fold", edge_length=0.2).scene
+    """Contact-free, the halves fold exactly onto each other; with self-contact (the
+    default) they come to rest on each other, as paper with a thickness does: the
+    barrier between each triangle at the crease and the other's far corner stops the
+    fold a few degrees before flat (the corners 0.054 apart, 5 d̂, on a 1.41 diagonal)."""
+    folded = sj.read_fold(DATA / "diagonal.fold", edge_length=0.2).scene
+    scene = folded.without_self_contact()
     res = sj.solve(scene, max_step=0.1)
     assert res.converged
     ang = edge_fold_angles(scene, res.x)
@@ -283,3 +288,8 @@ def test_valley_diagonal_folds_flat_onto_itself():
     v = scene.sheet.vertices
     a, b = (int(np.flatnonzero((v == q).all(1))[0]) for q in ([1.0, 0.0], [0.0, 1.0]))
     assert np.linalg.norm(res.x[a] - res.x[b]) < 1e-6  # the two free corners meet
+    rc = sj.solve(folded, max_step=0.1)
+    assert rc.converged and rc.intersection_free and rc.stable, rc.summary()
+    gap = np.linalg.norm(rc.x[a] - rc.x[b])
+    assert folded.self_contact.dhat < gap < 0.1
+    assert np.rad2deg(edge_fold_angles(folded, rc.x)[on]).min() > 170.0

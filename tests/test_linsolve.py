@@ -124,6 +124,7 @@ def test_unknown_backend_is_refused():
 
 def test_hybrid_switches_to_the_exact_hessian_and_converges_quadratically_to_a_minimum():
     scene, opts = tube(6, 8)
+    scene = scene.without_self_contact()  # the hybrid's own switch, on the thesis' model
     hy = sj.solve(scene, hessian="hybrid", gtol=1e-9, rtol=0.0, close=False, **opts)
     assert hy.converged, hy.summary()
     modes = [h["hessian"] for h in hy.history]

@@ -108,7 +108,12 @@ def test_scene_values_are_not_written_into():
     after = {k: v for k, v in vars(scene).items() if k in before}
     assert after.keys() == before.keys()
     # only pure derived data (cached properties of the value) may appear
-    assert set(vars(scene)) - set(before) <= {"located_pins", "rest_positions", "rest_nodal_areas"}
+    assert set(vars(scene)) - set(before) <= {
+        "located_pins",
+        "rest_positions",
+        "rest_nodal_areas",
+        "rest_edge_length",
+    }
 
 
 def test_every_entry_point_solves_the_same_model():

@@ -7,7 +7,9 @@ import shelljax as sj
 from shelljax.linsolve import available_backends
 from shelljax.newton import STATUS
 
-PLAIN = sj.Scene.rectangle(1.0, 1.5, 2, 3)
+# Newton's own behaviour on the thesis' model: contact-free scenes (contact, on by
+# default, adds its step bound and definite matrices; tests/test_contact_solve.py)
+PLAIN = sj.Scene.rectangle(1.0, 1.5, 2, 3).without_self_contact()
 N = PLAIN.sheet.n_nodes
 
 
@@ -114,6 +116,7 @@ def test_hybrid_switches_once_the_gauss_newton_energy_stops_moving():
     from shelljax.demos import tube
 
     s0, opts = tube(14, 20)
+    s0 = s0.without_self_contact()
     x = sj.solve(s0, **opts).x
     s1 = s0.move_pin(7, "b", (2.02, 1.55))
     kw = dict(x0=x, max_step=0.1, gtol=1e-7, rtol=0.0, max_iter=500, check=False)
@@ -294,7 +297,8 @@ def test_definite_shift_goes_from_the_floor_to_its_first_try(monkeypatch):
 
 
 def _lag_scene():
-    s = sj.Scene.rectangle(1.0, 1.5, 4, 6).with_material(kb=0.02).fix([0, 1, 2, 3, 4])
+    s = sj.Scene.rectangle(1.0, 1.5, 4, 6).without_self_contact()
+    s = s.with_material(kb=0.02).fix([0, 1, 2, 3, 4])
     return s, s.sheet.n_nodes - 1
 
 

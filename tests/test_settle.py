@@ -27,7 +27,10 @@ def _cylinder(scene):
 
 @pytest.fixture(scope="module")
 def tube_scene():
-    return tube(nx=8, ny=10)
+    """The coarse tube, contact-free: the closing's own mechanics (with self-contact, on
+    by default, a closing is contact-free first: Model.close_free_first)."""
+    s, opts = tube(nx=8, ny=10)
+    return s.without_self_contact(), opts
 
 
 def test_pin_rest_default_gives_the_scene_energy(tube_scene):
@@ -171,7 +174,8 @@ def test_self_intersections_finds_a_crossing_and_ignores_separate_layers():
 
 
 def test_close_pins_moves_drags_gradually_to_the_design_targets():
-    s = sj.Scene.rectangle(1.0, 1.0, 4, 4).fix([0, 1, 2, 3, 4]).drag(24, (1.0, 0.8, 0.4))
+    s = sj.Scene.rectangle(1.0, 1.0, 4, 4).without_self_contact()
+    s = s.fix([0, 1, 2, 3, 4]).drag(24, (1.0, 0.8, 0.4))
     res, stages = close_pins(s, stages=3)
     plain = sj.solve(s, close=False)
     assert len(stages) == 3 and res.converged
@@ -209,18 +213,26 @@ def test_held_out_designs_from_flat():
     v = s.sheet.vertices
     th = (v[:, 1] - 0.08) / 2.84 * 2 * np.pi
     R = 2.84 / (2 * np.pi)
-    cyl = sj.solve(s, x0=np.column_stack([v[:, 0], R * np.sin(th), R * (1 - np.cos(th))]))
-    out = settle(s, **opts)
+    x0 = np.column_stack([v[:, 0], R * np.sin(th), R * (1 - np.cos(th))])
+    free = s.without_self_contact()
+    cyl = sj.solve(free, x0=x0)
+    out = settle(free, **opts)
     assert out.ok and abs(out.energy - cyl.energy) <= 0.01 * cyl.energy, out.summary()
-    plain = sj.solve(s, close=False, **opts)
+    plain = sj.solve(free, close=False, **opts)
     assert plain.energy > 2 * cyl.energy  # the plain solve crosses itself
+    # with self-contact (the default) from flat: intersection-free, stable, and at least
+    # as low as the cylinder start's contact solve (0.0685 against 0.0921, measured)
+    out = settle(s, **opts)
+    cyl = sj.solve(s, x0=x0)
+    assert out.ok and out.energy <= cyl.energy * (1 + 1e-6), out.summary()
     # Möbius: the ends glued with the paper turned over (the map reverses orientation)
     m, opts = designs["moebius"]
     assert all(p.b.flip and not p.a.flip for p in m.pins)
     out = settle(m, **opts)
     assert out.ok, out.summary()
     assert len(self_intersections(m, out.x)) == 0  # at any angle, away from the pins
-    assert pin_gaps(m.assembler, out.x).max() < 5e-3
+    # closed: with self-contact (the default) the glued handles rest d̂ apart
+    assert pin_gaps(m.assembler, out.x).max() < 5e-3 + m.self_contact.dhat
     assert out.energy <= sj.solve(m, close=False, **opts).energy
     # a cone: a slit sheet, one lip glued 40° round onto the other side
     c, opts = designs["cone"]
@@ -229,7 +241,9 @@ def test_held_out_designs_from_flat():
 
 
 def test_a_plain_solve_from_flat_is_the_round_tube_and_says_so(tube_scene):
-    """The default solve closes the pins (from the flat sheet) and checks its result."""
+    """The default solve closes the pins (from the flat sheet) and checks its result;
+    with self-contact (the default scene) too, where the cylinder start's layers of the
+    tab touch (held like a cut's lips) and both reach one minimum (0.133387)."""
     scene, opts = tube_scene
     res = sj.solve(scene, **opts)
     cyl = sj.solve(scene, x0=_cylinder(scene), **opts)
@@ -238,6 +252,12 @@ def test_a_plain_solve_from_flat_is_the_round_tube_and_says_so(tube_scene):
     assert {h["stage"] for h in res.history} == set(range(5))
     plain = sj.solve(scene, close=False, **opts)
     assert not plain.intersection_free  # the figure-eight, flagged
+    contact, opts = tube(nx=8, ny=10)
+    res = sj.solve(contact, **opts)
+    cyl = sj.solve(contact, x0=_cylinder(contact), **opts)
+    assert res.converged and abs(res.energy - cyl.energy) <= 0.05 * cyl.energy, res.summary()
+    assert res.intersection_free and res.stable and cyl.intersection_free and cyl.stable
+    assert {h["stage"] for h in res.history if h["phase"] == 0} == set(range(5))
 
 
 def test_a_tab_glued_at_three_points_crosses_itself_and_is_flagged():
@@ -245,10 +265,10 @@ def test_a_tab_glued_at_three_points_crosses_itself_and_is_flagged():
     # at 15-38° (the result check once left out crossings under 30°); glued along its
     # length (the demo: a pin every 0.2) no triangles cross at any angle
     three, opts = tube(14, 20, pins=3)
-    r3 = sj.solve(three, **opts)
+    r3 = sj.solve(three.without_self_contact(), **opts)
     assert r3.converged and not r3.intersection_free, r3.summary()
     glued, opts = tube(14, 20)
-    r = sj.solve(glued, **opts)
+    r = sj.solve(glued.without_self_contact(), **opts)
     assert r.converged and r.intersection_free and r.stable, r.summary()
     assert len(self_intersections(glued, r.x)) == 0
     with pytest.raises(ValueError, match="pins must be an integer"):
@@ -259,6 +279,7 @@ def test_restarts_close_again_from_perturbed_starts_only_when_a_closing_crosses_
     # the thesis' three-pin tube crosses itself from every start: each restart is tried
     # (from perturbed_start's bowls, as settle's starts) and the lowest energy kept
     three, opts = tube(8, 12, pins=3)
+    three = three.without_self_contact()
     m = three.compile()
     r = m.solve(restarts=1, **opts)
     assert not r.intersection_free
@@ -271,6 +292,7 @@ def test_restarts_close_again_from_perturbed_starts_only_when_a_closing_crosses_
     assert again.energy == r.energy and again.iterations == r.iterations
     # glued along its tab it closes intersection-free at once: no restart
     glued, opts = tube(8, 12, pins=12)
+    glued = glued.without_self_contact()
     r = glued.compile().solve(restarts=2, **opts)
     assert r.intersection_free and r.stable
     assert all("restart" not in rec for rec in r.history)

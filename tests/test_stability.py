@@ -17,8 +17,11 @@ MODELS = ("hinge", "midedge")
 MODES = ("exact", "project", "gauss-newton")
 
 
-def _scene(model="hinge", size=1.0, **material):
+def _scene(model="hinge", size=1.0, contact=False, **material):
+    """A 3x3 sheet; the thesis' model unless ``contact`` (self-contact, the default of a
+    new scene, which the extremes below check apart)."""
     s = sj.Scene.rectangle(size, size, 3, 3).with_bending(model)
+    s = s if contact else s.without_self_contact()
     return s.with_material(**material) if material else s
 
 
@@ -123,6 +126,12 @@ def test_pin_stiffness_range(kp):
     res = sj.solve(scene, hessian=mode, max_step=0.05, max_iter=100)
     _assert_clear(res)
     assert res.converged, res.summary()
+    # with self-contact: a clear status, never NaN, checked (at kp = 1e6 the contact
+    # phase does not converge in 100 iterations: reported as max_iterations)
+    sc = _scene(kp=kp, contact=True).add_pin(*[(p.a, p.b) for p in scene.pins][0])
+    rc = sj.solve(sc, hessian=mode, max_step=0.05, max_iter=100)
+    _assert_clear(rc)
+    assert rc.intersection_free is not None and rc.stable is not None
 
 
 @pytest.mark.parametrize("size", [1e-4, 1e2])
@@ -144,6 +153,12 @@ def test_drag_ten_sheet_sizes_away():
     res = sj.solve(scene, x0, hessian="exact", max_iter=80)
     assert res.converged, res.summary()
     assert res.x[0, 2] > 1.0  # pulled far out along the drag
+    # with self-contact: the sheet drawn out into a string touches itself; a clear
+    # status (not converged in 80 iterations), finite, no iterate through itself
+    sc = _scene(contact=True).drag(0, (-10.0, -10.0, 10.0)).fix([scene.sheet.n_nodes - 1])
+    rc = sj.solve(sc, x0, hessian="exact", max_iter=80)
+    _assert_clear(rc)
+    assert rc.intersection_free and rc.energy < sj.energy(sc, x0)
 
 
 @pytest.mark.parametrize("model", MODELS)

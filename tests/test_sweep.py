@@ -326,9 +326,12 @@ def test_the_pin_sweep_example_writes_its_table_and_plot(tmp_path):
     spec.loader.exec_module(mod)
     res = mod.run(n_shear=2, n_spread=1, out=tmp_path, progress=False)
     assert [r["params"]["shear"] for r in res] == [-0.3, 0.3] and not res.errors
-    # shearing the glued edge the other way twists the tube the other way (which way is
-    # +: that depends on the side of the sheet the tube rolls up to)
-    assert res[0]["values"]["twist_deg"] * res[1]["values"]["twist_deg"] < 0
+    # the shear of the glued edge sets the tube's twist: -12° and -36° here (with
+    # self-contact, the default; contact-free the two were mirror images, ±, but which
+    # sign is + depends on the side the tube rolls up to, and with contact the two
+    # shears' closings roll up on different sides)
+    twist = [r["values"]["twist_deg"] for r in res]
+    assert abs(twist[0] - twist[1]) > 10.0, twist
     assert (tmp_path / "sweep_pins.png").stat().st_size > 0
     assert len((tmp_path / "sweep_pins.csv").read_text().splitlines()) == 3
     assert len(list((tmp_path / "records").glob("*.json"))) == 3

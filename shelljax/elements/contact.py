@@ -222,6 +222,31 @@ class Lips:
         self.version += changed
         return changed
 
+    def hold(self, point_triangle: np.ndarray, edge_edge: np.ndarray) -> bool:
+        """Hold the pairs with these keys (as in the constructor) too: pairs that touch
+        at a solve's start but not at rest (a tube started as a closed cylinder, its
+        seam's two rows on each other), where no barrier can act. Whether anything
+        changed."""
+        changed = False
+        for kind, new in (("pt", point_triangle), ("ee", edge_edge)):
+            keys = self.point_triangle if kind == "pt" else self.edge_edge
+            held = self.held_pt if kind == "pt" else self.held_ee
+            new = np.asarray(new, np.int64)
+            add = np.setdiff1d(new, keys)
+            old = np.isin(keys, new)
+            if not len(add) and held[old].all():
+                continue
+            changed = True
+            keys = np.concatenate([keys, add])
+            order = np.argsort(keys, kind="stable")
+            held = np.concatenate([held | old, np.ones(len(add), bool)])[order]
+            if kind == "pt":
+                self.point_triangle, self.held_pt = keys[order], held
+            else:
+                self.edge_edge, self.held_ee = keys[order], held
+        self.version += changed
+        return changed
+
     def held_at(self, x, triangles, edges, dhat: float, touch: float):
         """The (point–triangle, edge–edge) held masks :meth:`update` would leave at x,
         without changing anything (an energy looked at)."""
@@ -528,8 +553,13 @@ class ContactSolver:
         self._cand = (np.array(x, float), cand) if cand else None
         return alpha
 
-    def check(self, x) -> None:
-        """Raise ``ValueError`` if x (n, 3) is not strictly feasible (a gap <= 0)."""
+    def check(self, x, hold: bool = True) -> None:
+        """Make x (n, 3) a start: raise ``ValueError`` if it is not strictly feasible
+        (a node at or below the ground). Pairs touching at x (closer than
+        ``LIP_TOUCH`` times the mean rest edge: a tube started as a closed cylinder, its
+        seam's rows on each other) are held out of contact like a cut's lips
+        (:meth:`Lips.hold`) until apart; with ``hold`` False they raise ``ValueError``
+        instead."""
         x = np.asarray(x, float)
         if self.ground is not None and len(self.free):
             z = x[self.free, 2] - self.ground.height
@@ -541,6 +571,14 @@ class ContactSolver:
                 )
         if self.self_contact is not None:
             self._update_lips(x)
+            if hold:
+                (pt, d), (ee, ed) = self._pairs(x, self._touch)
+                touch_pt, touch_ee = pt[d <= self._touch], ee[ed <= self._touch]
+                if len(touch_pt) or len(touch_ee):
+                    m, ne = len(self.triangles), len(self._lip_edges)
+                    ee_keys = touch_ee.min(1) * ne + touch_ee.max(1)
+                    self.lips.hold(touch_pt[:, 0] * m + touch_pt[:, 1], ee_keys)
+                    self._sync()
             (pt, d), (ee, ed) = self._pairs(x, self.dhat)
             if len(pt) and d.min() <= 0:
                 p, t = pt[int(np.argmin(d))]

@@ -44,8 +44,9 @@ def test_drag_moves_the_node_toward_the_mouse_and_release_is_no_undo_step():
 
 @pytest.mark.parametrize("lag", [0, 4])
 def test_drag_frames_reuse_the_last_factorisation(lag):
-    """With a lag, most frames of a drag gesture step with an earlier factorisation."""
-    s = small(iterations=1, lag=lag)
+    """With a lag, most frames of a drag gesture step with an earlier factorisation
+    (contact-free: with self-contact a changed pair set is factorised anew)."""
+    s = Session(sj.Scene.rectangle(nx=4, ny=6).without_self_contact(), iterations=1, lag=lag)
     p = s.x[3].copy()
     factorised = []
     for k in range(12):
@@ -591,6 +592,7 @@ def test_the_closing_from_flat_restarts_as_the_design_file_says():
     from shelljax.demos import tube
 
     three, opts = tube(8, 12, pins=3)
+    three = three.without_self_contact()  # (with self-contact it closes without crossing)
     s = Session(three, solve_options={"restarts": 1, "stages": 5})
     assert s.restarts == 1 and Session(three).restarts == 0
     s.check_settled = False
@@ -771,6 +773,7 @@ def test_an_edit_of_a_settled_scene_settles_to_a_minimum_with_the_exact_hessian(
     from shelljax.demos import tube
 
     scene, opts = tube(10, 15, pins=8)
+    scene = scene.without_self_contact()  # (an edit with self-contact: the hybrid's tail)
     start = sj.solve(scene, **opts).x
     s = Session(scene)
     s.check_settled = False

@@ -72,6 +72,9 @@ def test_gradient_and_hessian_match_finite_differences():
 def _roll(nx, clamp="edge", bending="midedge"):
     L, W = 1.0, 0.1
     s = sj.Scene.strip(L, W, nx, 2, clamp=clamp).with_bending(bending).with_material(lam=0.0)
+    # contact-free: the full circle's end comes back onto the clamp, which self-contact
+    # (on by default) would hold d̂ away from the exact circle
+    s = s.without_self_contact()
     v = s.sheet.vertices
     end = np.flatnonzero(np.isclose(v[:, 0], L))
     D = 6 * s.material.kb  # the mid-edge rigidity (elements.midedge.rigidity, nu = 0)
