@@ -72,7 +72,11 @@ def curvature_ratio(model, pattern, n, phi, nu_lam=(0.5, 1.0), kappa=1e-3):
     of the sheet (free of boundary effects); the whole sheet includes them.
     """
     lam, mu = nu_lam
-    scene = sj.Scene.rectangle(1.0, 1.0, n, _rows(pattern, n), pattern).with_bending(model)
+    scene = (
+        sj.Scene.rectangle(1.0, 1.0, n, _rows(pattern, n), pattern)
+        .with_bending(model)
+        .without_self_contact()
+    )
     scene = scene.with_material(lam=lam, mu=mu)
     es = bending_set(scene)
     D = midedge.rigidity(scene.material.kb, lam, mu)[0]
@@ -141,7 +145,7 @@ def run_arc(model, pattern, n, turns=(0.125, 0.25, 0.5, 1.0), steps=4):
     on the arc. Returns per turn: energy error, shape error / L, Newton iterations."""
     L, W = 1.0, 0.1
     ny = 2
-    scene = sj.Scene.rectangle(L, W, n, ny, pattern).with_bending(model)
+    scene = sj.Scene.rectangle(L, W, n, ny, pattern).with_bending(model).without_self_contact()
     v = scene.sheet.vertices
     h = L / n
     ends = np.where((v[:, 0] < 1.5 * h) | (v[:, 0] > L - 1.5 * h))[0]
@@ -212,7 +216,7 @@ def run_cantilever(model, pattern, n, alphas=(0.5, 1, 2, 5, 10)):
     ``L - h/2``; α = P L_free²/EI with EI = D·W.
     """
     L, W = 1.0, 0.1
-    scene = sj.Scene.rectangle(L, W, n, 2, pattern).with_bending(model)
+    scene = sj.Scene.rectangle(L, W, n, 2, pattern).with_bending(model).without_self_contact()
     v = scene.sheet.vertices
     h = L / n
     clamp = np.where(v[:, 0] < 1.5 * h)[0]
@@ -273,7 +277,11 @@ def run_membrane(pattern, n, stretches=(1.01, 1.1, 1.5, 2.0), lam=300.0, mu=750.
     the lateral contraction. Reports energy and end-reaction errors.
     """
     L, W = 1.0, 0.2
-    scene = sj.Scene.rectangle(L, W, n, max(2, n // 5), pattern).with_material(lam=lam, mu=mu)
+    scene = (
+        sj.Scene.rectangle(L, W, n, max(2, n // 5), pattern)
+        .with_material(lam=lam, mu=mu)
+        .without_self_contact()
+    )
     v = scene.sheet.vertices
     ends = np.where((v[:, 0] < 1e-9) | (v[:, 0] > L - 1e-9))[0]
     right = np.where(v[:, 0] > L - 1e-9)[0]

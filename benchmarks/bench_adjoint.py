@@ -27,7 +27,7 @@ from shelljax.linsolve import available_backends
 
 
 def make_scene(nx: int, ny: int) -> sj.Scene:
-    sc = sj.Scene.rectangle(nx=nx, ny=ny)
+    sc = sj.Scene.rectangle(nx=nx, ny=ny).without_self_contact()
     n = sc.sheet.n_nodes
     sc = sc.fix(np.arange(nx + 1))
     return sc.drag(n - 1, (2.1, 2.7, 0.9)).drag(n - 1 - nx, (0.0, 2.7, 0.9))

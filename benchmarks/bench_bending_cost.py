@@ -28,7 +28,7 @@ MODELS = ("hinge", "midedge", "midedge_dof")
 
 
 def run(model: str, nx: int, ny: int, iterations: int) -> dict:
-    scene = sj.Scene.rectangle(1.0, 1.5, nx, ny).with_bending(model)
+    scene = sj.Scene.rectangle(1.0, 1.5, nx, ny).with_bending(model).without_self_contact()
     v = scene.sheet.vertices
     scene = scene.fix(np.where(v[:, 1] < 1e-9)[0]).force(
         np.where(v[:, 1] > 1.5 - 1e-9)[0], (0.0, 0.0, -1e-4)

@@ -155,7 +155,8 @@ def solve_rows() -> list[str]:
     for name, sc, opts in cases:
         out = []
         for on in (False, True):
-            scene = sc.with_self_contact(dhat=DHAT) if on else sc
+            # on: the scene's default self-contact (d̂ from the mesh); off: the thesis' model
+            scene = sc if on else sc.without_self_contact()
             sj.solve(scene, **opts)  # warm the kernels
             t0 = time.perf_counter()
             r = sj.solve(scene, **opts)
@@ -234,8 +235,8 @@ def design_rows() -> list[str]:
 
     for name, s, opts in cases:
         opts = {k: v for k, v in opts.items() if k != "x0"}
-        t0, r0 = _timed(s, opts)
-        sc = s.with_self_contact()
+        t0, r0 = _timed(s.without_self_contact(), opts)
+        sc = s if s.self_contact is not None else s.with_self_contact()  # (on by default)
         t1, r1 = _timed(sc, opts)
         t2, r2 = _timed(sc, opts, definite=False)
         rows.append(

@@ -65,7 +65,12 @@ def hemisphere(h: float, bending: str) -> dict:
 
 def roll(nx: int, bending: str, clamp: str = "edge") -> dict:
     L, W = 1.0, 0.1
-    s = sj.Scene.strip(L, W, nx, 2, clamp=clamp).with_bending(bending).with_material(lam=0.0)
+    s = (
+        sj.Scene.strip(L, W, nx, 2, clamp=clamp)
+        .with_bending(bending)
+        .with_material(lam=0.0)
+        .without_self_contact()
+    )
     v = s.sheet.vertices
     end = np.flatnonzero(np.isclose(v[:, 0], L))
     D = 6 * s.material.kb
@@ -91,7 +96,7 @@ def roll(nx: int, bending: str, clamp: str = "edge") -> dict:
 
 def cantilever(nx: int, clamp: str, alpha: float = 2.0) -> dict:
     L, W = 1.0, 0.1
-    s = sj.Scene.strip(L, W, nx, 2, clamp=clamp).with_bending("midedge")
+    s = sj.Scene.strip(L, W, nx, 2, clamp=clamp).with_bending("midedge").without_self_contact()
     v = s.sheet.vertices
     tip = np.flatnonzero(np.isclose(v[:, 0], L))
     D, _ = sj.elements.midedge.rigidity(s.material.kb, s.material.lam, s.material.mu)

@@ -64,7 +64,7 @@ def main(append: bool = False) -> str:
     opts = {"max_step": 0.1, "max_iter": 400}
     # the demo tube at 20x30: its 0.16 tab glued by a pin every 0.2 (15 pins; pin 7 at
     # y = 1.5). Until 2026-12-18 this was the three-pin tube, whose tab crosses itself.
-    s, _ = tube(20, 30)
+    s = tube(20, 30)[0].without_self_contact()  # the editor's contact box off
     t0 = time.perf_counter()
     res = sj.solve(s, **opts)
     cold = time.perf_counter() - t0
@@ -144,7 +144,7 @@ def session_edits(lags=(0, 4)) -> str:
     """Edit to settled through the editor's Session (result checks off: they run apart)."""
     from shelljax.editor import Session
 
-    s0, _ = tube(20, 30)
+    s0 = tube(20, 30)[0].without_self_contact()
     start = sj.solve(s0, max_step=0.1, max_iter=400).x
     edits = [
         ("move pin 7 handle b by 0.05", {"type": "move_pin", "pin": 7, "handle": "b", "center": [2.02, 1.55]}),

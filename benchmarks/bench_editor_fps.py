@@ -163,7 +163,7 @@ def main():
     ap.add_argument("--lag", type=int, default=None, help="Session lag (default: the editor's)")
     args = ap.parse_args()
     nx, ny = args.nx, (3 * args.nx) // 2
-    scene = sj.Scene.rectangle(nx=nx, ny=ny)
+    scene = sj.Scene.rectangle(nx=nx, ny=ny).without_self_contact()
     kw = {} if args.lag is None else {"lag": args.lag}
     session = Session(scene, iterations=args.iterations, **kw)
     srv = EditorServer(session, port=0).start()

@@ -28,7 +28,7 @@ HERE = Path(__file__).resolve().parent
 
 def design(cells, size=1.0, reach=0.3, kp=None, **material):
     W, H = 2.1 * size, 3.0 * size
-    s = sj.Scene.rectangle(W, H, cells, int(1.5 * cells))
+    s = sj.Scene.rectangle(W, H, cells, int(1.5 * cells)).without_self_contact()
     if material:
         s = s.with_material(**material)
     n = s.sheet.n_nodes

@@ -30,6 +30,7 @@ from shelljax.demos import tube
 from shelljax.editor import Session
 which, wait = sys.argv[1], float(sys.argv[2])
 scene = tube(20, 30)[0] if which == "tube" else sj.Scene.rectangle(nx=20, ny=30)
+scene = scene.without_self_contact()  # the editor's contact box off (as recorded)
 s = Session(scene, iterations=20)
 stop = threading.Event()
 th = threading.Thread(target=s.run, args=(stop,), daemon=True)

@@ -125,7 +125,7 @@ def newton_iterations(asm, x0, hessian, n, solver="auto"):
 
 def bench_size(nx, ny, repeats, solvers):
     t = time.perf_counter()
-    scene = sj.Scene.rectangle(nx=nx, ny=ny)
+    scene = sj.Scene.rectangle(nx=nx, ny=ny).without_self_contact()
     sets = scene.element_sets()
     t_sets = time.perf_counter() - t
     n = scene.sheet.n_nodes
@@ -269,7 +269,7 @@ def size_tables(rows, solvers):
 
 # ------------------------------------------------------------------ float32
 def bench_float32(nx, ny, repeats):
-    scene = sj.Scene.rectangle(nx=nx, ny=ny)
+    scene = sj.Scene.rectangle(nx=nx, ny=ny).without_self_contact()
     sets = scene.element_sets()
     n = scene.sheet.n_nodes
     x = scene.initial_state() + 1e-3 * np.random.default_rng(0).normal(size=(n, 3))
@@ -323,7 +323,7 @@ def bench_kernels(nx, ny, repeats):
     sys.path.insert(0, str(HERE.parent / "tests"))
     import oracles as o
 
-    scene = sj.Scene.rectangle(nx=nx, ny=ny)
+    scene = sj.Scene.rectangle(nx=nx, ny=ny).without_self_contact()
     sets = scene.element_sets()
     x = jnp.asarray(
         scene.initial_state()
@@ -375,7 +375,7 @@ def bench_kernels(nx, ny, repeats):
 
 # ------------------------------------------------------------------ optional terms
 def bench_terms(nx, ny, repeats):
-    base = sj.Scene.rectangle(nx=nx, ny=ny)
+    base = sj.Scene.rectangle(nx=nx, ny=ny).without_self_contact()
     variants = {"membrane + hinge": base}
     s = base
     for y in (0.4, 1.5, 2.6):
@@ -420,6 +420,7 @@ def bench_treatments(names, modes):
     emit("|---|---|---|---|---|---|---|---|---|")
     for name in names:
         scene, opts = demos.DEMOS[name]()
+        scene = scene.without_self_contact()  # the thesis' model, as recorded
         opts = {"max_iter": 300, **{k: v for k, v in opts.items() if k in ("max_step", "max_iter")}}
         asm = scene.assembler
         x0 = scene.initial_state()

@@ -40,7 +40,7 @@ def cantilever(model: str, n: int, alpha: float, pattern: str = "regular"):
     """(scene, x0, tip node ids, free length) of the clamped strip with n cells along."""
     L, W = 1.0, 0.1
     ny = max(2, n // 10)
-    scene = sj.Scene.rectangle(L, W, n, ny, pattern).with_bending(model)
+    scene = sj.Scene.rectangle(L, W, n, ny, pattern).with_bending(model).without_self_contact()
     v = scene.sheet.vertices
     h = L / n
     clamp = np.where(v[:, 0] < 1.5 * h)[0]
