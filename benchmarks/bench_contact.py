@@ -78,12 +78,16 @@ def ipctk_mesh(solver: ContactSolver, x: np.ndarray):
     mesh = ipctk.CollisionMesh(
         np.asfortranarray(x), np.asfortranarray(solver.edges, np.int32), np.asfortranarray(tri)
     )
-    n = len(x)
+    # ipctk filters vertex pairs; ours are point–triangle and edge–edge pairs: each
+    # excluded pair's vertex pairs are filtered (more than ours where they are not empty;
+    # the folded sheets here have none)
     ex = solver.excluded
-    i, j = ex // n, ex % n
-    m = i < j
+    mt, ne = len(tri), len(solver.edges)
+    pairs = [(int(p), int(c)) for k in ex.point_triangle for p in [k // mt] for c in tri[k % mt]]
+    e = solver.edges
+    pairs += [(int(a), int(b)) for k in ex.edge_edge for a in e[k // ne] for b in e[k % ne]]
     mesh.can_collide = ipctk.make_sparse_filter(
-        {(int(a), int(b)): False for a, b in zip(i[m], j[m], strict=True)}, True
+        {(min(a, b), max(a, b)): False for a, b in pairs if a != b}, True
     )
     return mesh
 

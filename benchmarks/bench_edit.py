@@ -10,7 +10,9 @@ solve, Newton iterations, and kernels compiled during the step.
 Run: ``python benchmarks/bench_edit.py [--append]`` (``--append`` adds the table to
 ``benchmarks/RESULTS.md`` under "Edit to equilibrium"). ``--session``: the same edits
 through the editor's :class:`~shelljax.editor.Session` (its solver settings, frames
-published), timed from the message to the settled state, for each ``lag``.
+published), timed from the message to the settled state, for each ``lag``;
+``--session --contact``: those edits with self-contact on (a new scene's default; the
+tables above are of the contact-free model, the editor's contact box off).
 """
 
 from __future__ import annotations
@@ -140,11 +142,13 @@ def main(append: bool = False) -> str:
     return table
 
 
-def session_edits(lags=(0, 4)) -> str:
-    """Edit to settled through the editor's Session (result checks off: they run apart)."""
+def session_edits(lags=(0, 4), contact: bool = False) -> str:
+    """Edit to settled through the editor's Session (result checks off: they run apart);
+    ``contact``: with self-contact (the default of a new scene), else contact-free."""
     from shelljax.editor import Session
 
-    s0 = tube(20, 30)[0].without_self_contact()
+    s0 = tube(20, 30)[0]
+    s0 = s0 if contact else s0.without_self_contact()
     start = sj.solve(s0, max_step=0.1, max_iter=400).x
     edits = [
         ("move pin 7 handle b by 0.05", {"type": "move_pin", "pin": 7, "handle": "b", "center": [2.02, 1.55]}),
@@ -176,6 +180,6 @@ def session_edits(lags=(0, 4)) -> str:
 
 if __name__ == "__main__":
     if "--session" in sys.argv:
-        session_edits()
+        session_edits(contact="--contact" in sys.argv)
     else:
         main(append="--append" in sys.argv)
