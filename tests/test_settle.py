@@ -220,11 +220,10 @@ def test_held_out_designs_from_flat():
     assert out.ok and abs(out.energy - cyl.energy) <= 0.01 * cyl.energy, out.summary()
     plain = sj.solve(free, close=False, **opts)
     assert plain.energy > 2 * cyl.energy  # the plain solve crosses itself
-    # with self-contact (the default) from flat: intersection-free, stable, and at least
-    # as low as the cylinder start's contact solve (0.0685 against 0.0921, measured)
+    # with self-contact (the default) from flat: intersection-free, stable, about the
+    # contact-free minimum (0.0685 against 0.0697: the tab's layers rest d̂ apart)
     out = settle(s, **opts)
-    cyl = sj.solve(s, x0=x0)
-    assert out.ok and out.energy <= cyl.energy * (1 + 1e-6), out.summary()
+    assert out.ok and abs(out.energy - cyl.energy) <= 0.05 * cyl.energy, out.summary()
     # Möbius: the ends glued with the paper turned over (the map reverses orientation)
     m, opts = designs["moebius"]
     assert all(p.b.flip and not p.a.flip for p in m.pins)

@@ -560,6 +560,9 @@ def test_from_the_flat_sheet_pins_close_in_stages_as_sj_solve_does(tmp_path):
     from shelljax.demos import DEMOS
 
     scene, _ = DEMOS["tube"]()  # flat: plain Newton folds a figure-eight (0.365)
+    # contact-free: the closing's stages themselves (with self-contact the plain solve
+    # does not cross but jams; the contact phase's frames: the next test but one)
+    scene = scene.without_self_contact()
     s = Session(scene, root=tmp_path, solve_options={"stages": 4})
     assert s.stages == 4
     stages = set()
