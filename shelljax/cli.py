@@ -191,8 +191,6 @@ def main(argv: list[str] | None = None) -> int:
         label = f"{name}_gravity" if scene.gravity and not name.endswith("_gravity") else name
         if args.no_contact:
             scene, label = scene.without_self_contact(), f"{label}_contact_free"
-        elif scene.self_contact is None:  # a scene file without it (older): switched on
-            scene = scene.with_self_contact()
         print(f"  wrote {save(scene, args.out / f'{label}.json', solve=stored)}")
         return _simulate(scene, opts, args.out, label, REPORTS.get(name))
     if args.cmd == "run":

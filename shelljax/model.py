@@ -504,8 +504,8 @@ class Model:
         Phase 1 is :meth:`close` on ``scene.with_self_contact(False)`` (the thesis' model:
         pins resting at 0; a ground, if any, kept); phase 2 is Newton on this model (the
         barrier on, pins resting at d̂) from phase 1's shape when that shape is free of
-        transversal crossings (the pairs it leaves touching held until apart), else :meth:`close` with contact from
-        x0. The result is an equilibrium of this model either way; its iterations and
+        transversal crossings (the pairs it leaves touching held until apart), else
+        :meth:`close` with contact from x0. The result is an equilibrium of this model either way; its iterations and
         history are those of both phases (records have ``phase``: 0 contact-free, 1 with
         contact; phase-1 records with a ``stage`` are the fallback's closing) and the
         callback counts on across both (a callback that stops phase 1 ends the solve

@@ -48,11 +48,6 @@ BENDING_MODELS = ("hinge", "midedge", "midedge_dof")
 DHAT_PER_EDGE = 0.06
 
 
-def _mean_edge(x, edges) -> float:
-    e = np.asarray(edges)
-    return float(np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1).mean())
-
-
 @dataclass(frozen=True, eq=False)
 class Scene:
     """An immutable design.
@@ -103,7 +98,7 @@ class Scene:
     def __post_init__(self):
         sc = self.self_contact
         if sc is not None and sc.dhat is None:  # relative to this mesh, fixed from now on
-            dhat = DHAT_PER_EDGE * _mean_edge(self.rest_positions, self.sheet.edges)
+            dhat = DHAT_PER_EDGE * self.rest_edge_length
             object.__setattr__(self, "self_contact", SelfContact(dhat, sc.stiffness))
 
     # ------------------------------------------------------------------ constructors
@@ -298,7 +293,8 @@ class Scene:
     @cached_property
     def rest_edge_length(self) -> float:
         """The mean rest length of the sheet's edges."""
-        return _mean_edge(self.rest_positions, self.sheet.edges)
+        x, e = self.rest_positions, np.asarray(self.sheet.edges)
+        return float(np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1).mean())
 
     @cached_property
     def rest_nodal_areas(self) -> np.ndarray:
@@ -554,7 +550,7 @@ class Scene:
         A scene curved at rest starts at its rest shape (``curvature`` is ignored).
 
         With a ground, the sheet starts lifted to ``d̂`` above it (outside the barrier's
-        band: contact solves need a strictly feasible start).
+        band: a contact solve may not start at or below the table).
         """
         if self.rest_shape is None:
             x = self.sheet.flat_state(curvature)

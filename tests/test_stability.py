@@ -128,7 +128,7 @@ def test_pin_stiffness_range(kp):
     assert res.converged, res.summary()
     # with self-contact: a clear status, never NaN, checked (at kp = 1e6 the contact
     # phase does not converge in 100 iterations: reported as max_iterations)
-    sc = _scene(kp=kp, contact=True).add_pin(*[(p.a, p.b) for p in scene.pins][0])
+    sc = _scene(kp=kp, contact=True).add_pin(scene.pins[0].a, scene.pins[0].b)
     rc = sj.solve(sc, hessian=mode, max_step=0.05, max_iter=100)
     _assert_clear(rc)
     assert rc.intersection_free is not None and rc.stable is not None
