@@ -284,6 +284,30 @@ def _psd_projection(H: np.ndarray) -> np.ndarray:
     return ((V * np.maximum(w, 0.0)[..., None, :]) @ np.swapaxes(V, -1, -2)).astype(H.dtype)
 
 
+@cache
+def _translation_complement(k: int, rows: int) -> np.ndarray:
+    """Q (3·rows, 3·rows - 3) with orthonormal columns spanning the complement of the
+    translations of the k node rows of a stencil (its scalar rows kept)."""
+    ones = np.ones((k, 1)) / np.sqrt(k)
+    u, _, _ = np.linalg.svd(ones, full_matrices=True)
+    Q = np.zeros((3 * rows, 3 * rows - 3))
+    Q[: 3 * k, : 3 * (k - 1)] = np.kron(u[:, 1:], np.eye(3))
+    Q[3 * k :, 3 * (k - 1) :] = np.eye(3 * (rows - k))
+    return Q
+
+
+def _psd_projection_invariant(H: np.ndarray, k: int) -> np.ndarray:
+    """:func:`_psd_projection` of (m, D, D) Hessians whose translations of the k node
+    rows are exact null vectors (a translation-invariant element's ``Tᵀ H_d T``).
+
+    The same values, from eigendecompositions 3 smaller: with Q an orthonormal basis of
+    the translations' complement, ``H = Q (QᵀHQ) Qᵀ`` exactly, so ``H₊ = Q (QᵀHQ)₊ Qᵀ``
+    (12x12 → 9x9 for a contact pair: half the time of NumPy's batched eigh).
+    """
+    Q = _translation_complement(k, H.shape[-1] // 3)
+    return Q @ _psd_projection(Q.T @ H @ Q) @ Q.T
+
+
 def _element_egh(
     energy, residual, mode, xl, p, translation_invariant=False, nodes=None, chain=None
 ):
@@ -939,7 +963,14 @@ class Combined:
                 m = len(rows)
                 e, ge, *He = (np.asarray(a)[:m] for a in out)
                 if hess:
-                    w = (_psd_projection(He[0]) if project else He[0]).reshape(m, -1)
+                    w = He[0]
+                    if project:
+                        w = (
+                            _psd_projection_invariant(w, s.width)
+                            if s.translation_invariant
+                            else _psd_projection(w)
+                        )
+                    w = w.reshape(m, -1)
                     hi.append(slots[rows].ravel())
                     hv.append((w * keep[rows] if eliminate else w).ravel())
                 E += float(e.sum())

@@ -406,3 +406,23 @@ def test_a_chained_residual_gives_the_whole_elements_derivatives(rng, mode):
             assert min(err) < 1e-7 and err[1] < 0.05 * err[0], (md.TERM.name, err)
             sym = H.transpose(0, 2, 1)
             np.testing.assert_allclose(H, sym, atol=1e-12 * float(jnp.abs(H).max()))
+
+
+@pytest.mark.parametrize("k, rows", [(4, 4), (3, 5)])
+def test_psd_part_in_the_translations_complement_equals_the_full_one(rng, k, rows):
+    # a translation-invariant element's Hessian Tᵀ H_d T has the translations of its k
+    # node rows as exact null vectors: its PSD part, from eigendecompositions 3 smaller,
+    # equals the full one (rows after k: scalar unknowns, left alone by translations)
+    from shelljax.assembly import (
+        _difference_map,
+        _psd_projection,
+        _psd_projection_invariant,
+    )
+
+    T = _difference_map(k, rows)
+    Hd = rng.normal(size=(20, 3 * rows - 3, 3 * rows - 3))
+    H = T.T @ (Hd + np.swapaxes(Hd, 1, 2)) @ T
+    full, small = _psd_projection(H), _psd_projection_invariant(H, k)
+    assert np.abs(small - full).max() <= 1e-12 * np.abs(full).max()
+    assert np.linalg.eigvalsh(full).min() < 1e-9 < np.linalg.eigvalsh(H).max()  # not trivial
+    assert (np.linalg.eigvalsh(H).min(1) < -1e-3).all()  # every H indefinite: projected
