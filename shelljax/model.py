@@ -82,6 +82,10 @@ def structure_key(scene, stencils=None) -> bytes:
     return h.digest()
 
 
+#: how many times a closing with self-contact (:meth:`Model.close_free_first`) that ends
+#: at a saddle is moved off it along its unstable mode and solved again
+SADDLE_ESCAPES = 2
+
 #: scene fields that hold values a model depends on (beyond the design parameters)
 VALUE_FIELDS = (
     "material",
@@ -340,7 +344,7 @@ class Model:
                 the round tube's energy); closing reaches the natural shape.
             stages, stage_gtol: of :meth:`close`.
             free_first: when closing a scene with self-contact, close the contact-free
-                scene first (its pins resting at 0) and settle with contact from its
+                scene first (its pins closing to the glue gap d̂) and settle with contact from its
                 result when that is intersection-free (:meth:`close_free_first`;
                 False: closed with contact throughout). Closed with contact throughout, strip
                 ends that must pass each other on the way to their glued overlap stop on
@@ -501,9 +505,10 @@ class Model:
     ) -> Result:
         """With self-contact: close the contact-free scene, then settle with contact.
 
-        Phase 1 is :meth:`close` on ``scene.with_self_contact(False)`` (the thesis' model:
-        pins resting at 0; a ground, if any, kept); phase 2 is Newton on this model (the
-        barrier on, pins resting at d̂) from phase 1's shape when that shape is free of
+        Phase 1 is :meth:`close` on ``scene.with_self_contact(False)`` (the thesis' model,
+        its pins closing to the glue gap d̂ at which this model rests them, not to 0: the
+        glued layers meet from the side they come from, d̂ apart; a ground, if any, kept);
+        phase 2 is Newton on this model (the barrier on) from phase 1's shape when that shape is free of
         transversal crossings (the pairs it leaves touching held until apart), else
         :meth:`close` with contact from x0. The result is an equilibrium of this model either way; its iterations and
         history are those of both phases (records have ``phase``: 0 contact-free, 1 with
@@ -511,9 +516,12 @@ class Model:
         callback counts on across both (a callback that stops phase 1 ends the solve
         there). ``restarts``: phase 1 is closed again from perturbed starts while it
         crosses itself or is unstable (:meth:`solve`'s option; records have ``restart``),
-        the contact closing from x0 only when every try crosses. Measured
-        (``benchmarks/RESULTS.md``): tube 67 + 13 iterations, crown 248 + 22, boat
-        144 + 29, animal head 425 + 22.
+        the contact closing from x0 only when every try crosses. A result at a saddle
+        is moved off it along its unstable mode and solved on (:data:`SADDLE_ESCAPES`
+        times at most); the result's checks (:meth:`check`) are made here then, also
+        for ``solve(check=False)``. Measured (docs/contact.md, 2026-12-24): tube
+        76 + 11 iterations, crown 210 + 9, boat 139 + 12, animal head 982 + 8 (three of
+        its four tries crossed; closed to 0: 67 + 13, 249 + 22, 143 + 28, 384 + 23).
         """
         from .settle import self_intersections
 
@@ -523,7 +531,14 @@ class Model:
         x0 = self.place_fixed(x0)
         if self._free_model is None:
             # kept: compiling a new scene object locates its pins anew (the tube: ~70 ms)
-            self._free_model = self.scene.with_self_contact(False).compile()
+            free = self.scene.with_self_contact(False).compile()
+            if "pin_rest" in free.params:
+                # its pins close to the glue gap this model rests them at (d̂), not to 0:
+                # the layers then meet from the side they came from, d̂ apart, and the
+                # contact phase starts near its minimum instead of pushing coincident
+                # layers apart (boat 28 → 12 contact iterations, lower energies)
+                free = free.with_params({"pin_rest": self.params["pin_rest"]})
+            self._free_model = free
         free = self._free_model
         user_cb = options.pop("callback", None)
         opts1 = dict(options)
@@ -557,11 +572,24 @@ class Model:
             r2 = self._newton(self.assembler, self._contact, r1.x, opts2, aux=r1.aux)
         else:  # it passed through itself (or touches): close with contact from x0 instead
             r2 = self.close(x0, stages=stages, stage_gtol=stage_gtol, free_first=False, **opts2)[0]
-        r2.history = [{**rec, "phase": 0} for rec in r1.history] + [
-            {**rec, "phase": 1, "time": rec["time"] + r1.time} for rec in r2.history
-        ]
-        r2.iterations += r1.iterations
-        r2.time += r1.time
+        r2 = _then(r1, r2, phase=1, first_phase=0)
+        for _ in range(SADDLE_ESCAPES):
+            # a saddle (a sheet pressed in its own plane from an exactly flat start: the
+            # closing never leaves the plane) is left along its unstable mode; the result
+            # check this needs is the one solve reports (made here once)
+            if not r2.status.converged:
+                break
+            st = self._check(r2)
+            if st.stable:
+                break
+            done = r2.iterations
+            opts3 = dict(options)
+            if user_cb is not None:
+                opts3["callback"] = lambda it, xk, rec, d=done: user_cb(
+                    d + it, xk, {**rec, "phase": 1}
+                )
+            x = self._off_saddle(r2.x, st.mode)
+            r2 = _then(r2, self._newton(self.assembler, self._contact, x, opts3, aux=r2.aux), 1)
         return r2
 
     def ramp_moments(
@@ -631,19 +659,38 @@ class Model:
         rigid zero modes removed (:func:`shelljax.settle.stability`), relative to the
         Hessian's scale; ``stable`` unless it is below ``-1e-9``.
         """
-        from .settle import self_intersections, stability
+        self._check(res)
+        return res
 
-        x = res.x
+    def _check(self, res: Result):
+        """:meth:`check`, returning the :class:`~shelljax.settle.Stability` found."""
+        from .settle import self_intersections
+
         # without self-contact glued layers coincide (cross at round-off level): every
         # crossing of planes more than 2° apart counts there
         angle = 0.0 if self.scene.self_contact is not None else COINCIDENT_DEGREES
-        res.intersection_free = not len(self_intersections(self.scene, x, min_angle=angle))
-        X = self.full_state(x, res.aux)
-        fixed = np.asarray(self.assembler.fixed, bool)
-        st = stability(self.assembler_at(X), X, fixed, aux=self.n_aux)
+        res.intersection_free = not len(self_intersections(self.scene, res.x, min_angle=angle))
+        st = self._stability(res.x, res.aux)
         res.min_eigenvalue = st.min_eigenvalue / st.scale
         res.stable = st.stable
-        return res
+        return st
+
+    def _stability(self, x, aux=None):
+        """:func:`shelljax.settle.stability` of this model at x (n, 3) (its auxiliary
+        unknowns ``aux`` added)."""
+        from .settle import stability
+
+        X = self.full_state(x, aux)
+        fixed = np.asarray(self.assembler.fixed, bool)
+        return stability(self.assembler_at(X), X, fixed, aux=self.n_aux)
+
+    def _off_saddle(self, x, mode) -> np.ndarray:
+        """x (n, 3) moved along a saddle's unstable mode (n, 3) by a tenth of the mean
+        rest edge at the node moving most (less where contact bounds the step)."""
+        v = np.asarray(mode, float)[: len(x)]
+        v = v * (0.1 * self.scene.rest_edge_length / max(float(np.abs(v).max()), 1e-300))
+        alpha = 1.0 if self.contact is None else self.contact.step_limit(x, v)
+        return x + alpha * v
 
     def _newton(self, asm, contact, x, options, aux=None) -> Result:
         """Newton on ``asm`` from x (n, 3) (auxiliary unknowns added: :meth:`full_state`,
@@ -733,6 +780,20 @@ class _NodeRows:
 
     def check(self, x) -> None:
         self.inner.check(np.asarray(x)[: self.n])
+
+
+def _then(first: Result, second: Result, phase: int, first_phase: int | None = None) -> Result:
+    """``second`` continued from ``first``: its iterations, time and history follow
+    first's (records of ``second`` get ``phase``; of ``first`` ``first_phase`` if given)."""
+    head = first.history
+    if first_phase is not None:
+        head = [{**rec, "phase": first_phase} for rec in head]
+    second.history = head + [
+        {**rec, "phase": phase, "time": rec["time"] + first.time} for rec in second.history
+    ]
+    second.iterations += first.iterations
+    second.time += first.time
+    return second
 
 
 def _joined(results: list[Result]) -> Result:

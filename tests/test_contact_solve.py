@@ -15,6 +15,7 @@ from shelljax import contact_geometry as geo
 from shelljax import demos
 from shelljax.elements import contact
 from shelljax.newton import newton
+from shelljax.settle import pin_gaps
 
 
 def test_sheet_dropped_under_gravity_rests_above_the_ground():
@@ -432,13 +433,46 @@ def test_closing_with_self_contact_goes_contact_free_first():
     assert r.iterations == len(r.history)
     m = sc.compile()
     assert np.abs(m.gradient(r.x, eliminate=True)).max() < 1e-6
-    # the contact phase moved it: the pins rest at d̂, the layers are held apart (phase 0
-    # is the contact-free scene's own closing: closing with contact from the start, the
-    # fallback, is the next test's)
+    # phase 0 is the contact-free scene closed to the glue gap: the pins' springs closed
+    # to d̂ (the rest length they have with contact), not to 0, so the layers meet from
+    # the side they come from; the contact phase then moved it (closing with contact
+    # from the start, the fallback, is the next test's)
     free = [h for h in r.history if h["phase"] == 0]
-    free_energy = sj.solve(s.without_self_contact(), **opts).energy
-    assert free[-1]["energy"] == pytest.approx(free_energy, rel=1e-9)
-    assert abs(r.energy - free[-1]["energy"]) > 1e-4 and r.iterations > len(free)
+    glue = s.without_self_contact().compile().with_params({"pin_rest": m.params["pin_rest"]})
+    closed = glue.solve(**opts)
+    assert free[-1]["energy"] == pytest.approx(closed.energy, rel=1e-9)
+    gaps = pin_gaps(glue.assembler, closed.x)
+    assert np.abs(gaps - sc.self_contact.dhat).max() < 0.2 * sc.self_contact.dhat
+    assert (
+        pin_gaps(
+            s.without_self_contact().assembler, sj.solve(s.without_self_contact(), **opts).x
+        ).max()
+        < 0.2 * sc.self_contact.dhat
+    )  # noqa: E501
+    assert abs(r.energy - free[-1]["energy"]) > 1e-6 and r.iterations > len(free)
+
+
+def test_a_closing_that_ends_at_a_saddle_is_moved_off_it(monkeypatch):
+    """tests/test_adjoint.py's sheet (two rows clamped, a pin, a drag, a load, gravity, a
+    crease) closed from the exactly flat sheet: the contact-free closing never leaves
+    the plane and ends at a saddle (pressed in its own plane). With self-contact the
+    solve steps off it along its unstable mode and ends at a stable minimum, lower in
+    energy (before 2026-12-24 (third) it got there by chance: its contact phase started
+    away from equilibrium, its pins resting at d̂ after a closing to 0)."""
+    from shelljax import model as model_mod
+
+    s = sj.Scene.rectangle(width=1.0, height=1.0, nx=4, ny=4).fix(np.arange(10))
+    s = s.add_pin(sj.Handle((0.3, 0.8), 0.2, 0.06), sj.Handle((0.7, 0.8), 0.5, 0.06))
+    s = s.drag(22, (0.5, 0.9, 0.25)).force([24], (0.0, 0.1, 0.08)).with_gravity()
+    s = s.crease((11, 17), rest_angle=0.3, stiffness=2.0).with_material(kb=0.01, density=0.05)
+    flat = sj.solve(s.without_self_contact(), hessian="exact")
+    assert flat.converged and not flat.stable  # the thesis' model stays on the saddle
+    r = sj.solve(s, hessian="exact")
+    assert r.converged and r.stable and r.intersection_free, r.summary()
+    assert r.energy < flat.energy - 1e-3
+    monkeypatch.setattr(model_mod, "SADDLE_ESCAPES", 0)
+    stuck = sj.solve(s, hessian="exact")
+    assert stuck.converged and not stuck.stable
 
 
 def test_contact_free_closing_that_passes_through_falls_back_to_contact():
