@@ -50,13 +50,13 @@ MATERIAL_KEYS = ("lam", "mu", "kb", "kp", "density")
 #: ``sj.solve``; _warm_up compiles both)
 HESSIAN = "gauss-newton"
 SETTLE_HESSIAN = "hybrid"
-#: an edit of a settled contact-free sheet (a pin moved, rotated or deleted, a drag
-#: released, the material) settles with the exact Hessian made positive definite by a
-#: shift: the glued tube's pin move in 32 iterations instead of the hybrid's 61
-#: (Gauss–Newton's steps cut to 1/8-1/2 there), its move back 14 instead of 35, to the
-#: same minima (benchmarks/RESULTS.md). A cut keeps the hybrid (its transferred state
-#: starts near the new equilibrium: 8 iterations against 13), and so does contact (the
-#: barrier's exact Hessian can need shifts of 10 at small gaps).
+#: an edit of a settled sheet (a pin moved, rotated or deleted, a drag released, the
+#: material) settles with the exact Hessian made positive definite by a shift: the glued
+#: tube's pin move in 32 iterations instead of the hybrid's 61 contact-free (Gauss–Newton's
+#: steps cut to 1/8-1/2 there), its move back 14 instead of 35, to the same minima; with
+#: self-contact (since 2026-12-24) 24 instead of 47 (benchmarks/RESULTS.md). A cut keeps
+#: the hybrid (its transferred state starts near the new equilibrium: 8 iterations
+#: against 13).
 EDIT_HESSIAN = "exact"
 #: frames that may reuse the last factorisation while a drag is held (Session's ``lag``)
 LAG = 4
@@ -606,11 +606,11 @@ class Session:
             # drag target reuses the pattern and kernels of the model cache
             # a held drag (its target moves with the mouse): Gauss-Newton frames with a
             # lagged factor; an edit of a shape settled on this sheet: EDIT_HESSIAN; the
-            # rest (the settle from flat, after a cut, with contact) the hybrid's
+            # rest (the settle from flat, after a cut) the hybrid's
             # quadratic tail (the Gauss-Newton tail took 299 iterations, 4.6 s, after a
             # pin move on the tube)
             held = any(not d.permanent for d in scene.drags)
-            edit = not held and scene.self_contact is None and topo == self._settled_topology
+            edit = not held and topo == self._settled_topology
             opts = dict(
                 check=False,  # frames: the checks run once settled (not per burst)
                 max_step=self.max_step,

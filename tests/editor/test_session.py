@@ -768,15 +768,16 @@ def test_a_settled_scene_compiles_a_first_drag_and_pin_ahead_quietly(monkeypatch
     assert compile_count() == after
 
 
-def test_an_edit_of_a_settled_scene_settles_to_a_minimum_with_the_exact_hessian():
+@pytest.mark.parametrize("contact", [False, True])
+def test_an_edit_of_a_settled_scene_settles_to_a_minimum_with_the_exact_hessian(contact):
     """The opening settle is sj.solve's (hybrid, closing in stages); an edit from a settled
     shape takes the exact Hessian made definite: the same minimum as sj.solve's from the
     same start in fewer iterations (a pin moved 0.05 on this tube: 30 against 157; at
-    20x30 32 against 61)."""
+    20x30 32 against 61; with self-contact, since 2026-12-24, 24 against the hybrid's 47)."""
     from shelljax.demos import tube
 
     scene, opts = tube(10, 15, pins=8)
-    scene = scene.without_self_contact()  # (an edit with self-contact: the hybrid's tail)
+    scene = scene if contact else scene.without_self_contact()
     start = sj.solve(scene, **opts).x
     s = Session(scene)
     s.check_settled = False
@@ -795,7 +796,8 @@ def test_an_edit_of_a_settled_scene_settles_to_a_minimum_with_the_exact_hessian(
     moved = scene.move_pin(4, "b", (2.02, 1.7375))
     ref = sj.solve(moved, start, check=False, **opts)
     assert sj.energy(moved, s.x) == pytest.approx(ref.energy, rel=1e-8)
-    assert s.iteration - before < ref.iterations / 2
+    # (contact-free 30 against 157 here; with self-contact 14 against 24)
+    assert s.iteration - before < ref.iterations / (1.5 if contact else 2)
     m = moved.compile()
     res = m.solve(s.x, check=False)
     assert res.iterations <= 1  # s.x is the equilibrium
