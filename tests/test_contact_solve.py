@@ -438,17 +438,13 @@ def test_closing_with_self_contact_goes_contact_free_first():
     # the side they come from; the contact phase then moved it (closing with contact
     # from the start, the fallback, is the next test's)
     free = [h for h in r.history if h["phase"] == 0]
-    glue = s.without_self_contact().compile().with_params({"pin_rest": m.params["pin_rest"]})
+    thesis, dhat = s.without_self_contact(), sc.self_contact.dhat
+    glue = thesis.compile().with_params({"pin_rest": m.params["pin_rest"]})
     closed = glue.solve(**opts)
     assert free[-1]["energy"] == pytest.approx(closed.energy, rel=1e-9)
-    gaps = pin_gaps(glue.assembler, closed.x)
-    assert np.abs(gaps - sc.self_contact.dhat).max() < 0.2 * sc.self_contact.dhat
-    assert (
-        pin_gaps(
-            s.without_self_contact().assembler, sj.solve(s.without_self_contact(), **opts).x
-        ).max()
-        < 0.2 * sc.self_contact.dhat
-    )  # noqa: E501
+    assert np.abs(pin_gaps(glue.assembler, closed.x) - dhat).max() < 0.2 * dhat
+    # (the thesis' own closing ends with the glued points on each other)
+    assert pin_gaps(thesis.assembler, sj.solve(thesis, **opts).x).max() < 0.2 * dhat
     assert abs(r.energy - free[-1]["energy"]) > 1e-6 and r.iterations > len(free)
 
 
