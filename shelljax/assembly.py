@@ -847,13 +847,17 @@ class Combined:
     Args:
         base: the assembler of the fixed terms (its ``fixed`` mask holds for the sets).
         sets: element sets over the same unknowns.
+        like: an earlier Combined over the same base whose pattern to keep (the same
+            arrays when it holds every new entry; grown by them while its extra entries
+            stay within twice the new sets' own): the linear solvers then keep their
+            analysis across the iterates of a contact solve.
 
     Offers what solvers use of an :class:`Assembler`: ``energy``, ``energy_terms``,
     ``energy_gradient``, ``evaluate``, ``hessian``, ``sets``, ``n_nodes``, ``fixed``,
     ``fixed_dof``, ``nnz``, ``diag_slots`` and the node-pair connectivity ``_key``.
     """
 
-    def __init__(self, base: Assembler, sets: list[ElementSet]):
+    def __init__(self, base: Assembler, sets: list[ElementSet], like: Combined | None = None):
         self.base = base
         self.n_nodes, self.dtype = base.n_nodes, base.dtype
         self.fixed, self.fixed_dof = base.fixed, base.fixed_dof
@@ -873,16 +877,33 @@ class Combined:
         kb = base._dof_key
         kc = _unique(np.concatenate([k.ravel() for k in ekeys])) if ekeys else kb[:0]
         pos = np.minimum(np.searchsorted(kb, kc), len(kb) - 1)
-        new = kb[pos] != kc
-        ins = pos[new] + (kb[pos[new]] < kc[new])  # a key past the last one goes at the end
-        keys = np.insert(kb, ins, kc[new])
-        self._map_base = np.arange(len(kb)) + np.searchsorted(ins, np.arange(len(kb)), "right")
+        extra = kc[kb[pos] != kc]  # the entries the scene's pattern lacks
+        reuse = False
+        if like is not None and like.base is base:
+            # the pattern of `like`, grown by the new entries: pair sets change a few
+            # pairs an iterate, so the pattern (and the linear solver's analysis of it)
+            # mostly stays; entries of pairs no longer listed stay, as zeros, while few
+            have = like._extra_keys
+            at = np.minimum(np.searchsorted(have, extra), max(len(have) - 1, 0))
+            held = len(have) > 0 and bool((have[at] == extra).all())
+            union = have if held else _unique(np.concatenate([have, extra]))
+            if len(union) <= 2 * len(extra) + 64:
+                reuse, extra = held, union
+        if reuse:
+            keys, self._map_base = like._keys, like._map_base
+            self.indices, self.indptr, self.diag_slots = like.indices, like.indptr, like.diag_slots
+        else:
+            ins = np.searchsorted(kb, extra)
+            keys = np.insert(kb, ins, extra)
+            self._map_base = np.arange(len(kb)) + np.searchsorted(ins, np.arange(len(kb)), "right")
+            self.indices = (keys % N).astype(np.int32)
+            self.indptr = np.zeros(N + 1, dtype=np.int32)
+            np.cumsum(np.bincount(keys // N, minlength=N), out=self.indptr[1:])
+            dof = np.arange(N)
+            self.diag_slots = np.searchsorted(keys, dof * N + dof)
+        self._keys, self._extra_keys = keys, extra
         self.nnz = len(keys)
-        self.indices = (keys % N).astype(np.int32)
-        self.indptr = np.zeros(N + 1, dtype=np.int32)
-        np.cumsum(np.bincount(keys // N, minlength=N), out=self.indptr[1:])
-        dof = np.arange(N)
-        self.diag_slots = np.searchsorted(keys, dof * N + dof)
+        # the node pairs the present sets couple (connectivity: not the grown pattern's)
         self._key = _unique(np.concatenate(pkeys))
         fixed_dof = self.fixed_dof
         self._parts = []

@@ -73,6 +73,8 @@ EE_CASES = (
     "a1_b0",
     "a1_b1",
 )
+#: the fraction of the first impact a bounded step goes (:func:`safe_step`)
+STEP_FRACTION = 0.8
 #: edges with sin²(angle) below this are treated as parallel when classifying
 PARALLEL_SIN2 = 1e-10
 # below it a denominator counts as 0 (a degenerate primitive, or the line case of exactly
@@ -81,8 +83,21 @@ PARALLEL_SIN2 = 1e-10
 _TINY = 1e-150
 
 
-def _dot(u, v, xp):
+def _dot(u, v, xp=np):
+    """Row-wise dot products of (..., 3) arrays."""
+    if xp is np:
+        # by components: NumPy's sum over a length-3 axis costs ~5x the products (the
+        # same additions in the same order, so the same values)
+        return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1] + u[..., 2] * v[..., 2]
     return xp.sum(u * v, axis=-1)
+
+
+def _cross(u, v, xp=np):
+    """Row-wise cross products of (..., 3) arrays."""
+    if xp is np:  # by components: ~5x faster than np.cross on (P, 3) rows, same values
+        u0, u1, u2, v0, v1, v2 = u[..., 0], u[..., 1], u[..., 2], v[..., 0], v[..., 1], v[..., 2]
+        return np.stack([u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0], axis=-1)
+    return xp.cross(u, v)
 
 
 def _ratio(num, den, xp):
@@ -93,7 +108,7 @@ def _ratio(num, den, xp):
 
 def _line2(q, u, e, xp):
     """Squared distance of points q to the lines u + t e, all (..., 3)."""
-    w = xp.cross(q - u, e)
+    w = _cross(q - u, e, xp)
     return _ratio(_dot(w, w, xp), _dot(e, e, xp), xp)
 
 
@@ -121,7 +136,7 @@ def pt_distance2(p, a, b, c, xp=np):
     case = xp.where((vc <= 0) & (d1 >= 0) & (d3 <= 0), 1, case)  # edge ab
     case = xp.where((d3 >= 0) & (d4 <= d3), 5, case)  # vertex b
     case = xp.where((d1 <= 0) & (d2 <= 0), 4, case)  # vertex a
-    n = xp.cross(ab, ac)
+    n = _cross(ab, ac, xp)
     face = _ratio(_dot(ap, n, xp) ** 2, _dot(n, n, xp), xp)
     cands = [
         face,
@@ -173,7 +188,7 @@ def ee_distance2(a0, a1, b0, b1, xp=np):
     # case id from the two flags (see EE_CASES)
     table = np.array([[0, 3, 4], [1, 5, 6], [2, 7, 8]], np.int32)
     case = xp.asarray(table)[sflag, tflag]
-    n = xp.cross(u, v)
+    n = _cross(u, v, xp)
     cands = [
         _ratio(_dot(w, n, xp) ** 2, _dot(n, n, xp), xp),
         _line2(a0, b0, v, xp),
@@ -282,17 +297,32 @@ def box_pairs(lo_a, hi_a, lo_b=None, hi_b=None) -> np.ndarray:
         key = np.unique(ij[:, 0] * nb + ij[:, 1])
         ij = np.stack([key // nb, key % nb], axis=1)
     i, j = ij[:, 0], ij[:, 1]
-    hit = np.all((lo_a[i] <= hi_b[j]) & (lo_b[j] <= hi_a[i]), axis=1)
+    hit = _overlap_rows(lo_a, hi_a, lo_b, hi_b, i, j)
     return np.stack([i[hit], j[hit]], axis=1)
+
+
+def _overlap_rows(lo_a, hi_a, lo_b, hi_b, i=slice(None), j=slice(None)) -> np.ndarray:
+    """(P,) whether the closed boxes a[i] and b[j] overlap (lo, hi (N, 3); i, j (P,)
+    indices, default every row of a and b, row by row)."""
+    # one axis at a time on contiguous columns: gathering and comparing (P, 3) rows with
+    # np.all(..., axis=1) costs ~5x as much
+    lo_a, hi_a, lo_b, hi_b = (np.ascontiguousarray(z.T) for z in (lo_a, hi_a, lo_b, hi_b))
+    hit = (lo_a[0][i] <= hi_b[0][j]) & (lo_b[0][j] <= hi_a[0][i])
+    for k in range(1, len(lo_a)):
+        hit &= (lo_a[k][i] <= hi_b[k][j]) & (lo_b[k][j] <= hi_a[k][i])
+    return hit
 
 
 def _swept_boxes(x, dx, prims, pad):
     """Boxes (lo, hi) (N, 3) of primitives (N, k) over the step x → x + dx, padded."""
-    c = x[prims]
-    lo, hi = c.min(1), c.max(1)
-    if dx is not None:
-        e = (x + dx)[prims]
-        lo, hi = np.minimum(lo, e.min(1)), np.maximum(hi, e.max(1))
+    prims = np.asarray(prims)
+    ends = [x] if dx is None else [x, x + dx]
+    # corner by corner: NumPy's min/max over a short middle axis costs ~5x this
+    lo = hi = ends[0][prims[:, 0]]
+    for y in ends:
+        for k in range(prims.shape[1]):
+            c = y[prims[:, k]]
+            lo, hi = np.minimum(lo, c), np.maximum(hi, c)
     return lo - pad, hi + pad
 
 
@@ -301,7 +331,7 @@ def _overlapping(x, dx, prims_a, prims_b, pairs, pad):
     over x → x + dx and padded by pad / 2, overlap."""
     lo_a, hi_a = _swept_boxes(x, dx, prims_a, 0.5 * pad)
     lo_b, hi_b = _swept_boxes(x, dx, prims_b, 0.5 * pad)
-    return pairs[np.all((lo_a <= hi_b) & (lo_b <= hi_a), axis=1)]
+    return pairs[_overlap_rows(lo_a, hi_a, lo_b, hi_b)]
 
 
 def pt_distances(x: np.ndarray, pairs: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -349,7 +379,8 @@ def point_triangle_pairs(
         *_swept_boxes(x, dx, tri, 0.5 * radius),
     )
     i, t = nodes[near[:, 0]], near[:, 1]
-    hit = (tri[t] == i[:, None]).any(1)
+    tt = tri[t]
+    hit = (tt[:, 0] == i) | (tt[:, 1] == i) | (tt[:, 2] == i)
     if excluded is not None:
         hit |= _member(i * len(tri) + t, excluded.point_triangle)
     i, t = i[~hit], t[~hit]
@@ -381,7 +412,9 @@ def edge_edge_pairs(
         return np.zeros((0, 2), np.int64), np.zeros(0)
     ij = box_pairs(*_swept_boxes(x, dx, e, 0.5 * radius))
     i, j = ij[:, 0], ij[:, 1]
-    hit = (e[i][:, :, None] == e[j][:, None, :]).any((1, 2))
+    ei, ej = e[i], e[j]
+    hit = (ei[:, 0] == ej[:, 0]) | (ei[:, 0] == ej[:, 1]) | (ei[:, 1] == ej[:, 0])
+    hit |= ei[:, 1] == ej[:, 1]
     if excluded is not None:
         hit |= _member(np.minimum(i, j) * len(e) + np.maximum(i, j), excluded.edge_edge)
     i, j = i[~hit], j[~hit]
@@ -439,14 +472,12 @@ def _coplanarity_cubic(P0, P1, E0, E1, F0, F1):
     """Coefficients (4, P) of ``(P0 + t P1)·((E0 + t E1) × (F0 + t F1))`` and the
     relative size of the constant term (for the reliability test)."""
 
-    def dot(u, v):
-        return (u * v).sum(-1)
-
-    N0 = np.cross(E0, F0)
-    N1 = np.cross(E0, F1) + np.cross(E1, F0)
-    N2 = np.cross(E1, F1)
+    dot = _dot
+    N0 = _cross(E0, F0)
+    N1 = _cross(E0, F1) + _cross(E1, F0)
+    N2 = _cross(E1, F1)
     c = np.stack([dot(P0, N0), dot(P0, N1) + dot(P1, N0), dot(P0, N2) + dot(P1, N1), dot(P1, N2)])
-    scale = np.linalg.norm(P0, axis=1) * np.linalg.norm(N0, axis=1)
+    scale = np.sqrt(dot(P0, P0)) * np.sqrt(dot(N0, N0))
     reliable = np.abs(c[0]) > 1e-8 * np.maximum(scale, 1e-300)
     return c, reliable
 
@@ -466,9 +497,7 @@ def pt_toi(x, dx, pairs, triangles, tol: float = 1e-3):
     E0, F0 = b0 - a0, c0 - a0
     E1, F1 = db - da, dc - da
     c, reliable = _coplanarity_cubic(P0, P1, E0, E1, F0, F1)
-
-    def dot(u, v):
-        return (u * v).sum(-1)
+    dot = _dot
 
     def inside(t, _):
         T = t[:, None]
@@ -502,7 +531,8 @@ def ee_toi(x, dx, pairs, edges, tol: float = 1e-3):
         T = t[:, None]
         pa0, pa1, pb0, pb1 = a0 + T * da0, a1 + T * da1, b0 + T * db0, b1 + T * db1
         s, _ = ee_distance2(pa0, pa1, pb0, pb1)
-        L2 = np.maximum(((pa1 - pa0) ** 2).sum(1), ((pb1 - pb0) ** 2).sum(1))
+        ua, ub = pa1 - pa0, pb1 - pb0
+        L2 = np.maximum(_dot(ua, ua), _dot(ub, ub))
         return s <= tol * tol * L2
 
     return _cubic_first_root(c, meet), reliable
@@ -517,8 +547,9 @@ def _rel_speed(dx: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     max_j |Δb_j - Δa_0|`` per unit step: nodes moving together close no gap.
     """
     ref = dx[a[:, 0]][:, None]
-    ra = np.sqrt(((dx[a] - ref) ** 2).sum(-1)).max(1)
-    rb = np.sqrt(((dx[b] - ref) ** 2).sum(-1)).max(1)
+    da, db = dx[a] - ref, dx[b] - ref
+    ra = np.sqrt(_dot(da, da)).max(1)
+    rb = np.sqrt(_dot(db, db)).max(1)
     return ra + rb
 
 
@@ -531,7 +562,7 @@ def safe_step(
     excluded: Exclusions | None = None,
     nodes: np.ndarray | None = None,
     edges: np.ndarray | None = None,
-    fraction: float = 0.8,
+    fraction: float = STEP_FRACTION,
     reach: float = np.inf,
     pad: float = 0.0,
     candidates: dict | None = None,
@@ -571,7 +602,7 @@ def safe_step(
             alpha = min(alpha, float((fraction * gap[m] / down[m]).min()))
     if triangles is None or not len(triangles):
         return max(alpha, 0.0)
-    speed = np.sqrt((dx * dx).sum(1))
+    speed = np.sqrt(_dot(dx, dx))
     vmax = float(speed.max())
     if not vmax > 0:
         return max(alpha, 0.0)

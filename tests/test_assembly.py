@@ -426,3 +426,51 @@ def test_psd_part_in_the_translations_complement_equals_the_full_one(rng, k, row
     assert np.abs(small - full).max() <= 1e-12 * np.abs(full).max()
     assert np.linalg.eigvalsh(full).min() < 1e-9 < np.linalg.eigvalsh(H).max()  # not trivial
     assert (np.linalg.eigvalsh(H).min(1) < -1e-3).all()  # every H indefinite: projected
+
+
+def test_a_combined_like_an_earlier_one_keeps_or_grows_its_pattern_with_the_same_values():
+    """``Combined(base, sets, like=earlier)``: the earlier pattern's very arrays when it
+    holds every entry (fewer pairs: the linear solver keeps its analysis), grown when
+    pairs are new, rebuilt when its extra entries outnumber twice the new sets' own;
+    the energy, gradient and Hessian those of a fresh Combined either way, and the
+    connectivity ``_key`` that of the present sets only."""
+    from shelljax.assembly import Combined
+
+    sc = sj.Scene.rectangle(1.0, 1.0, 6, 6).with_self_contact(dhat=0.05)
+    v = sc.sheet.vertices
+    x = np.column_stack([v, np.zeros(len(v))])
+    top = v[:, 1] > 0.5 + 1e-9  # the upper half folded back over the lower, 0.02 above it
+    x[top] = np.column_stack([v[top, 0], 1.0 - v[top, 1], np.full(top.sum(), 0.02)])
+    model = sc.compile()
+    full = model.contact.assembler(x)
+    assert isinstance(full, Combined) and full.extra
+    base = full.base
+
+    def first(k):  # the first k pairs of each set (k < 0: all but the last -k)
+        return [
+            dataclasses.replace(
+                s, idx=s.idx[:k], params={n: np.asarray(a)[:k] for n, a in s.params.items()}
+            )
+            for s in full.extra
+        ]
+
+    half = Combined(base, first(len(full.extra[-1]) // 2))
+    for sets, like, grows in ((first(-2), full, False), (full.extra, half, True)):
+        kept, fresh = Combined(base, sets, like=like), Combined(base, sets)
+        if grows:  # like's entries and the new ones
+            assert len(like._keys) < len(kept._keys)
+            assert set(like._keys) | set(fresh._keys) == set(kept._keys)
+        else:
+            assert kept.indptr is like.indptr and kept.indices is like.indices
+            assert set(fresh._keys) <= set(kept._keys)
+        e0, g0, H0 = fresh.evaluate(x, "exact")
+        e1, g1, H1 = kept.evaluate(x, "exact")
+        assert e1 == pytest.approx(e0, rel=1e-14) and np.allclose(g1, g0, rtol=0, atol=1e-14)
+        assert abs(H1 - H0).max() <= 1e-12 * abs(H0).max()
+        np.testing.assert_array_equal(kept._key, fresh._key)
+    # a pattern far larger than the present sets need is not kept
+    one = first(1)
+    big_like = Combined(base, full.extra)
+    rebuilt = Combined(base, one, like=big_like)
+    assert len(big_like._extra_keys) > 2 * len(Combined(base, one)._extra_keys) + 64
+    assert rebuilt.nnz == Combined(base, one).nnz

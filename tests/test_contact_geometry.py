@@ -217,3 +217,16 @@ def test_box_pairs_equal_brute_force_with_huge_and_degenerate_boxes(seed):
     one = brute(lo3, lo3 + 0.05, lo3, lo3 + 0.05)
     np.testing.assert_array_equal(sort(geo.box_pairs(lo3, lo3 + 0.05)), one[one[:, 0] < one[:, 1]])
     assert geo.box_pairs(lo[:0], hi[:0], lo2, hi2).shape == (0, 2)
+
+
+def test_host_dot_and_cross_by_components_equal_numpys_reductions(rng):
+    """The host geometry's dot and cross products, written by components for speed, are
+    NumPy's own values bit for bit (the same products and additions in the same order),
+    on rows of any leading shape, and the JAX path is unchanged."""
+    import jax.numpy as jnp
+
+    for shape in ((1000, 3), (7, 4, 3)):
+        u, v = rng.normal(size=shape), rng.normal(size=shape) * 1e3
+        np.testing.assert_array_equal(geo._dot(u, v), np.sum(u * v, axis=-1))
+        np.testing.assert_array_equal(geo._cross(u, v), np.cross(u, v))
+        np.testing.assert_allclose(geo._cross(u, v, jnp), np.cross(u, v), rtol=1e-15, atol=1e-12)

@@ -503,8 +503,8 @@ def test_contact_solves_of_coarse_tubes_end_at_stable_minima():
 def test_verlet_list_step_bounds_are_safe_and_hold_the_next_active_pairs():
     """ContactSolver's step bound from its Verlet list (pairs within pad + skin at the
     list's state, reused while no node has moved skin/2), over a walk of small steps
-    along and towards the lower layer (the list reused), a step too long for a list (the swept
-    broad phase) and more small ones: each bound is at least the swept broad phase's
+    along and towards the lower layer (the list reused), a step too long for a list (bounded
+    on the part the list covers, else by the swept broad phase) and more small ones: each bound is at least the swept broad phase's
     (it considers fewer far pairs) and as safe (the full bounded step is strictly
     feasible and crosses what the swept one's crosses), and every pair within the active radius at the
     new state is among the step's candidates (the next active set is found there)."""
@@ -520,7 +520,7 @@ def test_verlet_list_step_bounds_are_safe_and_hold_the_next_active_pairs():
     h = listed.skin / 0.25
     builds = used = 0
     for k in range(14):
-        scale = 2.0 * h if k == 9 else 0.04 * h  # step 9 too long for a list
+        scale = 2.0 * h if k == 9 else 0.04 * h  # step 9 too long for the whole list
         dx = np.zeros_like(x)  # the upper layer slid along and pressed down, wobbling
         dx[upper] = 0.2 * scale * rng.standard_normal(x[upper].shape)
         dx[upper, 1] += scale
@@ -542,6 +542,37 @@ def test_verlet_list_step_bounds_are_safe_and_hold_the_next_active_pairs():
             assert {tuple(p) for p in now} <= cand
         x = x + 0.5 * a * dx
     assert builds >= 2 and used >= 8
+
+
+def test_a_long_step_is_bounded_on_the_part_the_verlet_list_covers(monkeypatch):
+    """A step far longer than the list's skin (the upper layer, 0.012 over the lower,
+    pressed 0.3 down through it): the list covers the step's first part and the impact
+    lies inside it, so the bound is the swept broad phase's own (to round-off) and no
+    sheet-wide swept broad phase runs; the bounded step crosses nothing."""
+    s, x0, upper = _folded()
+    sc = s.with_self_contact(dhat=0.01)
+    listed = contact.ContactSolver(sc, sc.assembler)
+    swept = contact.ContactSolver(sc, sc.assembler)
+    swept._listed = lambda x, dx, pad: None
+    x = x0.copy()
+    x[upper, 2] = 0.012
+    dx = np.zeros_like(x)
+    dx[upper, 2] = -0.3
+    assert 0.3 > 4 * listed.skin  # too long for the whole step to be listed
+    b = swept.step_limit(x, dx)
+    calls = []
+    real = contact.safe_step
+
+    def counted(*args, **kw):
+        calls.append(kw.get("pairs") is not None)
+        return real(*args, **kw)
+
+    monkeypatch.setattr(contact, "safe_step", counted)
+    a = listed.step_limit(x, dx)
+    assert calls == [True]  # the list's part alone
+    assert a == pytest.approx(b, rel=1e-9) and 0 < a < 0.04
+    listed.check(x + a * dx)
+    assert not len(geo.intersecting_triangle_pairs(x + a * dx, listed.triangles))
 
 
 def test_the_lips_of_a_cut_leave_out_only_what_is_within_dhat_at_rest():

@@ -41,6 +41,7 @@ from .. import contact_geometry as geo
 from ..contact_geometry import (
     EE_CASES,
     PT_CASES,
+    STEP_FRACTION,
     Exclusions,
     edge_edge_pairs,
     ee_distances,
@@ -493,41 +494,56 @@ class ContactSolver:
         b = self.base
         # the scene's terms keep their assembler; the pairs are evaluated apart, by
         # kernels that do not depend on how many there are
-        self._asm = a.Combined(b, sets)
+        self._asm = a.Combined(
+            b, sets, like=self._asm if isinstance(self._asm, a.Combined) else None
+        )
         return self._asm
 
     def _listed(self, x, dx, pad: float):
-        """The Verlet list's (pt, ee) pairs if they hold every pair that may come within
-        the step bound's pad on the step x → x + dx (rebuilt at x when they may not), or
-        None when the step is too long for a list.
+        """(the Verlet list's (pt, ee) pairs, the fraction of the step they cover) or
+        None when the step is too long for a list; rebuilt at x when it holds too little.
 
         A list built at x_ref holds the pairs closer than ``pad + skin`` there; while no
-        node of the step's segment is farther than ``skin / 2`` from x_ref, no other
-        pair comes within ``pad`` (each side moves at most skin/2). Over a Newton tail
-        the nodes hardly move: one broad phase serves many steps.
+        node is farther than ``skin / 2`` from x_ref, no other pair comes within ``pad``
+        (each side moves at most skin/2). Over a Newton tail the nodes hardly move: one
+        broad phase serves many steps. A long step is covered up to the fraction that
+        keeps every node within skin/2 of x_ref (the triangle inequality).
         """
         x = np.asarray(x, float)
         dx = np.asarray(dx, float).reshape(x.shape)
-        vmax = float(np.sqrt((dx * dx).sum(1)).max())
+        vmax = float(np.sqrt(geo._dot(dx, dx)).max())
         cap = min(1.0, self.reach / vmax) if vmax > 0 else 1.0  # safe_step's reach cap
         lst = self._list
         if lst is not None and lst[0].shape == x.shape:
             x_ref, skin = lst[0], lst[1]
-            far = np.maximum(((x - x_ref) ** 2).sum(1), ((x + cap * dx - x_ref) ** 2).sum(1))
-            if float(far.max()) <= 0.25 * skin * skin:
-                return lst[2], lst[3]
+            d0, d1 = x - x_ref, x + cap * dx - x_ref
+            if float(np.maximum(geo._dot(d0, d0), geo._dot(d1, d1)).max()) <= 0.25 * skin**2:
+                return lst[2], lst[3], cap  # the whole step (a segment in the balls)
+            far = float(np.sqrt(geo._dot(d0, d0).max()))
+            if far < 0.25 * skin:  # a useful part of it
+                return lst[2], lst[3], (0.5 * skin - far) / vmax
         skin = max(self.skin, 2.5 * cap * vmax)
-        if skin > 2.0 * self.skin:  # a long step: the swept broad phase instead
-            return None
+        skin = min(skin, 2.0 * self.skin)  # a long step: covered in part (step_limit)
         pt, _ = point_triangle_pairs(x, self.triangles, pad + skin, self.excluded, nodes=self.nodes)
         ee = np.zeros((0, 2), np.int64)
         if self.edges is not None:
             ee, _ = edge_edge_pairs(x, self.edges, pad + skin, self.excluded)
         self._list = (x.copy(), skin, pt, ee)
-        return pt, ee
+        return pt, ee, min(cap, 0.5 * skin / vmax) if vmax > 0 else cap
 
     def step_limit(self, x, dx) -> float:
-        """Largest safe fraction α in (0, 1] of the step dx (see :func:`safe_step`)."""
+        """Largest safe fraction α in (0, 1] of the step dx (see :func:`safe_step`).
+
+        With self-contact the pairs come from the Verlet list (:meth:`_listed`). Where it
+        covers only a part α_list of a long step, the bound found on that part stands
+        when it is below ``STEP_FRACTION·α_list``: the pair that sets it meets its
+        partner inside the part, so no pair outside the list sets a lower one (but for
+        the swept bound's Lipschitz fallback on far pairs that start coplanar, which is
+        merely conservative), and the part is free of crossings; else the whole step is
+        bounded by the swept broad phase. In an edit of glued layers most steps are
+        cut well inside their first part (pairs of the two layers come within 1e-5 of
+        each other there), so the sheet-wide swept broad phase is rarely needed.
+        """
         g = None if self.ground is None else (self.free, self.ground.height)
         sc = self.self_contact is not None
         if sc:
@@ -536,20 +552,24 @@ class ContactSolver:
         # pairs that may come within the active radius (plus the tolerance of
         # _from_step) on the step: the next iterate's active set is among them
         pad = self.radius * (1.0 + 2e-7) if sc else 0.0
-        listed = self._listed(x, dx, pad) if sc else None
-        alpha = safe_step(
-            x,
-            dx,
+        kw = dict(
             ground=g,
             triangles=self.triangles if sc else None,
             excluded=self.excluded if sc else None,
             nodes=self.nodes if sc else None,
             edges=self.edges if sc else None,
-            reach=self.reach if sc else np.inf,
             pad=pad,
-            candidates=cand,
-            pairs=listed,
         )
+        listed = self._listed(x, dx, pad) if sc else None
+        if listed is None:
+            alpha = safe_step(x, dx, reach=self.reach if sc else np.inf, candidates=cand, **kw)
+        else:
+            pt, ee, part = listed
+            vmax = float(np.sqrt(geo._dot(dx, dx)).max()) if part < 1.0 else 1.0
+            alpha = safe_step(x, dx, reach=part * vmax, candidates=cand, pairs=(pt, ee), **kw)
+            if part < min(1.0, self.reach / vmax) and not alpha < STEP_FRACTION * part:
+                cand = {}
+                alpha = safe_step(x, dx, reach=self.reach, candidates=cand, **kw)
         self._cand = (np.array(x, float), cand) if cand else None
         return alpha
 
