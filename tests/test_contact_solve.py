@@ -531,7 +531,7 @@ def test_verlet_list_step_bounds_are_safe_and_hold_the_next_active_pairs():
         builds += listed._list is not before
         used += listed._list is before and k != 9
         xn = x + a * dx
-        listed.check(xn)
+        swept.check(xn)  # strictly feasible (a start: listed keeps its list)
         # (this rough walk folds the sheet's own neighbourhood into itself either way)
         crossing = {tuple(p) for p in geo.intersecting_triangle_pairs(x + b * dx, tris)}
         assert {tuple(p) for p in geo.intersecting_triangle_pairs(xn, tris)} == crossing
@@ -542,6 +542,24 @@ def test_verlet_list_step_bounds_are_safe_and_hold_the_next_active_pairs():
             assert {tuple(p) for p in now} <= cand
         x = x + 0.5 * a * dx
     assert builds >= 2 and used >= 8
+
+
+def test_a_contact_solve_takes_the_same_steps_whatever_ran_before_it():
+    """Designs solved again in the same process, after others of the same topology, give
+    the same iterates to the last bit (the contact solver's Verlet list, candidates and
+    kept pattern start afresh with each solve): a sweep's worker, a notebook and the
+    editor get what a fresh process gets (a Dask sweep's second run on the same workers
+    differed by 3e-10 while the pattern was kept across solves)."""
+    from shelljax.sweep import grid, sweep
+
+    scene, opts = demos.tube(6, 8, pins=3)
+    params = grid(kb=[6e-4, 1.2e-3], **{"pin1.b": [(2.02, 1.5), (2.02, 1.7)]})
+    first = sweep(scene, params, solve_options=opts, progress=False)
+    again = sweep(scene, params[:2], solve_options=opts, progress=False)
+    for r, s in zip(first[:2], again, strict=True):
+        assert r["status"] == s["status"] == "converged"
+        assert r["iterations"] == s["iterations"]
+        np.testing.assert_array_equal(r["x"], s["x"])
 
 
 def test_a_long_step_is_bounded_on_the_part_the_verlet_list_covers(monkeypatch):

@@ -500,8 +500,9 @@ class ContactSolver:
         return self._asm
 
     def _listed(self, x, dx, pad: float):
-        """(the Verlet list's (pt, ee) pairs, the fraction of the step they cover) or
-        None when the step is too long for a list; rebuilt at x when it holds too little.
+        """(the Verlet list's (pt, ee) pairs, the fraction of the step x → x + dx (after
+        safe_step's reach cap) they cover), the list rebuilt at x when it covers too
+        little of it (a skin of up to half an edge then).
 
         A list built at x_ref holds the pairs closer than ``pad + skin`` there; while no
         node is farther than ``skin / 2`` from x_ref, no other pair comes within ``pad``
@@ -579,7 +580,15 @@ class ContactSolver:
         ``LIP_TOUCH`` times the mean rest edge: a tube started as a closed cylinder, its
         seam's rows on each other) are held out of contact like a cut's lips
         (:meth:`Lips.hold`) until apart; with ``hold`` False they raise ``ValueError``
-        instead."""
+        instead.
+
+        What earlier solves left is forgotten first (the Verlet list, the last step's
+        candidates, the pairs' pattern kept from set to set): a solve then takes the
+        same steps, to the last bit, whatever this process solved before (a sweep's
+        worker, a notebook, the editor); the lips, which are the design's state, stay.
+        """
+        self._list = self._cand = None
+        self._key, self._asm = b"", self.base
         x = np.asarray(x, float)
         if self.ground is not None and len(self.free):
             z = x[self.free, 2] - self.ground.height
