@@ -472,6 +472,13 @@ class _Padded:
     slots: tuple | None = None  # (local upper entries, upper CSR slots, weights or None)
 
 
+def _in_sorted(keys: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """(len(keys),) whether each key is in the sorted array ``table``."""
+    if not len(table):
+        return np.zeros(len(keys), bool)
+    return table[np.minimum(np.searchsorted(table, keys), len(table) - 1)] == keys
+
+
 def _unique(a: np.ndarray) -> np.ndarray:
     """Sorted unique values of an int array (sort-based: ~5x faster here than NumPy 2's
     hash-based ``np.unique`` on millions of pattern keys)."""
@@ -876,16 +883,14 @@ class Combined:
             pkeys.append((idx[:, :, None] * n + idx[:, None, :]).ravel())
         kb = base._dof_key
         kc = _unique(np.concatenate([k.ravel() for k in ekeys])) if ekeys else kb[:0]
-        pos = np.minimum(np.searchsorted(kb, kc), len(kb) - 1)
-        extra = kc[kb[pos] != kc]  # the entries the scene's pattern lacks
+        extra = kc[~_in_sorted(kc, kb)]  # the entries the scene's pattern lacks
         reuse = False
         if like is not None and like.base is base:
             # the pattern of `like`, grown by the new entries: pair sets change a few
             # pairs an iterate, so the pattern (and the linear solver's analysis of it)
             # mostly stays; entries of pairs no longer listed stay, as zeros, while few
             have = like._extra_keys
-            at = np.minimum(np.searchsorted(have, extra), max(len(have) - 1, 0))
-            held = len(have) > 0 and bool((have[at] == extra).all())
+            held = bool(_in_sorted(extra, have).all())
             union = have if held else _unique(np.concatenate([have, extra]))
             if len(union) <= 2 * len(extra) + 64:
                 reuse, extra = held, union

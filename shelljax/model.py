@@ -563,33 +563,37 @@ class Model:
                 self.contact.check(r1.x)  # layers on each other: held until apart
             except ValueError:
                 ok = False
-        opts2 = dict(options)
-        if user_cb is not None:
-            opts2["callback"] = lambda it, xk, rec: user_cb(
-                r1.iterations + it, xk, {**rec, "phase": 1}
-            )
+
+        def counted_on(done: int) -> dict:
+            """Newton options whose callback counts on after ``done`` iterations."""
+            if user_cb is None:
+                return dict(options)
+
+            def cb(it, xk, rec):
+                return user_cb(done + it, xk, {**rec, "phase": 1})
+
+            return {**options, "callback": cb}
+
+        opts2 = counted_on(r1.iterations)
         if ok:
             r2 = self._newton(self.assembler, self._contact, r1.x, opts2, aux=r1.aux)
         else:  # it passed through itself (or touches): close with contact from x0 instead
             r2 = self.close(x0, stages=stages, stage_gtol=stage_gtol, free_first=False, **opts2)[0]
-        r2 = _then(r1, r2, phase=1, first_phase=0)
-        for _ in range(SADDLE_ESCAPES):
+        r2 = _joined([r1, r2], key="phase", labels=[0, 1])
+        for escape in range(SADDLE_ESCAPES + 1):
             # a saddle (a sheet pressed in its own plane from an exactly flat start: the
             # closing never leaves the plane) is left along its unstable mode; the result
             # check this needs is the one solve reports (made here once)
             if not r2.status.converged:
                 break
             st = self._check(r2)
-            if st.stable:
+            if st.stable or escape == SADDLE_ESCAPES:
                 break
-            done = r2.iterations
-            opts3 = dict(options)
-            if user_cb is not None:
-                opts3["callback"] = lambda it, xk, rec, d=done: user_cb(
-                    d + it, xk, {**rec, "phase": 1}
-                )
             x = self._off_saddle(r2.x, st.mode)
-            r2 = _then(r2, self._newton(self.assembler, self._contact, x, opts3, aux=r2.aux), 1)
+            r3 = self._newton(
+                self.assembler, self._contact, x, counted_on(r2.iterations), aux=r2.aux
+            )
+            r2 = _joined([r2, r3], key="phase", labels=[None, 1])
         return r2
 
     def ramp_moments(
@@ -782,29 +786,19 @@ class _NodeRows:
         self.inner.check(np.asarray(x)[: self.n])
 
 
-def _then(first: Result, second: Result, phase: int, first_phase: int | None = None) -> Result:
-    """``second`` continued from ``first``: its iterations, time and history follow
-    first's (records of ``second`` get ``phase``; of ``first`` ``first_phase`` if given)."""
-    head = first.history
-    if first_phase is not None:
-        head = [{**rec, "phase": first_phase} for rec in head]
-    second.history = head + [
-        {**rec, "phase": phase, "time": rec["time"] + first.time} for rec in second.history
-    ]
-    second.iterations += first.iterations
-    second.time += first.time
-    return second
-
-
-def _joined(results: list[Result]) -> Result:
-    """The last of staged results, with the iterations, history and time of every stage."""
+def _joined(results: list[Result], key: str = "stage", labels=None) -> Result:
+    """The last of consecutive results, with the iterations, history and time of all:
+    the records of ``results[k]`` get ``key: labels[k]`` (default k; a label None leaves
+    them as they are) and times counted on from the results before."""
     final = results[-1]
     if len(results) > 1:
+        labels = range(len(results)) if labels is None else labels
         t = 0.0
         history = []
-        for k, r in enumerate(results):
+        for label, r in zip(labels, results, strict=True):
+            tag = {} if label is None else {key: label}
             for rec in r.history:
-                history.append({**rec, "stage": k, "time": rec["time"] + t})
+                history.append({**rec, **tag, "time": rec["time"] + t})
             t += r.time
         final.history, final.time = history, t
         final.iterations = sum(r.iterations for r in results)

@@ -361,10 +361,16 @@ class ContactSolver:
         """This solver over the assembler ``base`` instead (its pair sets rebuilt on
         it), sharing the exclusions and the :class:`Lips`."""
         new = copy.copy(self)
-        new.base = new._asm = base
-        new._key, new._cand, new._list = b"", None, None
+        new.base = base
+        new._forget()
         new.n_pairs = new.n_pt = new.n_ee = 0
         return new
+
+    def _forget(self) -> None:
+        """Drop what a solve leaves for its next iterates (the Verlet list, the last
+        step's candidates, the pairs' assembler and pattern): a new solve starts afresh."""
+        self._list = self._cand = None
+        self._key, self._asm = b"", self.base
 
     @property
     def excluded(self) -> Exclusions:
@@ -500,9 +506,9 @@ class ContactSolver:
         return self._asm
 
     def _listed(self, x, dx, pad: float):
-        """(the Verlet list's (pt, ee) pairs, the fraction of the step x → x + dx (after
-        safe_step's reach cap) they cover), the list rebuilt at x when it covers too
-        little of it (a skin of up to half an edge then).
+        """(the Verlet list's (pt, ee) pairs, the fraction of the step x → x + dx they
+        cover, whether that is all of it after safe_step's reach cap), the list rebuilt
+        at x when it covers too little of it (a skin of up to half an edge then).
 
         A list built at x_ref holds the pairs closer than ``pad + skin`` there; while no
         node is farther than ``skin / 2`` from x_ref, no other pair comes within ``pad``
@@ -519,18 +525,19 @@ class ContactSolver:
             x_ref, skin = lst[0], lst[1]
             d0, d1 = x - x_ref, x + cap * dx - x_ref
             if float(np.maximum(geo._dot(d0, d0), geo._dot(d1, d1)).max()) <= 0.25 * skin**2:
-                return lst[2], lst[3], cap  # the whole step (a segment in the balls)
+                return lst[2], lst[3], cap, True  # the whole step (a segment in the balls)
             far = float(np.sqrt(geo._dot(d0, d0).max()))
             if far < 0.25 * skin:  # a useful part of it
-                return lst[2], lst[3], (0.5 * skin - far) / vmax
-        skin = max(self.skin, 2.5 * cap * vmax)
-        skin = min(skin, 2.0 * self.skin)  # a long step: covered in part (step_limit)
+                return lst[2], lst[3], (0.5 * skin - far) / vmax, False
+        # up to half an edge: a longer step is covered in part (step_limit)
+        skin = min(max(self.skin, 2.5 * cap * vmax), 2.0 * self.skin)
         pt, _ = point_triangle_pairs(x, self.triangles, pad + skin, self.excluded, nodes=self.nodes)
         ee = np.zeros((0, 2), np.int64)
         if self.edges is not None:
             ee, _ = edge_edge_pairs(x, self.edges, pad + skin, self.excluded)
         self._list = (x.copy(), skin, pt, ee)
-        return pt, ee, min(cap, 0.5 * skin / vmax) if vmax > 0 else cap
+        part = min(cap, 0.5 * skin / vmax) if vmax > 0 else cap
+        return pt, ee, part, part >= cap
 
     def step_limit(self, x, dx) -> float:
         """Largest safe fraction α in (0, 1] of the step dx (see :func:`safe_step`).
@@ -565,10 +572,10 @@ class ContactSolver:
         if listed is None:
             alpha = safe_step(x, dx, reach=self.reach if sc else np.inf, candidates=cand, **kw)
         else:
-            pt, ee, part = listed
-            vmax = float(np.sqrt(geo._dot(dx, dx)).max()) if part < 1.0 else 1.0
+            pt, ee, part, whole = listed
+            vmax = float(np.sqrt(geo._dot(dx, dx)).max())
             alpha = safe_step(x, dx, reach=part * vmax, candidates=cand, pairs=(pt, ee), **kw)
-            if part < min(1.0, self.reach / vmax) and not alpha < STEP_FRACTION * part:
+            if not whole and not alpha < STEP_FRACTION * part:
                 cand = {}
                 alpha = safe_step(x, dx, reach=self.reach, candidates=cand, **kw)
         self._cand = (np.array(x, float), cand) if cand else None
@@ -587,8 +594,7 @@ class ContactSolver:
         same steps, to the last bit, whatever this process solved before (a sweep's
         worker, a notebook, the editor); the lips, which are the design's state, stay.
         """
-        self._list = self._cand = None
-        self._key, self._asm = b"", self.base
+        self._forget()
         x = np.asarray(x, float)
         if self.ground is not None and len(self.free):
             z = x[self.free, 2] - self.ground.height
