@@ -88,8 +88,10 @@ class _Pardiso:
         self.solver = pypardiso.PyPardisoSolver(mtype=2 if spd else -2)
         # `refine` steps of iterative refinement in the solve phase (default 2): without
         # them an exact-Newton tail stalls at |g| ~ 1e-10 on nearly singular (free rigid
-        # mode) systems, where SuperLU reaches 1e-13
-        self.solver.set_iparm(8, int(refine))
+        # mode) systems, where SuperLU reaches 1e-13. Set after the analysis: pypardiso
+        # starts with iparm(1) = 0, so PARDISO's first call overwrites every iparm with
+        # its defaults (2 refinement steps, whatever was set before)
+        self.refine = int(refine)
         os.environ.setdefault("PYPARDISO_MKL_RT", self.solver.libmkl._name)
         self.pat = pat
         self.analysed = False
@@ -115,6 +117,7 @@ class _Pardiso:
         dummy = np.zeros((self.pat.n, 1))
         if not self.analysed:
             self._call(11, A, dummy)
+            self.solver.set_iparm(8, self.refine)  # (iparm now holds PARDISO's defaults)
             self.analysed = True
         self._call(22, A, dummy)
         self.version += 1

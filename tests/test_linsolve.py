@@ -65,6 +65,21 @@ def test_a_replaced_pardiso_factorisation_refuses_to_solve():
         old(np.ones(3 * SCENE.sheet.n_nodes))
 
 
+@pytest.mark.skipif("pardiso" not in BACKENDS, reason="pypardiso not installed")
+@pytest.mark.parametrize("spd", [True, False])
+def test_pardiso_refines_as_many_steps_as_asked(spd, rng):
+    # pypardiso starts with iparm(1) = 0: PARDISO's first call replaced every iparm set
+    # before it by its defaults, so refine=0 still refined twice (iparm(7): steps done)
+    b = rng.normal(size=3 * SCENE.sheet.n_nodes)
+    for refine in (0, 1, 2):
+        fac = Factorizer("pardiso", spd=spd, refine=refine)
+        for seed in (1, 2):  # the first factorisation and one on the analysed pattern
+            x = fac(_spd(seed))(b)
+            assert fac._impl.solver.get_iparm(7) == refine
+            ref = np.linalg.solve(_spd(seed).toarray(), b)
+            assert np.abs(x - ref).max() <= 1e-8 * np.abs(ref).max()
+
+
 @pytest.mark.parametrize("backend", CHOLESKY)
 def test_cholesky_refuses_indefinite_matrices_when_spd_is_asked(backend):
     A = _spd(4)
