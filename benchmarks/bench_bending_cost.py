@@ -49,14 +49,18 @@ def _bent(model: str, nx: int, ny: int):
     return m, m.full_state(m.place_fixed(x)), t_build
 
 
+def _iteration_ms(result) -> np.ndarray:
+    """(iterations,) wall ms of each iteration of a Newton result, from its history."""
+    return 1e3 * np.diff([0.0] + [h["time"] for h in result.history])
+
+
 def solve_cost(model: str, nx: int, ny: int) -> dict:
     """A whole Gauss–Newton solve from :func:`_bent`'s state (kernels and analysis warm)."""
     m, X, _ = _bent(model, nx, ny)
     asm = m.assembler
     newton(asm, X, hessian="gauss-newton", max_iter=1)  # compile, analyse
     r = newton(asm, X, hessian="gauss-newton", max_iter=400)
-    dt = 1e3 * np.diff([0.0] + [h["time"] for h in r.history])
-    full = dt[np.array([h["step"] for h in r.history]) == 1.0]
+    full = _iteration_ms(r)[np.array([h["step"] for h in r.history]) == 1.0]
     return {
         "model": model,
         "status": str(r.status),
@@ -83,8 +87,8 @@ def run(model: str, nx: int, ny: int, iterations: int) -> dict:
         row[f"evaluate:{mode}"] = 1e3 * float(np.median(walls))
         newton(asm, X, hessian=mode, max_iter=1)  # the linear solver's analysis
         r = newton(asm, X, hessian=mode, max_iter=iterations, gtol=0.0, rtol=0.0)
-        dt = np.diff([0.0] + [h["time"] for h in r.history])
-        row[f"iteration:{mode}"] = 1e3 * float(np.median(dt)) if len(dt) else float("nan")
+        dt = _iteration_ms(r)
+        row[f"iteration:{mode}"] = float(np.median(dt)) if len(dt) else float("nan")
     return row
 
 
