@@ -133,12 +133,12 @@ class _Problem:
         # from the flat sheet: close pins and drags as Model.solve does (its own Hessian
         # treatment unless one is given), then solve and polish from the closed shape
         self.close = bool(opts.pop("close", False))
-        # the closing's own options: its stages and restarts, a Hessian treatment only if
-        # given
-        closing = ("stages", "restarts", "hessian")
+        # the closing's own options: its stages, restarts and fold stage, a Hessian
+        # treatment only if given
+        closing = ("stages", "restarts", "fold_first", "hessian")
         self.close_options = {k: options[k] for k in closing if k in options}
-        opts.pop("stages", None)
-        opts.pop("restarts", None)
+        for k in closing[:3]:
+            opts.pop(k, None)
         check_options(**opts)
         self.options = opts
         self.cache: OrderedDict[bytes, dict] = OrderedDict()
@@ -545,8 +545,9 @@ def equilibrium(scene, params: dict | None = None, x0=None, **solve_options) -> 
         x0: (n, 3) start of the Newton solve (default :meth:`Scene.initial_state`);
             not differentiated. Warm-starting from the previous x* speeds up loops.
             From the default start pins and drags are closed in stages first, as
-            :meth:`~shelljax.model.Model.solve` does (``close``, ``stages``: its
-            options; each stage bounded by ``max_iter``), so that ``equilibrium`` and
+            :meth:`~shelljax.model.Model.solve` does (``close``, ``stages``,
+            ``restarts``, ``fold_first``: its options; each stage bounded by
+            ``max_iter``), so that ``equilibrium`` and
             ``solve`` reach the same shape (the tube: round, not a figure-eight).
         **solve_options: options of :func:`shelljax.newton.newton`. Defaults here:
             ``gtol=1e-10``, ``rtol=0``, ``hessian="gauss-newton"``, and

@@ -326,6 +326,7 @@ class Model:
         stage_gtol: float = 1e-3,
         check: bool = True,
         free_first: bool = True,
+        fold_first: bool = True,
         restarts: int = 0,
         **options,
     ) -> Result:
@@ -350,6 +351,9 @@ class Model:
                 ends that must pass each other on the way to their glued overlap stop on
                 each other (the crown: 1780 iterations, energy 247, against 21 contact
                 iterations after the contact-free closing).
+            fold_first: when closing a scene with folds (creases with a rest angle),
+                let the creases fold the sheet first, the pins and drags slack
+                (:meth:`close`; False: the pins close from x0 at once).
             check: report on the result whether it is intersection-free
                 (``Result.intersection_free``) and a stable minimum
                 (``Result.min_eigenvalue``, ``Result.stable``); see :meth:`check`.
@@ -376,7 +380,8 @@ class Model:
         x = self.place_fixed(self.initial_state() if x0 is None else x0)
         if close:
             res = self._closed(x, restarts, stages=stages, stage_gtol=stage_gtol,
-                               free_first=free_first, **options)  # fmt: skip
+                               free_first=free_first, fold_first=fold_first,
+                               **options)  # fmt: skip
         else:
             res = self._newton(self.assembler, self._contact, x, options)
         if check and res.status != "non_finite" and res.intersection_free is None:
@@ -423,6 +428,7 @@ class Model:
         stages: int = 5,
         stage_gtol: float = 1e-3,
         free_first: bool = True,
+        fold_first: bool = True,
         **options,
     ) -> tuple[Result, list[Result]]:
         """Solve closing the pins (and drags) in ``stages`` solves.
@@ -439,6 +445,13 @@ class Model:
         1.742, a tube glued along its short edges 0.068 instead of 0.184 (self-crossing);
         the boat, the crown and a cone reach the same minimum either way.
 
+        A scene with folds (creases with a rest angle, e.g. :meth:`Scene.fold_line`) is
+        folded first: a stage with the pins and drags slack (stiffness 0) lets the
+        creases fold the sheet from x0, and the pins close from that shape (its records
+        have ``stage`` -1; ``fold_first`` False leaves it out). Without it a net's pins,
+        far stiffer than its creases, pull the glued points straight together and
+        crumple the sheet (a cube's net).
+
         With self-contact and ``free_first`` the scene is closed by
         :meth:`close_free_first` instead (contact-free, then contact).
 
@@ -449,22 +462,14 @@ class Model:
         """
         check_closing(stages=stages)
         if free_first and self.scene.self_contact is not None:
-            res = self.close_free_first(x0, stages=stages, stage_gtol=stage_gtol, **options)
+            res = self.close_free_first(
+                x0, stages=stages, stage_gtol=stage_gtol, fold_first=fold_first, **options
+            )
             return res, [res]
         x = self.place_fixed(x0)
         P = self.params
         pins = next((s for s in self.sets if s.name == "pin"), None)
         drags = next((s for s in self.sets if s.name == "drag"), None)
-        gap = np.zeros(0)
-        if pins is not None:
-            d = np.einsum("ek,ekc->ec", np.asarray(pins.params["w"]), x[pins.idx])
-            gap = np.linalg.norm(d, axis=1)
-            rest = np.asarray(P["pin_rest"])  # the scene's own (0, or d̂ with self-contact)
-        if drags is not None:
-            start = np.einsum("ek,ekc->ec", np.asarray(drags.params["w"]), x[drags.idx])
-            goal = np.asarray(P["drag_targets"])
-        if pins is None and drags is None:
-            stages = 1
         # each stage starts near its equilibrium, where exact steps pay: after 30 capped
         # Gauss-Newton iterations try them (a sheared tube pin crawled past 200 otherwise)
         if stages > 1:
@@ -478,7 +483,42 @@ class Model:
             stopped[0] = bool(user_cb(done[0] + it, xk, {**rec, "stage": stage}))
             return stopped[0]
 
+        def staged(k: int) -> dict:
+            opts = dict(options, gtol=stage_gtol, rtol=0.0)
+            if user_cb is not None:
+                opts["callback"] = lambda it, xk, rec: callback(it, xk, rec, k)
+            return opts
+
         results: list[Result] = []
+        labels: list[int] = []
+        folds = any(c.rest_angle for c in self.scene.creases)
+        if fold_first and folds and (pins is not None or drags is not None):
+            # fold first, then glue (as hands make a net): the creases fold the sheet with
+            # the pins and drags slack; closed from flat at once, pins 100 000x stiffer
+            # than the creases pull the glued points straight together and crumple the
+            # sheet instead (a cube's net: E 8.5, not converged after 481 iterations;
+            # folded first, a cube, E 0.0013, benchmarks/RESULTS.md)
+            slack = {"kp": 0.0} if pins is not None else {}
+            if drags is not None:
+                slack["kd"] = 0.0
+            m = self.with_params(slack)
+            r = m._newton(m.assembler, m._contact, x, staged(-1))
+            done[0] += r.iterations
+            results.append(r)
+            labels.append(-1)
+            if r.status == "non_finite" or stopped[0]:
+                return _joined(results, labels=labels), results
+            x = r.x
+        gap = np.zeros(0)
+        if pins is not None:
+            d = np.einsum("ek,ekc->ec", np.asarray(pins.params["w"]), x[pins.idx])
+            gap = np.linalg.norm(d, axis=1)
+            rest = np.asarray(P["pin_rest"])  # the scene's own (0, or d̂ with self-contact)
+        if drags is not None:
+            start = np.einsum("ek,ekc->ec", np.asarray(drags.params["w"]), x[drags.idx])
+            goal = np.asarray(P["drag_targets"])
+        if pins is None and drags is None:
+            stages = 1
         for k in range(1, stages + 1):
             s = 1.0 - k / stages
             change = {}
@@ -487,21 +527,30 @@ class Model:
             if drags is not None:
                 change["drag_targets"] = goal + s * (start - goal)
             m = self.with_params(change) if s > 0 else self
-            opts = dict(options)
             if k < stages:
-                opts.update(gtol=stage_gtol, rtol=0.0)
-            if user_cb is not None:
-                opts["callback"] = lambda it, xk, rec, k=k: callback(it, xk, rec, k - 1)
+                opts = staged(k - 1)
+            else:
+                opts = dict(options)
+                if user_cb is not None:
+                    opts["callback"] = lambda it, xk, rec, k=k: callback(it, xk, rec, k - 1)
             r = m._newton(m.assembler, m._contact, x, opts)
             done[0] += r.iterations
             results.append(r)
+            labels.append(k - 1)
             if r.status == "non_finite" or stopped[0]:
                 break
             x = r.x
-        return _joined(results), results
+        return _joined(results, labels=labels), results
 
     def close_free_first(
-        self, x0, *, stages: int = 5, stage_gtol: float = 1e-3, restarts: int = 0, **options
+        self,
+        x0,
+        *,
+        stages: int = 5,
+        stage_gtol: float = 1e-3,
+        restarts: int = 0,
+        fold_first: bool = True,
+        **options,
     ) -> Result:
         """With self-contact: close the contact-free scene, then settle with contact.
 
@@ -527,7 +576,9 @@ class Model:
 
         check_closing(stages=stages, restarts=restarts)
         if self.scene.self_contact is None:
-            return self._closed(x0, restarts, stages=stages, stage_gtol=stage_gtol, **options)
+            return self._closed(
+                x0, restarts, stages=stages, stage_gtol=stage_gtol, fold_first=fold_first, **options
+            )
         x0 = self.place_fixed(x0)
         if self._free_model is None:
             # kept: compiling a new scene object locates its pins anew (the tube: ~70 ms)
@@ -550,7 +601,9 @@ class Model:
                 return stopped[0]
 
             opts1["callback"] = cb1
-        r1 = free._closed(x0, restarts, stages=stages, stage_gtol=stage_gtol, **opts1)
+        r1 = free._closed(
+            x0, restarts, stages=stages, stage_gtol=stage_gtol, fold_first=fold_first, **opts1
+        )
         if stopped[0]:  # the callback stopped the solve: no contact phase
             r1.history = [{**rec, "phase": 0} for rec in r1.history]
             return r1
@@ -578,7 +631,10 @@ class Model:
         if ok:
             r2 = self._newton(self.assembler, self._contact, r1.x, opts2, aux=r1.aux)
         else:  # it passed through itself (or touches): close with contact from x0 instead
-            r2 = self.close(x0, stages=stages, stage_gtol=stage_gtol, free_first=False, **opts2)[0]
+            r2 = self.close(
+                x0, stages=stages, stage_gtol=stage_gtol, free_first=False, fold_first=fold_first,
+                **opts2,
+            )[0]  # fmt: skip
         r2 = _joined([r1, r2], key="phase", labels=[0, 1])
         for escape in range(SADDLE_ESCAPES + 1):
             # a saddle (a sheet pressed in its own plane from an exactly flat start: the

@@ -21,7 +21,14 @@ import numpy as np
 
 from .mesh import MeshError, Sheet, SurfacePoint
 
-__all__ = ["Handle", "Pin", "locate_handle", "handle_corners", "glued_regions"]
+__all__ = [
+    "Handle",
+    "Pin",
+    "locate_handle",
+    "handle_corners",
+    "glued_handle",
+    "glued_regions",
+]
 
 
 @dataclass(frozen=True)
@@ -74,6 +81,23 @@ def handle_corners(center, angle, size, flip, xp=np):
     k = xp.asarray([0.0, 2.0, 1.0] if flip else [0.0, 1.0, 2.0])
     phi = angle + 2.0 * np.pi * k / 3.0
     return xp.stack([center[0] + size * xp.cos(phi), center[1] + size * xp.sin(phi)], axis=1)
+
+
+def glued_handle(h: Handle, f) -> Handle:
+    """The handle that ``h`` is glued onto when template point p is glued onto ``f(p)``.
+
+    ``f``: template (2,) -> template (2,), a rotation or reflection (and translation) near
+    h. The image's centre is f(h's centre), its angle that of f's image of h's first
+    corner, and it is flipped where f reverses orientation (the paper turned over), so
+    that a pin of the two joins each corner to its image: the seam meets untwisted.
+    """
+    c = handle_corners(np.asarray(h.center), h.angle, h.size, h.flip)
+    img = np.array([f(p) for p in c], dtype=float)
+    cen = np.asarray(f(np.asarray(h.center)), dtype=float)
+    e1, e2 = img[1] - img[0], img[2] - img[0]
+    flip = bool(e1[0] * e2[1] - e1[1] * e2[0] < 0)
+    angle = float(np.arctan2(*(img[0] - cen)[::-1]))
+    return Handle(tuple(cen), angle=angle, size=h.size, flip=flip)
 
 
 def _walk(sheet: Sheet, start: int, q: np.ndarray, tol: float) -> int | None:

@@ -489,6 +489,48 @@ class Scene:
                 raise SceneError(str(e)) from None
         return self._with(pins=self.pins + (_pins.Pin(ha, hb),))
 
+    def glue(self, a, b, pins: int = 3, size: float = 0.05, turned_over: bool = False) -> Scene:
+        """Add ``pins`` pins gluing template segment ``a`` onto segment ``b``: a seam.
+
+        ``a``, ``b``: ((x0, y0), (x1, y1)); a's start is glued onto b's start and its end
+        onto b's end, with pins at the fractions (k + ½)/pins along both (a glue tab's
+        centre line onto the line as far inside the face it goes under, say; every
+        handle must lie on the sheet). Each pin's second handle is turned so that a's
+        direction meets b's, and with ``turned_over`` flipped too (the paper glued with
+        its other side up, a Möbius strip's): a pin also holds the relative rotation of
+        the two sides, and pins left at one angle on segments that meet at an angle
+        twist the seam (a cube's net then crumples instead of closing).
+        """
+        p = np.asarray(a, dtype=float)
+        q = np.asarray(b, dtype=float)
+        for name, seg in (("a", p), ("b", q)):
+            if seg.shape != (2, 2) or not np.all(np.isfinite(seg)):
+                raise SceneError(
+                    f"segment {name} must be two finite template points, got {seg.tolist()}"
+                )
+        if isinstance(pins, bool) or not isinstance(pins, (int, np.integer)) or pins < 1:
+            raise SceneError(f"pins must be an integer >= 1, got {pins!r}")
+        da, db = p[1] - p[0], q[1] - q[0]
+        la, lb = float(np.hypot(*da)), float(np.hypot(*db))
+        if min(la, lb) <= 1e-12 * max(la, lb, 1.0):
+            raise SceneError(
+                f"segments to glue must have nonzero length, got {la:.3g} and {lb:.3g}"
+            )
+        # the map of a onto b near a pin: a's direction turned (or mirrored) onto b's
+        ua, ub = da / la, db / lb
+        ra = np.array([[ua[0], -ua[1]], [ua[1], ua[0]]])  # local frame (along, left) of a
+        rb = np.array([[ub[0], -ub[1]], [ub[1], ub[0]]])
+        m = rb @ (np.diag([1.0, -1.0]) if turned_over else np.eye(2)) @ ra.T
+        scene = self
+        for k in range(int(pins)):
+            t = (k + 0.5) / pins
+            pa, pb = p[0] + t * da, q[0] + t * db
+            h = _pins.Handle(tuple(pa), size=size)
+            scene = scene.add_pin(
+                h, _pins.glued_handle(h, lambda x, pa=pa, pb=pb: pb + m @ (x - pa))
+            )
+        return scene
+
     # ------------------------------------------------------------------ structure
     @cached_property
     def located_pins(self) -> np.ndarray:

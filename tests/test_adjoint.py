@@ -88,7 +88,10 @@ def test_gradient_matches_finite_differences_for_every_parameter(grads, seed):
         h = 1e-4 * scale / max(float(np.abs(d).max()), 1e-12)
         fd = _fd(loss, P, k, d, h, xs)
         an = float(np.sum(np.asarray(G[k]) * d))
-        err = abs(an - fd) / max(abs(fd), 1e-8)
+        # relative, but to 1e-11 absolute for the tiniest: the differences carry an
+        # absolute round-off noise growing as 1/h (lam's, ~2e-7 since the crease folds
+        # the sheet first: off by 2.7e-13, 2.7e-12, 1.4e-11 at h 1e-3, 1e-4, 3e-5)
+        err = abs(an - fd) / max(abs(fd), 1e-6)
         if err > 1e-5:
             bad[k] = (an, fd, err)
     assert not bad, bad

@@ -454,20 +454,26 @@ def test_a_closing_that_ends_at_a_saddle_is_moved_off_it(monkeypatch):
     the plane and ends at a saddle (pressed in its own plane). With self-contact the
     solve steps off it along its unstable mode and ends at a stable minimum, lower in
     energy (before 2026-12-24 (third) it got there by chance: its contact phase started
-    away from equilibrium, its pins resting at d̂ after a closing to 0)."""
+    away from equilibrium, its pins resting at d̂ after a closing to 0). Closed as the
+    default does, the crease's rest angle folds the sheet out of the plane first (the
+    closing's fold stage), and no closing meets the saddle: fold_first=False here."""
     from shelljax import model as model_mod
 
     s = sj.Scene.rectangle(width=1.0, height=1.0, nx=4, ny=4).fix(np.arange(10))
     s = s.add_pin(sj.Handle((0.3, 0.8), 0.2, 0.06), sj.Handle((0.7, 0.8), 0.5, 0.06))
     s = s.drag(22, (0.5, 0.9, 0.25)).force([24], (0.0, 0.1, 0.08)).with_gravity()
     s = s.crease((11, 17), rest_angle=0.3, stiffness=2.0).with_material(kb=0.01, density=0.05)
-    flat = sj.solve(s.without_self_contact(), hessian="exact")
+    folded = sj.solve(s.without_self_contact(), hessian="exact")
+    assert folded.converged and folded.stable, folded.summary()
+    assert min(h["stage"] for h in folded.history) == -1
+    flat = sj.solve(s.without_self_contact(), hessian="exact", fold_first=False)
     assert flat.converged and not flat.stable  # the thesis' model stays on the saddle
-    r = sj.solve(s, hessian="exact")
+    assert {h["stage"] for h in flat.history} == set(range(5))
+    r = sj.solve(s, hessian="exact", fold_first=False)
     assert r.converged and r.stable and r.intersection_free, r.summary()
     assert r.energy < flat.energy - 1e-3
     monkeypatch.setattr(model_mod, "SADDLE_ESCAPES", 0)
-    stuck = sj.solve(s, hessian="exact")
+    stuck = sj.solve(s, hessian="exact", fold_first=False)
     assert stuck.converged and not stuck.stable
 
 

@@ -164,3 +164,57 @@ def test_moving_a_handle_across_a_cut_is_refused():
     with pytest.raises(sj.SceneError, match="straddles a cut"):
         s.move_pin(0, "a", (0.5, 1.51))
     assert s.move_pin(0, "a", (0.5, 1.7)).pins[0].a.center == (0.5, 1.7)  # the other side
+
+
+def _corners(h):
+    from shelljax.pins import handle_corners
+
+    return handle_corners(np.asarray(h.center), h.angle, h.size, h.flip)
+
+
+@pytest.mark.parametrize("turned_over", [False, True])
+def test_glue_joins_each_corner_to_its_image_along_the_seam(turned_over):
+    # a seam between segments at 90° (a cube's tab under its neighbour face): each pin
+    # joins corner k of its first handle to the image of corner k under the map of
+    # segment a onto b (turned over: mirrored), so the glued sides meet untwisted
+    s = sj.Scene.rectangle(2.0, 2.0, 10, 10)
+    a = ((0.3, 0.4), (0.3, 1.4))  # upwards
+    b = ((0.6, 1.7), (1.6, 1.7))  # to the right: a turned by -90°
+    g = s.glue(a, b, pins=4, size=0.05, turned_over=turned_over)
+    assert len(s.pins) == 0 and len(g.pins) == 4
+    rot = np.array([[0.0, 1.0], [-1.0, 0.0]])  # -90°: (0, 1) -> (1, 0)
+    if turned_over:
+        rot = rot @ np.diag([-1.0, 1.0])  # mirrored across a's own direction
+    for k, pin in enumerate(g.pins):
+        t = (k + 0.5) / 4
+        pa = np.array(a[0]) + t * (np.array(a[1]) - a[0])
+        pb = np.array(b[0]) + t * (np.array(b[1]) - b[0])
+        np.testing.assert_allclose(pin.a.center, pa)
+        np.testing.assert_allclose(pin.b.center, pb)
+        assert pin.b.flip is turned_over and not pin.a.flip
+        np.testing.assert_allclose(_corners(pin.b), pb + (_corners(pin.a) - pa) @ rot.T, atol=1e-12)
+
+
+def test_glue_of_parallel_segments_is_the_tube_seam():
+    # onto a translated copy: handles at one angle, unflipped (the demo tube's pins)
+    g = sj.Scene.rectangle().glue(((0.08, 0.1), (0.08, 2.9)), ((2.02, 0.1), (2.02, 2.9)), pins=7)
+    assert all(abs(p.a.angle - p.b.angle) < 1e-12 and not p.b.flip for p in g.pins)
+    np.testing.assert_allclose([p.b.center[0] - p.a.center[0] for p in g.pins], 1.94)
+
+
+@pytest.mark.parametrize(
+    "a, b, pins, match",
+    [
+        (((0.3, 0.4), (0.3, 0.4)), ((1.0, 1.0), (1.5, 1.0)), 3, "nonzero length"),
+        (((0.3, 0.4), (0.3, np.nan)), ((1.0, 1.0), (1.5, 1.0)), 3, "finite"),
+        (((0.3, 0.4), (0.3, 1.0)), ((1.0, 1.0, 0.0), (1.5, 1.0, 0.0)), 3, "two finite"),
+        (((0.3, 0.4), (0.3, 1.0)), ((1.0, 1.0), (1.5, 1.0)), 0, "integer >= 1"),
+        (((0.3, 0.4), (0.3, 1.0)), ((1.0, 1.0), (1.5, 1.0)), 2.5, "integer >= 1"),
+        (((0.01, 0.4), (0.01, 1.0)), ((1.0, 1.0), (1.5, 1.0)), 3, "runs off the sheet"),
+    ],
+)
+def test_glue_refuses_bad_seams_and_leaves_the_scene(a, b, pins, match):
+    s = sj.Scene.rectangle(2.0, 2.0, 10, 10)
+    with pytest.raises(sj.SceneError, match=match):
+        s.glue(a, b, pins=pins)
+    assert s.pins == ()

@@ -297,3 +297,28 @@ def test_restarts_close_again_from_perturbed_starts_only_when_a_closing_crosses_
     assert all("restart" not in rec for rec in r.history)
     with pytest.raises(ValueError, match="restarts must be"):
         glued.compile().solve(restarts=-1)
+
+
+def test_a_cube_net_folds_then_glues_into_a_cube_from_flat():
+    # the papercraft box (shelljax.designs.cube_net): 12 fold lines at 90°, seven glue
+    # tabs. Closed from flat with the pins at once it crumpled (E 8.5, not converged);
+    # the closing folds the creases first, with the pins slack, then closes the pins
+    from shelljax.designs import cube_net
+
+    s = cube_net()
+    res = sj.solve(s)
+    assert res.converged and res.intersection_free and res.stable, res.summary()
+    assert res.energy < 0.005, res.summary()
+    assert min(h["stage"] for h in res.history if h.get("phase") == 0) == -1  # folded first
+    # a cube: the six face centres about their mean at ±½ along three orthogonal axes
+    sheet = s.sheet
+    centres = [(0.5, 1.5), (1.5, 1.5), (2.5, 1.5), (3.5, 1.5), (1.5, 2.5), (1.5, 0.5)]
+    c = np.array([sheet.point_position(p, res.x) for p in sheet.locate(np.array(centres))])
+    d = c - c.mean(0)
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 0.5, rtol=0.03)
+    opposite = [(0, 2), (1, 3), (4, 5)]  # left/right, centre/back, top/bottom
+    for i, j in opposite:
+        np.testing.assert_allclose(d[i] + d[j], 0.0, atol=0.03)
+    axes = np.array([d[i] for i, _ in opposite]) / 0.5
+    np.testing.assert_allclose(axes @ axes.T, np.eye(3), atol=0.05)
+    assert pin_gaps(s.assembler, res.x).max() < 5e-3 + s.self_contact.dhat

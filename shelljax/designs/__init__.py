@@ -18,7 +18,7 @@ from importlib import resources
 
 import numpy as np
 
-from ..pins import Handle, handle_corners
+from ..pins import Handle, glued_handle
 from ..scene import Scene
 
 __all__ = [
@@ -57,13 +57,7 @@ def glue(scene: Scene, center, f: Callable, size: float = 0.04) -> Scene:
     turns the paper over flips the handle).
     """
     a = Handle(tuple(center), size=size)
-    c = handle_corners(np.asarray(a.center), a.angle, a.size, a.flip)
-    img = np.array([f(p) for p in c])
-    cen = np.asarray(f(np.asarray(a.center)), float)
-    e1, e2 = img[1] - img[0], img[2] - img[0]
-    flip = bool(e1[0] * e2[1] - e1[1] * e2[0] < 0)
-    angle = float(np.arctan2(*(img[0] - cen)[::-1]))
-    return scene.add_pin(a, Handle(tuple(cen), angle=angle, size=size, flip=flip))
+    return scene.add_pin(a, glued_handle(a, f))
 
 
 def _node(scene: Scene, p, inside=None) -> int:
@@ -277,7 +271,9 @@ def held_out() -> dict[str, tuple[Scene, dict]]:
       between the pins (as the thesis' three-pin tube's);
     * ``moebius``: a 3 x 0.4 strip whose ends are glued with the paper turned over;
     * ``cone``: a 1 x 1 sheet slit from the middle of an edge to its centre, the left
-      lip glued 40° round onto the right side (the paper overlaps: a shallow cone).
+      lip glued 40° round onto the right side (the paper overlaps: a shallow cone);
+    * ``cube``: a cube's net (:func:`cube_net`), its 12 edges folded to 90° and seven
+      glue tabs glued under the faces they meet (three pins each).
     """
     short = Scene.rectangle(nx=NX, ny=NY)
     for k in range(10):
@@ -292,7 +288,59 @@ def held_out() -> dict[str, tuple[Scene, dict]]:
     for y in (0.08, 0.2, 0.32):
         cone = glue(cone, (0.44, y), lambda p: c + R @ (np.asarray(p) - c), size=0.04)
     return {"short_tube": (short, dict(SOLVE)), "moebius": (moebius, dict(SOLVE)),
-            "cone": (cone, dict(SOLVE))}  # fmt: skip
+            "cone": (cone, dict(SOLVE)), "cube": (cube_net(), dict(SOLVE))}  # fmt: skip
+
+
+def cube_net(side: float = 1.0, edge_length: float | None = None, tab: float = 0.15) -> Scene:
+    """A cube from its cross-shaped net: the papercraft box.
+
+    Four faces in a row (left, centre, right, back), the top and bottom faces on the
+    centre one, and a glue tab of width ``tab·side`` (tapered at 45°) on seven of the
+    14 outline edges, each glued (:meth:`Scene.glue`, three pins) under the face it
+    meets in the cube. The five edges between faces and the seven tabs' edges are
+    fold lines (:meth:`Scene.fold_line`) folded to 90°, all the same way: closed from
+    flat, the creases fold the box and the pins then close it (:meth:`Model.close`).
+    ``edge_length``: of the mesh (default side/6.7: 840 triangles).
+    """
+    L, w = float(side), float(tab) * side
+    h = L / 6.7 if edge_length is None else float(edge_length)
+    P = lambda i, j: (i * L, j * L)  # noqa: E731  (the net's corners, in face units)
+    ring = [P(1, 0), P(2, 0), P(2, 1), P(4, 1), P(4, 2), P(2, 2), P(2, 3), P(1, 3),
+            P(1, 2), P(0, 2), P(0, 1), P(1, 1)]  # fmt: skip
+    # seams: the tabbed edge (outline order) and the edge it goes under, start onto start
+    seams = [((1, 0), (2, 0), (4, 1), (3, 1)), ((2, 0), (2, 1), (3, 1), (2, 1)),
+             ((2, 2), (2, 3), (2, 2), (3, 2)), ((2, 3), (1, 3), (3, 2), (4, 2)),
+             ((1, 3), (1, 2), (0, 2), (1, 2)), ((0, 2), (0, 1), (4, 2), (4, 1)),
+             ((1, 1), (1, 0), (1, 1), (0, 1))]  # fmt: skip
+    tabbed = {(P(*a), P(*b)): (P(*c), P(*d)) for a, b, c, d in seams}
+
+    def outward(p, q):  # right of the outline's walking direction (counter-clockwise)
+        d = (np.asarray(q) - np.asarray(p)) / L
+        return np.array([d[1], -d[0]])
+
+    outer = []
+    for k, p in enumerate(ring):
+        q = ring[(k + 1) % len(ring)]
+        outer.append(p)
+        if (p, q) in tabbed:
+            d, n = (np.asarray(q) - p) / L, outward(p, q)
+            outer += [p + w * (d + n), np.asarray(q) + w * (n - d)]
+    folds = [[P(1, 1), P(1, 2)], [P(2, 1), P(2, 2)], [P(3, 1), P(3, 2)],
+             [P(1, 1), P(2, 1)], [P(1, 2), P(2, 2)]] + [list(e) for e in tabbed]  # fmt: skip
+    from ..mesh import Sheet
+
+    scene = Scene(Sheet.from_outline(np.array(outer), edge_length=h, lines=folds))
+    for line in folds:
+        scene = scene.fold_line(line, rest_angle=np.pi / 2)
+    for (p, q), (c, d) in tabbed.items():
+        n = 0.5 * w * outward(p, q)  # the tab's centre line
+        # as far inside the face it goes under (the sheet is left of the outline)
+        ccw = any(ring[k] == c and ring[(k + 1) % len(ring)] == d for k in range(len(ring)))
+        m = -0.5 * w * (outward(c, d) if ccw else outward(d, c))
+        a = (np.asarray(p) + n, np.asarray(q) + n)
+        b = (np.asarray(c) + m, np.asarray(d) + m)
+        scene = scene.glue(a, b, pins=3, size=0.05 * L)
+    return scene
 
 
 # ---------------------------------------------------------------------------- files

@@ -826,7 +826,8 @@ class Session:
                 "info": self.info_id,
                 "iteration": self.iteration,
                 "status": self.stats.get("status"),
-                # closing stages from the flat sheet: this stage (from 0) of ``stages``
+                # closing stages from the flat sheet: this stage (from 0; -1: the folding
+                # of creases first, pins and drags slack) of ``stages``
                 "stage": self.stats.get("stage") if self.closing else None,
                 "stages": self.stages if self.closing else None,
                 # with self-contact, closing from flat: 0 contact-free, 1 with contact

@@ -845,6 +845,7 @@ export function mount(root, transport, options = {}) {
     if (i.phase === "error") return "stopped: see the message above";
     if (i.phase === "solving" && i.stage != null) {
       const free = i.contact_phase === 0 ? " (contact-free first)" : i.contact_phase === 1 ? " (with contact)" : "";
+      if (i.stage < 0) return `folding the creases first, pins and drags slack${free}: iteration ${i.iteration || 0}, residual |g| ${g}`;
       return `closing pins and drags from the flat sheet${free}: stage ${i.stage + 1} of ${i.stages}, iteration ${i.iteration || 0}, residual |g| ${g}`;
     }
     if (i.phase === "solving" && i.contact_phase === 1) {
