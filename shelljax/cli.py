@@ -90,7 +90,7 @@ def _export_template(args) -> int:
             args.out,
             unit_mm=args.unit_mm,
             paper=paper,
-            fold_hints=args.fold_hints,
+            fold_hints=True if args.fold_hints else None,  # None: the creases' folds
             x=x,
             glue_tabs=args.glue_tabs,
             landscape=args.landscape or None,  # None: the orientation that fits best

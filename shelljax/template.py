@@ -775,7 +775,7 @@ def export_template(
     path,
     unit_mm: float = 100.0,
     paper: str | tuple[float, float] = "A4",
-    fold_hints: bool = False,
+    fold_hints: bool | None = None,
     x: np.ndarray | None = None,
     glue_tabs: bool = False,
     *,
@@ -805,6 +805,9 @@ def export_template(
         unit_mm: millimetres per sheet unit (100: the 2.1 x 3.0 design sheet is A4-sized).
         paper: a name in :data:`PAPER_SIZES` or (width, height) in mm.
         fold_hints: draw mountain / valley lines (from ``x`` and the scene's creases).
+            None (default): the design's own folds only, the creases with a rest angle
+            (``fold_line``, a crease pattern), whatever ``x``: a net prints with its
+            folds; False: none.
         x: (n, 3) state whose bends give the fold hints (e.g. ``solve(scene).x``).
         glue_tabs: add glue tabs next to pins that sit near an edge.
         threshold: |fold angle| in radians above which an edge of ``x`` is a fold line.
@@ -884,7 +887,12 @@ def export_template(
         x = check_state(scene, x)
 
     tab_units = tab_mm / unit_mm
-    pieces = _piece_geometry(scene, x, fold_hints, threshold, glue_tabs, tab_units)
+    if fold_hints is None:
+        fold_hints = any(c.rest_angle for c in scene.creases)
+        hints_x = None  # the declared folds, not the state's bends
+    else:
+        hints_x = x
+    pieces = _piece_geometry(scene, hints_x, bool(fold_hints), threshold, glue_tabs, tab_units)
     keep = list(range(len(pieces)))
     if scene.pins and not offcuts:
         # an offcut takes no part in the model: no pin, crease or fold on it

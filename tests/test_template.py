@@ -448,3 +448,22 @@ def test_every_page_has_a_check_ruler_and_its_note_inside_the_printable_area(tmp
             assert np.ptp(bar[:, 0]) == pytest.approx(20.0, abs=1e-3)
             assert "20 mm" in svg_texts(f)
             assert_inside_printable(f)
+
+
+def test_a_net_prints_its_fold_lines_by_default(tmp_path):
+    # a cube's net (12 fold lines of one unit, all folded the same way): its creases are
+    # the design, so the template draws them unless told not to (before: only with
+    # fold_hints=True); seen from the printed side, the box's outside, all mountains
+    from shelljax.designs import cube_net
+
+    scene = cube_net(edge_length=0.25)
+
+    def folds_mm(**kw):
+        (svg,) = export_template(scene, tmp_path / "t.svg", unit_mm=50, **kw)
+        assert not svg_paths(svg, stroke="#1f5fa8", dashed=True)  # no valley folds
+        paths = svg_paths(svg, stroke="#c0392b", dashed=True)
+        return sum(float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) for p, _, _ in paths)
+
+    assert folds_mm() == pytest.approx(12 * 50.0, rel=1e-6)
+    assert folds_mm(fold_hints=True) == pytest.approx(12 * 50.0, rel=1e-6)  # no x: the same
+    assert folds_mm(fold_hints=False) == 0.0

@@ -503,7 +503,8 @@ class Session:
     def export_template(self, path: Path, options: dict):
         """Write the printable template of the current design (``shelljax.export_template``).
 
-        ``options``: ``fold_hints`` (the folds of the current shape and the creases),
+        ``options``: ``fold_hints`` (the folds of the current shape and the creases;
+        off: the creases with a rest angle only, ``export_template``'s default),
         ``glue_tabs``, ``paper`` (a name of ``PAPER_SIZES``), as in the message.
         """
         try:
@@ -512,7 +513,8 @@ class Session:
             raise NotImplementedError("this shelljax has no template export yet") from None
         with self._lock:
             scene, x = self.scene, self.x.copy()
-        kw = {k: options[k] for k in ("fold_hints", "glue_tabs", "paper") if k in options}
+        kw = {k: options[k] for k in ("glue_tabs", "paper") if k in options}
+        kw["fold_hints"] = True if options.get("fold_hints") else None
         with warnings.catch_warnings():  # a template shrunk to fit says so in its notes
             warnings.simplefilter("ignore")
             return export_template(scene, path, x=x, **kw)
