@@ -588,6 +588,25 @@ def test_from_the_flat_sheet_pins_close_in_stages_as_sj_solve_does(tmp_path):
     assert stages == set()
 
 
+def test_a_net_opened_flat_folds_first_then_closes_its_pins():
+    # the cube's net (coarse, contact-free): the page hears the fold stage (-1: creases
+    # folding, pins slack) before the pins' stages, and the box closes as sj.solve's
+    from shelljax.designs import cube_net
+
+    scene = cube_net(edge_length=0.25).without_self_contact()
+    s = Session(scene, solve_options={"stages": 3})
+    seen = []
+
+    def look(f):
+        if f["stage"] is not None and (not seen or seen[-1] != f["stage"]):
+            seen.append(f["stage"])
+
+    _settle_watching_frames(s, look, steps=100)
+    assert s.settled and seen == [-1, 0, 1, 2], seen
+    ref = sj.solve(scene, check=False, stages=3, max_step=0.1)
+    assert sj.energy(scene, s.x) == pytest.approx(ref.energy, rel=1e-6, abs=1e-12)
+
+
 def test_the_closing_from_flat_restarts_as_the_design_file_says():
     # the design's "restarts" (the packaged animal head has 4): the thesis' three-pin tube
     # crosses itself from every start, so the settle closes once more from a perturbed
