@@ -496,8 +496,8 @@ class Model:
             # fold first, then glue (as hands make a net): the creases fold the sheet with
             # the pins and drags slack; closed from flat at once, pins 100 000x stiffer
             # than the creases pull the glued points straight together and crumple the
-            # sheet instead (a cube's net: E 8.5, not converged after 481 iterations;
-            # folded first, a cube, E 0.0013, benchmarks/RESULTS.md)
+            # sheet instead (a cube's net: E 25, not converged after 511 iterations;
+            # folded first, a cube, E 0.0015, benchmarks/RESULTS.md)
             slack = {"kp": 0.0} if pins is not None else {}
             if drags is not None:
                 slack["kd"] = 0.0

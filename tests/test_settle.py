@@ -301,7 +301,7 @@ def test_restarts_close_again_from_perturbed_starts_only_when_a_closing_crosses_
 
 def test_a_cube_net_folds_then_glues_into_a_cube_from_flat():
     # the papercraft box (shelljax.designs.cube_net): 12 fold lines at 90°, seven glue
-    # tabs. Closed from flat with the pins at once it crumpled (E 8.5, not converged);
+    # tabs. Closed from flat with the pins at once it crumpled (E 25, not converged);
     # the closing folds the creases first, with the pins slack, then closes the pins
     from shelljax.designs import cube_net
 
