@@ -135,9 +135,9 @@ class _Problem:
         self.close = bool(opts.pop("close", False))
         # the closing's own options: its stages, restarts and fold stage, a Hessian
         # treatment only if given
-        closing = ("stages", "restarts", "fold_first", "hessian")
-        self.close_options = {k: options[k] for k in closing if k in options}
-        for k in closing[:3]:
+        only = ("stages", "restarts", "fold_first")  # not Newton's
+        self.close_options = {k: options[k] for k in (*only, "hessian") if k in options}
+        for k in only:
             opts.pop(k, None)
         check_options(**opts)
         self.options = opts

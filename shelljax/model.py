@@ -483,8 +483,10 @@ class Model:
             stopped[0] = bool(user_cb(done[0] + it, xk, {**rec, "stage": stage}))
             return stopped[0]
 
-        def staged(k: int) -> dict:
-            opts = dict(options, gtol=stage_gtol, rtol=0.0)
+        def staged(k: int, last: bool = False) -> dict:
+            """Newton options of stage k (records' ``stage``): the scene's own tolerance
+            for the last, ``stage_gtol`` before it."""
+            opts = dict(options) if last else dict(options, gtol=stage_gtol, rtol=0.0)
             if user_cb is not None:
                 opts["callback"] = lambda it, xk, rec: callback(it, xk, rec, k)
             return opts
@@ -527,13 +529,7 @@ class Model:
             if drags is not None:
                 change["drag_targets"] = goal + s * (start - goal)
             m = self.with_params(change) if s > 0 else self
-            if k < stages:
-                opts = staged(k - 1)
-            else:
-                opts = dict(options)
-                if user_cb is not None:
-                    opts["callback"] = lambda it, xk, rec, k=k: callback(it, xk, rec, k - 1)
-            r = m._newton(m.assembler, m._contact, x, opts)
+            r = m._newton(m.assembler, m._contact, x, staged(k - 1, last=k == stages))
             done[0] += r.iterations
             results.append(r)
             labels.append(k - 1)

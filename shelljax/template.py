@@ -5,9 +5,10 @@ What is drawn (all in millimetres on the paper, ``unit_mm`` millimetres per shee
 
 * the outline of every piece and every cut as solid lines (the sheet's boundary loops;
   collinear boundary nodes are merged, mesh edges are never drawn);
-* optional fold hints: dashed mountain and dash-dot valley lines where the state ``x``
-  bends by more than ``threshold`` or a crease has a rest angle, seen from the printed
-  side (see :func:`shelljax.fold.edge_assignments`), with a legend;
+* fold lines: dashed mountain and dash-dot valley lines, seen from the printed side
+  (see :func:`shelljax.fold.edge_assignments`), with a legend: by default where a
+  crease has a rest angle (the design's folds), with ``fold_hints`` also where the
+  state ``x`` bends by more than ``threshold``;
 * pins as numbered marks, the same number on both handles: a circle of the handle's
   size, an arrow to the handle's first corner (its angle), a short tick towards its
   second corner (so a flipped handle shows the tick on the other side), and a dot at

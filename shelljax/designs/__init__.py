@@ -318,9 +318,9 @@ def cube_net(side: float = 1.0, edge_length: float | None = None, tab: float = 0
         d = (np.asarray(q) - np.asarray(p)) / L
         return np.array([d[1], -d[0]])
 
+    edges = list(zip(ring, ring[1:] + ring[:1], strict=True))  # counter-clockwise
     outer = []
-    for k, p in enumerate(ring):
-        q = ring[(k + 1) % len(ring)]
+    for p, q in edges:
         outer.append(p)
         if (p, q) in tabbed:
             d, n = (np.asarray(q) - p) / L, outward(p, q)
@@ -335,8 +335,7 @@ def cube_net(side: float = 1.0, edge_length: float | None = None, tab: float = 0
     for (p, q), (c, d) in tabbed.items():
         n = 0.5 * w * outward(p, q)  # the tab's centre line
         # as far inside the face it goes under (the sheet is left of the outline)
-        ccw = any(ring[k] == c and ring[(k + 1) % len(ring)] == d for k in range(len(ring)))
-        m = -0.5 * w * (outward(c, d) if ccw else outward(d, c))
+        m = -0.5 * w * (outward(c, d) if (c, d) in edges else outward(d, c))
         a = (np.asarray(p) + n, np.asarray(q) + n)
         b = (np.asarray(c) + m, np.asarray(d) + m)
         scene = scene.glue(a, b, pins=3, size=0.05 * L)
