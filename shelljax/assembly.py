@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = [
+    "Cases",
     "Chain",
     "ElementSet",
     "Assembler",
@@ -183,6 +184,31 @@ def _part_map(dofs: tuple, D: int) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
+class Cases:
+    """An energy defined piecewise by a case found from the positions (a closest-feature
+    case), differentiated piece by piece: a :class:`Combined` classifies its elements on
+    the host and runs one kernel per piece, where a kernel of the whole energy evaluates
+    (and differentiates) every case and selects one.
+
+    Attributes:
+        classify: ``classify(xl (m, k, 3), params) -> (case (m,) int, active (m,) bool)``,
+            NumPy: each element's case at its local state, and whether its energy and
+            derivatives can be nonzero there.
+        energies: (F,) piece energies ``energy(x_local (k, 3), params) -> scalar``, pure
+            JAX, each over a stencil reordered by ``perm``.
+        family: (C,) the piece of each case.
+        perm: (C, k) the stencil rows in the piece's order: where an element's case is c,
+            its energy equals ``energies[family[c]](x_local[perm[c]], params)``, with
+            the same derivatives.
+    """
+
+    classify: Callable
+    energies: tuple
+    family: tuple
+    perm: tuple
+
+
+@dataclass(frozen=True, eq=False)
 class ElementSet:
     """A batch of elements of one type.
 
@@ -210,6 +236,9 @@ class ElementSet:
             ``"midedge_dof"`` edge angles, three to an auxiliary node).
         chain: optional :class:`Chain` whose ``residual`` is ``residual``: element
             derivatives then come from its parts (same values, cheaper).
+        cases: optional :class:`Cases` of a piecewise energy: a :class:`Combined`
+            differentiates each element through its piece (and takes its activity from
+            ``cases.classify``); energies are evaluated whole.
     """
 
     name: str
@@ -222,6 +251,7 @@ class ElementSet:
     active: Callable | None = None
     scalars: np.ndarray | None = None
     chain: Chain | None = None
+    cases: Cases | None = None
 
     def __len__(self) -> int:
         return len(self.idx)
@@ -823,6 +853,17 @@ def _chunk_kernels(energy, residual, name, linear, invariant, nodes, active):
     return k_e, k_eg, k_egh, k_act
 
 
+def _chunked(xl: np.ndarray, params, sel: np.ndarray | None, size: int):
+    """(rows, xl (size, ...), params) of each chunk of ``size`` of the elements ``sel``
+    (default all) of local states xl (m, ...) and params (leading dimension m); the last
+    chunk padded with copies of its first element."""
+    sel = np.arange(len(xl)) if sel is None else sel
+    for lo in range(0, len(sel), size):
+        rows = sel[lo : lo + size]
+        take = lambda a, rows=rows: _pad(a[rows], size)
+        yield rows, take(xl), jax.tree_util.tree_map(take, params)
+
+
 def _summed(index: list, values: list, size: int) -> np.ndarray:
     """(size,) float64 sums of the concatenated ``values`` at the concatenated ``index``."""
     if not index:
@@ -925,24 +966,54 @@ class Combined:
     ):
         """(rows, xl (size, k + r, 3), params) of each chunk of set s (its elements
         ``sel``, default all) at x; the last chunk padded with copies of its first element."""
-        sel = np.arange(len(s)) if sel is None else sel
-        xl_all = np.asarray(s.local(x), dtype=self.dtype)
-        params = jax.tree_util.tree_map(np.asarray, s.params)
-        for lo in range(0, len(sel), size):
-            rows = sel[lo : lo + size]
-            take = lambda a, rows=rows: _pad(a[rows], size)
-            yield rows, take(xl_all), jax.tree_util.tree_map(take, params)
+        xl = np.asarray(s.local(x), dtype=self.dtype)
+        return _chunked(xl, jax.tree_util.tree_map(np.asarray, s.params), sel, size)
 
-    def _kernels(self, s: ElementSet):
+    def _kernels(self, s: ElementSet, energy: Callable | None = None):
+        """The chunk kernels of set s (of its piece ``energy``, default the whole energy)."""
         return _chunk_kernels(
-            s.energy,
-            s.residual,
+            s.energy if energy is None else energy,
+            s.residual if energy is None else None,
             s.name,
             s.linear,
             s.translation_invariant,
             s.width,
-            s.active,
+            s.active if energy is None else None,
         )
+
+    def _by_piece(self, s: ElementSet, x, hess: bool):
+        """(rows, outputs) of each derivative kernel call of set s (``s.cases``), every
+        active element through its piece's kernel, its outputs in the set's stencil order."""
+        xl = np.asarray(s.local(x), dtype=self.dtype)
+        params = jax.tree_util.tree_map(np.asarray, s.params)
+        c = s.cases
+        case, act = c.classify(xl, params)
+        piece = np.asarray(c.family)[case]
+        perm = np.asarray(c.perm)[case]  # (m, k)
+        runs = []
+        for f, energy in enumerate(c.energies):
+            rows = np.flatnonzero(act & (piece == f))
+            if not len(rows):
+                continue
+            P = perm[rows]
+            xf = np.take_along_axis(xl[rows], P[:, :, None], 1)
+            pf = jax.tree_util.tree_map(lambda a, rows=rows: a[rows], params)
+            k = self._kernels(s, energy)[2 if hess else 1]
+            for j, xc, pc in _chunked(xf, pf, None, DERIV_CHUNK):
+                runs.append((rows[j], P[j], k(xc, pc)))
+        out = []
+        for rows, P, res in runs:
+            m = len(rows)
+            e, ge, *He = (np.asarray(a)[:m] for a in res)
+            # back to the set's order: row j of the piece's stencil is row P[j] of the set's
+            inv = np.argsort(P, axis=1)
+            ge = np.take_along_axis(ge, inv[:, :, None], 1)
+            if He:
+                di = (3 * inv[:, :, None] + np.arange(3)).reshape(m, -1)
+                H = np.take_along_axis(He[0], di[:, :, None], 1)
+                He = [np.take_along_axis(H, di[:, None, :], 2)]
+            out.append((rows, (e, ge, *He)))
+        return out
 
     def _per_element(self, s: ElementSet, x, which: int = 0) -> np.ndarray:
         """(m,) each element's energy (which 0) or activity (3) at x."""
@@ -977,14 +1048,17 @@ class Combined:
         gi, gv, hi, hv = [], [], [], []  # one bincount each at the end, not one per chunk
         for s, d, slots, keep in self._parts:
             hess = hessian and not s.linear
-            _, k_eg, k_egh, _ = self._kernels(s)
-            sel = None
-            if s.active is not None:  # derivatives of the active elements only
-                sel = np.flatnonzero(self._per_element(s, x, 3))
-            # every chunk dispatched before any is read: JAX runs them while the host
-            # prepares the next
-            k = k_egh if hess else k_eg
-            runs = [(rows, k(xl, p)) for rows, xl, p in self._chunks(s, x, sel, DERIV_CHUNK)]
+            if s.cases is not None:
+                runs = self._by_piece(s, x, hess)
+            else:
+                _, k_eg, k_egh, _ = self._kernels(s)
+                sel = None
+                if s.active is not None:  # derivatives of the active elements only
+                    sel = np.flatnonzero(self._per_element(s, x, 3))
+                # every chunk dispatched before any is read: JAX runs them while the host
+                # prepares the next
+                k = k_egh if hess else k_eg
+                runs = [(rows, k(xl, p)) for rows, xl, p in self._chunks(s, x, sel, DERIV_CHUNK)]
             for rows, out in runs:
                 m = len(rows)
                 e, ge, *He = (np.asarray(a)[:m] for a in out)

@@ -112,6 +112,14 @@ def _line2(q, u, e, xp):
     return _ratio(_dot(w, w, xp), _dot(e, e, xp), xp)
 
 
+def _plane2(q, u, v, xp):
+    """Squared distance of q (relative to a point of the plane) to the plane spanned by
+    u and v, all (..., 3): the face case of a point and a triangle, the lines' case of
+    two edges."""
+    n = _cross(u, v, xp)
+    return _ratio(_dot(q, n, xp) ** 2, _dot(n, n, xp), xp)
+
+
 # ---------------------------------------------------------------------------- distances
 def pt_distance2(p, a, b, c, xp=np):
     """(squared distance, case id) of points p to triangles (a, b, c), all (..., 3).
@@ -136,10 +144,8 @@ def pt_distance2(p, a, b, c, xp=np):
     case = xp.where((vc <= 0) & (d1 >= 0) & (d3 <= 0), 1, case)  # edge ab
     case = xp.where((d3 >= 0) & (d4 <= d3), 5, case)  # vertex b
     case = xp.where((d1 <= 0) & (d2 <= 0), 4, case)  # vertex a
-    n = _cross(ab, ac, xp)
-    face = _ratio(_dot(ap, n, xp) ** 2, _dot(n, n, xp), xp)
     cands = [
-        face,
+        _plane2(ap, ab, ac, xp),
         _line2(p, a, ab, xp),
         _line2(p, b, c - b, xp),
         _line2(p, c, a - c, xp),
@@ -188,9 +194,8 @@ def ee_distance2(a0, a1, b0, b1, xp=np):
     # case id from the two flags (see EE_CASES)
     table = np.array([[0, 3, 4], [1, 5, 6], [2, 7, 8]], np.int32)
     case = xp.asarray(table)[sflag, tflag]
-    n = _cross(u, v, xp)
     cands = [
-        _ratio(_dot(w, n, xp) ** 2, _dot(n, n, xp), xp),
+        _plane2(w, u, v, xp),
         _line2(a0, b0, v, xp),
         _line2(a1, b0, v, xp),
         _line2(b0, a0, u, xp),

@@ -474,3 +474,34 @@ def test_a_combined_like_an_earlier_one_keeps_or_grows_its_pattern_with_the_same
     rebuilt = Combined(base, one, like=big_like)
     assert len(big_like._extra_keys) > 2 * len(Combined(base, one)._extra_keys) + 64
     assert rebuilt.nnz == Combined(base, one).nnz
+
+
+def test_contact_pairs_differentiated_by_piece_equal_the_whole_energys_derivatives():
+    """A :class:`Combined` differentiates each contact pair through its closest-feature
+    piece (``ElementSet.cases``): energy, gradient and Hessian (exact and with the
+    pairs' Hessians projected) those of the whole energy's kernels, pairs of several
+    cases and inactive ones among them."""
+    from shelljax.assembly import Combined
+
+    sc = sj.Scene.rectangle(1.0, 1.0, 6, 6).with_self_contact(dhat=0.05)
+    v = sc.sheet.vertices
+    x = np.column_stack([v, np.zeros(len(v))])
+    top = v[:, 1] > 0.5 + 1e-9  # folded back over the lower half, 0.02 above it, skewed
+    x[top] = np.column_stack([v[top, 0] + 0.03, 1.0 - v[top, 1] + 0.01, np.full(top.sum(), 0.02)])
+    x += np.random.default_rng(3).normal(size=x.shape) * 2e-3
+    by_piece = sc.compile().contact.assembler(x)
+    assert isinstance(by_piece, Combined) and all(s.cases is not None for s in by_piece.extra)
+    whole = Combined(by_piece.base, [dataclasses.replace(s, cases=None) for s in by_piece.extra])
+    for s in by_piece.extra:
+        xl = np.asarray(s.local(x))
+        case, active = s.cases.classify(xl, {k: np.asarray(a) for k, a in s.params.items()})
+        assert len(np.unique(case[active])) >= 2 and not active.all(), s.name
+    for mode in ("exact", "gauss-newton"):
+        e0, g0, H0 = whole.evaluate(x, mode)
+        e1, g1, H1 = by_piece.evaluate(x, mode)
+        assert e1 == e0
+        assert np.abs(g1 - g0).max() <= 1e-13 * np.abs(g0).max()
+        assert abs(H1 - H0).max() <= 1e-12 * abs(H0).max()
+    np.testing.assert_allclose(
+        by_piece.energy_gradient(x)[1], g0, rtol=0, atol=1e-13 * abs(g0).max()
+    )

@@ -24,7 +24,11 @@ The closest features are classified inside the kernels from the positions
 (:mod:`shelljax.contact_geometry`: Ericson's region tests and clamped segment
 parameters); every case is a squared distance with non-vanishing denominators, and the
 square root is taken of a positive squared distance only, so derivatives are finite
-for non-degenerate primitives and d > 0.
+for non-degenerate primitives and d > 0. For derivatives, each case is also an energy
+of its own over a reordered stencil (:data:`PT_PIECES`, :data:`EE_PIECES`): a solver
+classifies the pairs on the host and differentiates each through its case's piece
+(:class:`~shelljax.assembly.Cases`), a third of the cost of differentiating every case
+and selecting one; energies are evaluated whole.
 
 The host side (broad phase, CCD, intersection test) is :mod:`shelljax.contact_geometry`;
 :class:`ContactSolver` ties it to :func:`shelljax.newton.newton`.
@@ -38,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import contact_geometry as geo
+from ..assembly import Cases
 from ..contact_geometry import (
     EE_CASES,
     PT_CASES,
@@ -69,6 +74,8 @@ __all__ = [
     "CASES",
     "EE_CASES",
     "MOLLIFIER_EPS",
+    "PT_PIECES",
+    "EE_PIECES",
 ]
 
 FACE = 0
@@ -151,6 +158,13 @@ def edge_edge_mollifier(x, eps_x):
     return jnp.where(r < 1.0, (2.0 - r) * r, 1.0)
 
 
+def _mollified(x, s, p):
+    """``k·m·b(√s)`` of the edges x (4, 3) at squared distance s (+inf at s <= 0)."""
+    b = _barrier_of_squared(s, p["k"], p["dhat"])
+    m = edge_edge_mollifier(x, p["eps_x"])
+    return jnp.where(jnp.isfinite(b), m * jnp.where(jnp.isfinite(b), b, 0.0), b)
+
+
 def edge_edge_energy(x, p):
     """``k·m(|a × b|², ε_x)·b(d)``, d the distance of edges x[0]x[1] and x[2]x[3]; x (4, 3).
 
@@ -158,16 +172,87 @@ def edge_edge_energy(x, p):
     threshold, ``MOLLIFIER_EPS·|a_rest|²·|b_rest|²``), scalars. +inf at d <= 0 even
     for parallel edges (a touching step is rejected, never taken as free).
     """
-    s, _ = edge_edge_distance2(x)
-    b = _barrier_of_squared(s, p["k"], p["dhat"])
-    m = edge_edge_mollifier(x, p["eps_x"])
-    return jnp.where(jnp.isfinite(b), m * jnp.where(jnp.isfinite(b), b, 0.0), b)
+    return _mollified(x, edge_edge_distance2(x)[0], p)
 
 
 def edge_edge_active(x, p):
     """Whether the edges ``x = (a0, a1, b0, b1)`` (4, 3) are inside the barrier's band
     (parallel ones there have zero energy, not a zero Hessian: the mollifier's)."""
     return edge_edge_distance2(x)[0] < p["dhat"] ** 2
+
+
+# ---------------------------------------------------------------------------- pieces
+# Each case of the two distances, as its own energy over a reordered stencil: a kernel
+# of the whole energy evaluates and differentiates every case, then selects one (the
+# edge–edge Hessian of a 64-pair chunk 0.75 ms; a piece's 0.25-0.3 ms)
+def _pt_face_energy(x, p):
+    """Point–triangle barrier where the closest feature is the face; x = (p, t0, t1, t2)
+    (4, 3), p as in :func:`point_triangle_energy`."""
+    s = geo._plane2(x[0] - x[1], x[2] - x[1], x[3] - x[1], jnp)
+    return _barrier_of_squared(s, p["k"], p["dhat"])
+
+
+def _pt_edge_energy(x, p):
+    """Point–triangle barrier where the closest feature is the edge x[1]x[2];
+    x = (p, e0, e1, the third corner) (4, 3)."""
+    return _barrier_of_squared(geo._line2(x[0], x[1], x[2] - x[1], jnp), p["k"], p["dhat"])
+
+
+def _pt_vertex_energy(x, p):
+    """Point–triangle barrier where the closest feature is the corner x[1];
+    x = (p, the corner, the other two) (4, 3)."""
+    d = x[0] - x[1]
+    return _barrier_of_squared(geo._dot(d, d, jnp), p["k"], p["dhat"])
+
+
+def _ee_lines_energy(x, p):
+    """Edge–edge barrier (mollified as :func:`edge_edge_energy`) where the closest points
+    are interior to both edges; x = (a0, a1, b0, b1) (4, 3)."""
+    return _mollified(x, geo._plane2(x[0] - x[2], x[1] - x[0], x[3] - x[2], jnp), p)
+
+
+def _ee_point_edge_energy(x, p):
+    """Edge–edge barrier where a vertex is closest to the other edge's interior;
+    x = (the vertex, the other end of its edge, the other edge's two ends) (4, 3)."""
+    return _mollified(x, geo._line2(x[0], x[2], x[3] - x[2], jnp), p)
+
+
+def _ee_points_energy(x, p):
+    """Edge–edge barrier where two vertices are closest; x = (a vertex, the other end of
+    its edge, the other vertex, the other end of its edge) (4, 3)."""
+    d = x[0] - x[2]
+    return _mollified(x, geo._dot(d, d, jnp), p)
+
+
+def _classify_pt(xl, p):
+    """(case (m,), active (m,)) of node–triangle stencils xl (m, 4, 3), on the host."""
+    s, case = geo.pt_distance2(xl[:, 0], xl[:, 1], xl[:, 2], xl[:, 3])
+    return case, s < p["dhat"] ** 2
+
+
+def _classify_ee(xl, p):
+    """(case (m,), active (m,)) of edge–edge stencils xl (m, 4, 3), on the host."""
+    s, case = geo.ee_distance2(xl[:, 0], xl[:, 1], xl[:, 2], xl[:, 3])
+    return case, s < p["dhat"] ** 2
+
+
+#: the point–triangle energy by piece (:data:`PT_CASES`: the face, an edge, a corner)
+PT_PIECES = Cases(
+    _classify_pt,
+    (_pt_face_energy, _pt_edge_energy, _pt_vertex_energy),
+    (0, 1, 1, 1, 2, 2, 2),
+    ((0, 1, 2, 3), (0, 1, 2, 3), (0, 2, 3, 1), (0, 3, 1, 2))
+    + ((0, 1, 2, 3), (0, 2, 3, 1), (0, 3, 1, 2)),
+)
+#: the edge–edge energy by piece (:data:`EE_CASES`: the lines, a vertex and an edge, two
+#: vertices)
+EE_PIECES = Cases(
+    _classify_ee,
+    (_ee_lines_energy, _ee_point_edge_energy, _ee_points_energy),
+    (0, 1, 1, 1, 1, 2, 2, 2, 2),
+    ((0, 1, 2, 3), (0, 1, 2, 3), (1, 0, 2, 3), (2, 3, 0, 1), (3, 2, 0, 1))
+    + ((0, 1, 2, 3), (0, 1, 3, 2), (1, 0, 2, 3), (1, 0, 3, 2)),
+)
 
 
 # ---------------------------------------------------------------------------- solver side
@@ -314,7 +399,7 @@ class ContactSolver:
         self._key = b""
         self._asm = base
         self._cand = None
-        self._list = None  # the Verlet list: (x_ref (n, 3), skin, pt pairs, ee pairs)
+        self._list = None  # the Verlet list: (x_ref (n, 3), skin, pt pairs, ee pairs, reach)
         self.lips = None
         if self.self_contact is None:
             return
@@ -355,6 +440,7 @@ class ContactSolver:
         # a quarter edge: a sheet's own neighbours (a hinge's opposite corner ~0.7 edge
         # away in its plane) stay out of the list; a whole edge put ~20 pairs a node in it
         self.skin = 0.25 * h
+        self._pad = self.radius * (1.0 + 2e-7)
         self.fixed = fixed
 
     def rebased(self, base) -> ContactSolver:
@@ -415,7 +501,10 @@ class ContactSolver:
         """
         no = np.zeros((0, 2), np.int64)
         self._sync()  # before the step's candidates are trusted
-        cand = self._from_step(x) if radius == self.radius and excluded is None else None
+        cand = None
+        if excluded is None:
+            cand = self._from_step(x) if radius == self.radius else None
+            cand = self._from_list(x, radius) if cand is None else cand
         excluded = self._excluded if excluded is None else excluded
         if cand is not None:
             pt, ee = cand
@@ -449,6 +538,27 @@ class ContactSolver:
             return None
         return c["pt"], c["ee"]
 
+    def _from_list(self, x, radius: float):
+        """The Verlet list's (pt, ee) pairs if they hold every pair within ``radius`` at
+        x: each node within ``(reach - radius) / 2`` of where the list was built, for the
+        list's reach (pairs closer than it there)."""
+        lst = self._list
+        if lst is None or lst[0].shape != x.shape:
+            return None
+        x_ref, reach = lst[0], lst[4]
+        d = x - x_ref
+        if float(geo._dot(d, d).max()) > (0.5 * (reach - radius)) ** 2:
+            return None
+        return lst[2], lst[3]
+
+    def _build_list(self, x, pad: float, skin: float) -> None:
+        """The Verlet list at x: every pair closer than ``pad + skin`` (see :meth:`_listed`)."""
+        pt, _ = point_triangle_pairs(x, self.triangles, pad + skin, self.excluded, nodes=self.nodes)
+        ee = np.zeros((0, 2), np.int64)
+        if self.edges is not None:
+            ee, _ = edge_edge_pairs(x, self.edges, pad + skin, self.excluded)
+        self._list = (x.copy(), skin, pt, ee, pad + skin)
+
     def assembler(self, x, release: bool = True):
         """The assembler for the contact sets at x (the same object while they are
         unchanged); with ``release`` (Newton's accepted iterates) the :class:`Lips` are
@@ -476,6 +586,7 @@ class ContactSolver:
                     {"k": self.k[pt[:, 0]], "dhat": np.full(len(pt), self.dhat)},
                     translation_invariant=True,
                     active=point_triangle_active,
+                    cases=PT_PIECES,
                 )
             )
         if len(ee):
@@ -492,6 +603,7 @@ class ContactSolver:
                     },
                     translation_invariant=True,
                     active=edge_edge_active,
+                    cases=EE_PIECES,
                 )
             )
         if not sets:
@@ -531,13 +643,9 @@ class ContactSolver:
                 return lst[2], lst[3], (0.5 * skin - far) / vmax, False
         # up to half an edge: a longer step is covered in part (step_limit)
         skin = min(max(self.skin, 2.5 * cap * vmax), 2.0 * self.skin)
-        pt, _ = point_triangle_pairs(x, self.triangles, pad + skin, self.excluded, nodes=self.nodes)
-        ee = np.zeros((0, 2), np.int64)
-        if self.edges is not None:
-            ee, _ = edge_edge_pairs(x, self.edges, pad + skin, self.excluded)
-        self._list = (x.copy(), skin, pt, ee)
+        self._build_list(x, pad, skin)
         part = min(cap, 0.5 * skin / vmax) if vmax > 0 else cap
-        return pt, ee, part, part >= cap
+        return self._list[2], self._list[3], part, part >= cap
 
     def step_limit(self, x, dx) -> float:
         """Largest safe fraction α in (0, 1] of the step dx (see :func:`safe_step`).
@@ -559,7 +667,7 @@ class ContactSolver:
         cand = {} if sc else None
         # pairs that may come within the active radius (plus the tolerance of
         # _from_step) on the step: the next iterate's active set is among them
-        pad = self.radius * (1.0 + 2e-7) if sc else 0.0
+        pad = self._pad if sc else 0.0
         kw = dict(
             ground=g,
             triangles=self.triangles if sc else None,
@@ -606,6 +714,10 @@ class ContactSolver:
                 )
         if self.self_contact is not None:
             self._update_lips(x)
+            # one broad phase for the start's pairs (touching, within d̂, the first
+            # active set) and the first step bound's: the Verlet list at x, with the
+            # skin _listed gives a long step
+            self._build_list(x, self._pad, 2.0 * self.skin)
             if hold:
                 (pt, d), (ee, ed) = self._pairs(x, self._touch)
                 touch_pt, touch_ee = pt[d <= self._touch], ee[ed <= self._touch]

@@ -353,3 +353,54 @@ def test_edge_edge_energy_rigid_invariance_zero_beyond_dhat_inf_at_touch(rng):
         p = _pe(x)
         assert float(contact.edge_edge_energy(x, p)) == np.inf
         assert np.all(np.isfinite(jax.grad(contact.edge_edge_energy)(x, p)))
+
+
+def _piece_checks(cases, whole, xs, ps):
+    """Each x (4, 3) through its case's piece (``cases.classify``, reordered stencil):
+    the whole energy's value, gradient and Hessian, mapped back to the stencil's order."""
+    X = np.stack(xs)
+    P = {k: np.array([p[k] for p in ps], float) for k in ps[0]}
+    case, active = cases.classify(X, P)
+    seen = set()
+    for i, x in enumerate(xs):
+        p = {k: v[i] for k, v in P.items()}
+        c = int(case[i])
+        perm = np.asarray(cases.perm[c])
+        f = cases.energies[cases.family[c]]
+        e = float(whole(jnp.asarray(x), p))
+        assert bool(active[i]) == (e != 0.0)
+        ep = float(f(jnp.asarray(x[perm]), p))
+        assert ep == pytest.approx(e, rel=1e-13, abs=1e-300), (c, ep, e)
+        g = np.asarray(jax.grad(whole)(jnp.asarray(x), p))
+        gp = np.empty_like(g)
+        gp[perm] = np.asarray(jax.grad(f)(jnp.asarray(x[perm]), p))
+        np.testing.assert_allclose(gp, g, rtol=0, atol=1e-12 * np.abs(g).max())
+        H = np.asarray(jax.hessian(whole)(jnp.asarray(x), p)).reshape(12, 12)
+        Hp = np.asarray(jax.hessian(f)(jnp.asarray(x[perm]), p)).reshape(12, 12)
+        d = (3 * perm[:, None] + np.arange(3)).ravel()  # piece dof j is stencil dof d[j]
+        back = np.empty_like(Hp)
+        back[np.ix_(d, d)] = Hp
+        np.testing.assert_allclose(back, H, rtol=0, atol=1e-11 * np.abs(H).max())
+        seen.add(c)
+    return seen
+
+
+def test_each_point_triangle_case_through_its_piece_is_the_whole_energy(rng):
+    """The pieces :class:`~shelljax.assembly.Combined` differentiates a pair through
+    (its case found on the host) give the whole energy's derivatives in every case."""
+    xs = [_x(n, rng) for n in POINTS] + [_x(n) for n in POINTS]
+    xs.append(np.vstack([[5.0, 5.0, 5.0], TRI]))  # beyond d̂: inactive
+    ps = [{"k": 2.0, "dhat": DHAT}] * len(xs)
+    assert _piece_checks(contact.PT_PIECES, contact.point_triangle_energy, xs, ps) == set(
+        range(len(contact.CASES))
+    )
+
+
+def test_each_edge_edge_case_through_its_piece_is_the_whole_energy(rng):
+    xs = [_xe(n, rng) for n in EDGES_B] + [_xe(n) for n in EDGES_B]
+    xs += [_near_parallel(a, rng=rng) for a in (0.003, 0.05)]  # mollified, and not
+    xs += [x for x in (rng.normal(size=(4, 3)) * 0.3 for _ in range(8))]
+    ps = [_pe(x) for x in xs]
+    assert _piece_checks(contact.EE_PIECES, contact.edge_edge_energy, xs, ps) == set(
+        range(len(contact.EE_CASES))
+    )
