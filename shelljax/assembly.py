@@ -227,7 +227,7 @@ class ElementSet:
         active: optional ``active(x_local, params) -> bool``, pure JAX: where False the
             element's energy and all its derivatives vanish (a barrier beyond its
             activation distance); a :class:`Combined` then differentiates the other
-            elements only.
+            elements only (with ``cases``, those ``cases.classify`` finds active).
         scalars: optional (m, 3r) *scalar unknowns* of each stencil, as flat ids into
             the state (row-major, ``3·node + component``); they come after the k node
             rows as r rows of three (x_local is (k + r, 3)). Unlike a node row, each is
@@ -966,8 +966,13 @@ class Combined:
     ):
         """(rows, xl (size, k + r, 3), params) of each chunk of set s (its elements
         ``sel``, default all) at x; the last chunk padded with copies of its first element."""
-        xl = np.asarray(s.local(x), dtype=self.dtype)
-        return _chunked(xl, jax.tree_util.tree_map(np.asarray, s.params), sel, size)
+        return _chunked(*self._local(s, x), sel, size)
+
+    def _local(self, s: ElementSet, x):
+        """(xl (m, k + r, 3), params) of set s at x, as NumPy arrays."""
+        return np.asarray(s.local(x), dtype=self.dtype), jax.tree_util.tree_map(
+            np.asarray, s.params
+        )
 
     def _kernels(self, s: ElementSet, energy: Callable | None = None):
         """The chunk kernels of set s (of its piece ``energy``, default the whole energy)."""
@@ -984,8 +989,7 @@ class Combined:
     def _by_piece(self, s: ElementSet, x, hess: bool):
         """(rows, outputs) of each derivative kernel call of set s (``s.cases``), every
         active element through its piece's kernel, its outputs in the set's stencil order."""
-        xl = np.asarray(s.local(x), dtype=self.dtype)
-        params = jax.tree_util.tree_map(np.asarray, s.params)
+        xl, params = self._local(s, x)
         c = s.cases
         case, act = c.classify(xl, params)
         piece = np.asarray(c.family)[case]

@@ -37,6 +37,7 @@ The host side (broad phase, CCD, intersection test) is :mod:`shelljax.contact_ge
 from __future__ import annotations
 
 import copy
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -360,6 +361,16 @@ def _ee_pairs_distance2(x, i, j, edges):
     return geo.ee_distance2(x[a[:, 0]], x[a[:, 1]], x[b[:, 0]], x[b[:, 1]])
 
 
+class _Verlet(NamedTuple):
+    """A Verlet list: the contact pairs closer than ``reach`` (pad + skin) at x_ref."""
+
+    x_ref: np.ndarray  # (n, 3)
+    skin: float
+    pt: np.ndarray  # (P, 2) node, triangle
+    ee: np.ndarray  # (Q, 2) edge, edge
+    reach: float
+
+
 class ContactSolver:
     """What :func:`shelljax.newton.newton` needs for a scene with contact.
 
@@ -399,7 +410,7 @@ class ContactSolver:
         self._key = b""
         self._asm = base
         self._cand = None
-        self._list = None  # the Verlet list: (x_ref (n, 3), skin, pt pairs, ee pairs, reach)
+        self._list: _Verlet | None = None
         self.lips = None
         if self.self_contact is None:
             return
@@ -497,7 +508,8 @@ class ContactSolver:
         the solver's own.
 
         At an iterate on the last bounded step (the usual case) the step bound's swept
-        candidates hold every such pair: only their distances are computed then.
+        candidates hold every such pair, and near where the Verlet list was built (a
+        solve's start) the list does: only their distances are computed then.
         """
         no = np.zeros((0, 2), np.int64)
         self._sync()  # before the step's candidates are trusted
@@ -543,13 +555,12 @@ class ContactSolver:
         x: each node within ``(reach - radius) / 2`` of where the list was built, for the
         list's reach (pairs closer than it there)."""
         lst = self._list
-        if lst is None or lst[0].shape != x.shape:
+        if lst is None or lst.x_ref.shape != x.shape:
             return None
-        x_ref, reach = lst[0], lst[4]
-        d = x - x_ref
-        if float(geo._dot(d, d).max()) > (0.5 * (reach - radius)) ** 2:
+        d = x - lst.x_ref
+        if float(geo._dot(d, d).max()) > (0.5 * (lst.reach - radius)) ** 2:
             return None
-        return lst[2], lst[3]
+        return lst.pt, lst.ee
 
     def _build_list(self, x, pad: float, skin: float) -> None:
         """The Verlet list at x: every pair closer than ``pad + skin`` (see :meth:`_listed`)."""
@@ -557,7 +568,7 @@ class ContactSolver:
         ee = np.zeros((0, 2), np.int64)
         if self.edges is not None:
             ee, _ = edge_edge_pairs(x, self.edges, pad + skin, self.excluded)
-        self._list = (x.copy(), skin, pt, ee, pad + skin)
+        self._list = _Verlet(x.copy(), skin, pt, ee, pad + skin)
 
     def assembler(self, x, release: bool = True):
         """The assembler for the contact sets at x (the same object while they are
@@ -633,19 +644,19 @@ class ContactSolver:
         vmax = float(np.sqrt(geo._dot(dx, dx)).max())
         cap = min(1.0, self.reach / vmax) if vmax > 0 else 1.0  # safe_step's reach cap
         lst = self._list
-        if lst is not None and lst[0].shape == x.shape:
-            x_ref, skin = lst[0], lst[1]
+        if lst is not None and lst.x_ref.shape == x.shape:
+            x_ref, skin = lst.x_ref, lst.skin
             d0, d1 = x - x_ref, x + cap * dx - x_ref
             if float(np.maximum(geo._dot(d0, d0), geo._dot(d1, d1)).max()) <= 0.25 * skin**2:
-                return lst[2], lst[3], cap, True  # the whole step (a segment in the balls)
+                return lst.pt, lst.ee, cap, True  # the whole step (a segment in the balls)
             far = float(np.sqrt(geo._dot(d0, d0).max()))
             if far < 0.25 * skin:  # a useful part of it
-                return lst[2], lst[3], (0.5 * skin - far) / vmax, False
+                return lst.pt, lst.ee, (0.5 * skin - far) / vmax, False
         # up to half an edge: a longer step is covered in part (step_limit)
         skin = min(max(self.skin, 2.5 * cap * vmax), 2.0 * self.skin)
         self._build_list(x, pad, skin)
         part = min(cap, 0.5 * skin / vmax) if vmax > 0 else cap
-        return self._list[2], self._list[3], part, part >= cap
+        return self._list.pt, self._list.ee, part, part >= cap
 
     def step_limit(self, x, dx) -> float:
         """Largest safe fraction α in (0, 1] of the step dx (see :func:`safe_step`).
