@@ -27,6 +27,7 @@ import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache, partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -541,6 +542,16 @@ def _scalar_pairs(s: ElementSet, N: int) -> np.ndarray:
     return np.concatenate(parts)
 
 
+class Pending(NamedTuple):
+    """An :meth:`Assembler.dispatch`: the kernel's outputs (JAX arrays, still being
+    computed; None without sets) for ``assembler`` at ``x`` in Hessian ``mode``."""
+
+    assembler: Assembler
+    x: np.ndarray
+    mode: str
+    outputs: tuple | None
+
+
 @dataclass(eq=False)
 class Assembler:
     """Energy, gradient and sparse Hessian of a sum of element sets over n nodes.
@@ -785,7 +796,9 @@ class Assembler:
             g[self.fixed] = 0.0
         return float(e), g
 
-    def evaluate(self, x, mode: str = "exact", eliminate: bool = True):
+    def evaluate(
+        self, x, mode: str = "exact", eliminate: bool = True, pending: Pending | None = None
+    ):
         """(energy, gradient (n, 3), Hessian CSR (3n, 3n)) at x.
 
         Args:
@@ -793,19 +806,16 @@ class Assembler:
                 Hessian projected onto the PSD cone) or ``"gauss-newton"`` (``2JᵀJ`` of
                 each element's residual; PSD by construction).
             eliminate: apply the fixed-node elimination.
+            pending: this assembler's :meth:`dispatch` at this x and mode (its kernel
+                already running), else the evaluation is dispatched here.
         """
-        if mode not in HESSIAN_MODES:
-            raise ValueError(f"unknown Hessian mode {mode!r}; use one of {HESSIAN_MODES}")
+        if pending is None or pending.assembler is not self or pending.mode != mode:
+            pending = self.dispatch(x, mode)
+        elif pending.x is not x:
+            raise ValueError("pending: dispatched at another x")
         n = self.n_nodes
-        if self.sets:
-            e, g, data = self._kernels[2](
-                self._pad_x(x),
-                self._arrays,
-                self._slot_arrays,
-                self._full_of_upper_j,
-                nnz_up_cap=self.nnz_upper_cap,
-                mode=mode,
-            )
+        if pending.outputs is not None:
+            e, g, data = pending.outputs
             e = float(e)
             g = np.array(np.asarray(g)[:n], dtype=np.float64)
             data = np.array(np.asarray(data)[: self.nnz], dtype=np.float64)
@@ -819,9 +829,39 @@ class Assembler:
         H.has_sorted_indices = True  # the pattern lists each row's columns in order
         return e, g, H
 
+    def dispatch(self, x, mode: str = "exact") -> Pending:
+        """Launch :meth:`evaluate`'s kernel at x without waiting for it (JAX dispatches
+        asynchronously): the host can work meanwhile (a contact solve finds the next
+        iterate's pairs) and pass the result to ``evaluate(x, mode, pending=...)``."""
+        if mode not in HESSIAN_MODES:
+            raise ValueError(f"unknown Hessian mode {mode!r}; use one of {HESSIAN_MODES}")
+        out = None
+        if self.sets:
+            out = self._kernels[2](
+                self._pad_x(x),
+                self._arrays,
+                self._slot_arrays,
+                self._full_of_upper_j,
+                nnz_up_cap=self.nnz_upper_cap,
+                mode=mode,
+            )
+        return Pending(self, x, mode, out)
+
     def hessian(self, x, mode: str = "exact", eliminate: bool = False) -> sp.csr_matrix:
         """Sparse Hessian (3n, 3n) at x (exact, without elimination, by default)."""
         return self.evaluate(x, mode, eliminate)[2]
+
+
+@cache
+def _permuted(energy: Callable) -> Callable:
+    """``energy`` over a reordered stencil, as an energy of the set's stencil:
+    ``(xl (k, 3), {"perm": (k,), "p": params}) -> energy(xl[perm], params)``, so that its
+    derivatives come in the set's order (one wrapper per piece: its kernels compile once)."""
+
+    def reordered(xl, pp):
+        return energy(xl[pp["perm"]], pp["p"])
+
+    return reordered
 
 
 @cache
@@ -988,7 +1028,8 @@ class Combined:
 
     def _by_piece(self, s: ElementSet, x, hess: bool):
         """(rows, outputs) of each derivative kernel call of set s (``s.cases``), every
-        active element through its piece's kernel, its outputs in the set's stencil order."""
+        active element through its piece's kernel, its outputs in the set's stencil order
+        (the kernels reorder the stencil themselves: :func:`_permuted`)."""
         xl, params = self._local(s, x)
         c = s.cases
         case, act = c.classify(xl, params)
@@ -999,25 +1040,11 @@ class Combined:
             rows = np.flatnonzero(act & (piece == f))
             if not len(rows):
                 continue
-            P = perm[rows]
-            xf = np.take_along_axis(xl[rows], P[:, :, None], 1)
-            pf = jax.tree_util.tree_map(lambda a, rows=rows: a[rows], params)
-            k = self._kernels(s, energy)[2 if hess else 1]
-            for j, xc, pc in _chunked(xf, pf, None, DERIV_CHUNK):
-                runs.append((rows[j], P[j], k(xc, pc)))
-        out = []
-        for rows, P, res in runs:
-            m = len(rows)
-            e, ge, *He = (np.asarray(a)[:m] for a in res)
-            # back to the set's order: row j of the piece's stencil is row P[j] of the set's
-            inv = np.argsort(P, axis=1)
-            ge = np.take_along_axis(ge, inv[:, :, None], 1)
-            if He:
-                di = (3 * inv[:, :, None] + np.arange(3)).reshape(m, -1)
-                H = np.take_along_axis(He[0], di[:, :, None], 1)
-                He = [np.take_along_axis(H, di[:, None, :], 2)]
-            out.append((rows, (e, ge, *He)))
-        return out
+            pf = {"perm": perm[rows], "p": jax.tree_util.tree_map(lambda a, r=rows: a[r], params)}
+            k = self._kernels(s, _permuted(energy))[2 if hess else 1]
+            for j, xc, pc in _chunked(xl[rows], pf, None, DERIV_CHUNK):
+                runs.append((rows[j], k(xc, pc)))
+        return runs
 
     def _per_element(self, s: ElementSet, x, which: int = 0) -> np.ndarray:
         """(m,) each element's energy (which 0) or activity (3) at x."""
@@ -1093,13 +1120,18 @@ class Combined:
         e1, g1, _ = self._extra(x, False, eliminate)
         return e0 + e1, g0 + g1
 
-    def evaluate(self, x, mode: str = "exact", eliminate: bool = True):
-        """(energy, gradient (n, 3), Hessian CSR (3n, 3n)) at x (see :meth:`Assembler.evaluate`).
+    def evaluate(
+        self, x, mode: str = "exact", eliminate: bool = True, pending: Pending | None = None
+    ):
+        """(energy, gradient (n, 3), Hessian CSR (3n, 3n)) at x (see :meth:`Assembler.evaluate`;
+        ``pending``: the base's :meth:`Assembler.dispatch` at x).
 
         The sets' Hessians are exact in ``"exact"`` mode and projected per element to
         their PSD parts in the others (IPC's treatment of contact barriers)."""
-        e0, g0, H0 = self.base.evaluate(x, mode, eliminate)
+        if pending is None or pending.assembler is not self.base or pending.mode != mode:
+            pending = self.base.dispatch(x, mode)  # runs while the host works on the pairs
         e1, g1, data = self._extra(x, True, eliminate, project=mode != "exact")
+        e0, g0, H0 = self.base.evaluate(x, mode, eliminate, pending)
         data[self._map_base] += H0.data
         N = 3 * self.n_nodes
         H = sp.csr_matrix((data, self.indices, self.indptr), shape=(N, N))

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
+from functools import cache
 
 import numpy as np
 import scipy.sparse as sp
@@ -77,6 +78,33 @@ class _Pattern:
         )
 
 
+#: PARDISO systems up to this many unknowns let MKL's OpenMP threads sleep as soon as a
+#: call returns (``kmp_set_blocktime(0)``). By default they spin for 200 ms, holding the
+#: second of two cores while the host and JAX work between factorisations: the tube's pin
+#: move with contact (1,953 unknowns) took 0.71-0.79 s with them spinning and 0.51-0.57 s
+#: without, at half the CPU time. Contact-free Gauss–Newton iterations are the same
+#: either way up to 40x60 (7,503 unknowns); at 60x90 (16,653) a factorisation took 25 ms
+#: with spinning threads and 33-35 ms without, so larger systems keep the default.
+#: A ``KMP_BLOCKTIME`` in the environment is left to rule.
+SLEEP_DOFS = 10_000
+
+
+@cache
+def _openmp(mkl: str):
+    """(Intel's OpenMP runtime beside the MKL library at path ``mkl``, its default
+    blocktime in ms), or None where there is none (another threading layer)."""
+    import ctypes
+
+    for name in ("libiomp5.so", "libiomp5.dylib", "libiomp5md.dll"):
+        for path in (os.path.join(os.path.dirname(mkl), name), name):
+            try:
+                lib = ctypes.CDLL(path)
+                return lib, int(lib.kmp_get_blocktime())
+            except (OSError, AttributeError):
+                continue
+    return None
+
+
 class _Pardiso:
     """MKL PARDISO: symbolic analysis (phase 11) once per pattern, numeric (22) per matrix."""
 
@@ -105,6 +133,9 @@ class _Pardiso:
         import pypardiso
 
         self.solver.set_phase(phase)
+        omp = None if "KMP_BLOCKTIME" in os.environ else _openmp(self.solver.libmkl._name)
+        if omp is not None:  # (per calling thread: set on every call)
+            omp[0].kmp_set_blocktime(0 if self.pat.n <= SLEEP_DOFS else omp[1])
         try:
             # _call_pardiso is the only way pypardiso offers to run one phase alone
             return self.solver._call_pardiso(A, b)

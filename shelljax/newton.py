@@ -371,6 +371,10 @@ def newton(
     if lag and contact is None and mode != "exact" and not definite:
         chord, chord_age = facs[True].latest(3 * asm.n_nodes), facs[True].lag_age
     use_chord = chord is not None and chord_age < lag
+
+    def use_chord_after(alpha):  # whether the next iteration steps with the lagged factor
+        return chord is not None and chord_age < lag and alpha == 1.0 and mode != "exact"
+
     if use_chord:
         (e, g), H = asm.energy_gradient(x), None
     else:
@@ -517,11 +521,16 @@ def newton(
                 or uncapped
             ):
                 mode = "exact"
+        pending = None
         if contact is not None:
+            base = getattr(contact, "base", None)
+            if pre is None and not use_chord_after(alpha) and hasattr(base, "dispatch"):
+                # the scene's terms start evaluating at x while the host finds the pairs
+                pending = base.dispatch(x, mode)
             asm = contact.assembler(x)  # contact pairs re-detected at the new iterate
         # the next iteration steps with the lagged factor while it keeps full steps (and,
         # after a chord step, halves the gradient): only energy and gradient needed then
-        use_chord = chord is not None and chord_age < lag and alpha == 1.0 and mode != "exact"
+        use_chord = use_chord_after(alpha)
         if pre is not None and pre[0] is asm and pre[1] == mode:
             e, g, H = pre[2:]
         elif use_chord:
@@ -530,7 +539,9 @@ def newton(
             if not factorised and np.abs(g).max() > 0.5 * gn:
                 use_chord = False
         else:
-            e, g, H = asm.evaluate(x, mode)
+            e, g, H = (
+                asm.evaluate(x, mode) if pending is None else asm.evaluate(x, mode, pending=pending)
+            )
         rec = {
             "iteration": it + 1,
             "energy": float(e),

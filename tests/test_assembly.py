@@ -505,3 +505,30 @@ def test_contact_pairs_differentiated_by_piece_equal_the_whole_energys_derivativ
     np.testing.assert_allclose(
         by_piece.energy_gradient(x)[1], g0, rtol=0, atol=1e-13 * abs(g0).max()
     )
+
+
+def test_a_dispatched_evaluation_is_the_evaluation_and_belongs_to_its_x_and_mode():
+    """``Assembler.dispatch`` launches the kernel without waiting; ``evaluate(x, mode,
+    pending=...)`` then gives what a plain evaluate gives, for an Assembler and for a
+    Combined over it (the contact solve's pairs found meanwhile). A pending evaluation of
+    another mode or assembler is not used; one dispatched at another x is refused."""
+    from shelljax.assembly import Combined
+
+    sc = sj.Scene.rectangle(1.0, 1.0, 6, 6).with_self_contact(dhat=0.05)
+    v = sc.sheet.vertices
+    x = np.column_stack([v, np.zeros(len(v))])
+    top = v[:, 1] > 0.5 + 1e-9
+    x[top] = np.column_stack([v[top, 0], 1.0 - v[top, 1], np.full(top.sum(), 0.02)])
+    comb = sc.compile().contact.assembler(x)
+    assert isinstance(comb, Combined) and comb.extra
+    base = comb.base
+    for asm in (base, comb):
+        for mode in ("exact", "gauss-newton"):
+            e0, g0, H0 = asm.evaluate(x, mode)
+            for pend in (base.dispatch(x, mode), base.dispatch(x, "project")):
+                e1, g1, H1 = asm.evaluate(x, mode, pending=pend)
+                assert e1 == e0 and np.array_equal(g1, g0) and np.array_equal(H1.data, H0.data)
+    with pytest.raises(ValueError, match="another x"):
+        base.evaluate(x, "exact", pending=base.dispatch(x + 0.0, "exact"))
+    with pytest.raises(ValueError, match="unknown Hessian mode"):
+        base.dispatch(x, "newest")

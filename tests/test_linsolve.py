@@ -155,3 +155,32 @@ def test_hybrid_switches_to_the_exact_hessian_and_converges_quadratically_to_a_m
 def test_unknown_hessian_treatment_is_refused():
     with pytest.raises(ValueError, match="unknown Hessian treatment"):
         sj.solve(SCENE, hessian="newton")
+
+
+@pytest.mark.skipif("pardiso" not in BACKENDS, reason="pypardiso not installed")
+def test_mkls_threads_sleep_after_small_pardiso_systems_and_spin_after_large_ones(monkeypatch):
+    """Up to SLEEP_DOFS unknowns MKL's OpenMP threads sleep as soon as PARDISO returns
+    (they would hold the second core for 200 ms); above, they keep the runtime's default;
+    a KMP_BLOCKTIME of the user's is left alone."""
+    from shelljax import linsolve
+
+    monkeypatch.delenv("KMP_BLOCKTIME", raising=False)
+    fac = Factorizer("pardiso")
+    fac(_spd(1))
+    omp = linsolve._openmp(fac._impl.solver.libmkl._name)
+    if omp is None:
+        pytest.skip("MKL without Intel's OpenMP runtime")
+    lib, default = omp
+    assert lib.kmp_get_blocktime() == 0
+    n = linsolve.SLEEP_DOFS + 1
+    big = sp.diags(
+        [np.full(n - 1, -1.0), np.full(n, 4.0), np.full(n - 1, -1.0)], [-1, 0, 1]
+    ).tocsr()
+    x = Factorizer("pardiso")(big)(np.ones(n))
+    assert np.abs(big @ x - 1.0).max() < 1e-10
+    assert lib.kmp_get_blocktime() == default
+    monkeypatch.setenv("KMP_BLOCKTIME", "7")
+    lib.kmp_set_blocktime(7)
+    Factorizer("pardiso")(_spd(2))
+    assert lib.kmp_get_blocktime() == 7
+    lib.kmp_set_blocktime(default)
