@@ -331,12 +331,12 @@ def _swept_boxes(x, dx, prims, pad):
     return lo - pad, hi + pad
 
 
-def _overlapping(x, dx, prims_a, prims_b, pairs, pad):
-    """The rows of ``pairs`` whose primitives' boxes (node ids (P, k) and (P, l)), swept
+def _overlapping(x, dx, prims_a, prims_b, pad) -> np.ndarray:
+    """(P,) whether each pair's primitives' boxes (node ids (P, k) and (P, l)), swept
     over x → x + dx and padded by pad / 2, overlap."""
     lo_a, hi_a = _swept_boxes(x, dx, prims_a, 0.5 * pad)
     lo_b, hi_b = _swept_boxes(x, dx, prims_b, 0.5 * pad)
-    return pairs[_overlap_rows(lo_a, hi_a, lo_b, hi_b)]
+    return _overlap_rows(lo_a, hi_a, lo_b, hi_b)
 
 
 def pt_distances(x: np.ndarray, pairs: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -572,6 +572,7 @@ def safe_step(
     pad: float = 0.0,
     candidates: dict | None = None,
     pairs: tuple[np.ndarray, np.ndarray] | None = None,
+    distances: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> float:
     """Largest α in (0, 1] such that the step ``x + α dx`` provably crosses no contact.
 
@@ -593,7 +594,8 @@ def safe_step(
     step is among them (the solver's next active set is found there). ``pairs`` ((P, 2)
     node–triangle, (Q, 2) edge–edge): a superset of those pairs known to the caller (a
     Verlet list, :class:`~shelljax.elements.contact.ContactSolver`): the broad phase is
-    skipped and they are the candidates.
+    skipped and they are the candidates; ``distances`` ((P,), (Q,)): theirs at x, where
+    the caller has them (the solver computes the list's once an iterate).
     """
     x = np.asarray(x, float)
     dx = np.asarray(dx, float).reshape(x.shape)
@@ -619,8 +621,9 @@ def safe_step(
     if given is None:
         pairs, d = point_triangle_pairs(x, triangles, pad, excluded, nodes=nodes, dx=sweep)
     else:  # the listed pairs whose swept, padded boxes overlap (the broad phase's test)
-        pairs = _overlapping(x, sweep, given[0][:, :1], triangles[given[0][:, 1]], given[0], pad)
-        d = pt_distances(x, pairs, triangles)
+        m = _overlapping(x, sweep, given[0][:, :1], triangles[given[0][:, 1]], pad)
+        pairs = given[0][m]
+        d = pt_distances(x, pairs, triangles) if distances is None else distances[0][m]
     if len(pairs):
         jobs.append(("pt", pairs, d, pairs[:, :1], triangles[pairs[:, 1]]))
     if candidates is not None:
@@ -630,8 +633,9 @@ def safe_step(
             epairs, ed = edge_edge_pairs(x, edges, pad, excluded, dx=sweep)
         else:
             e1 = given[1]
-            epairs = _overlapping(x, sweep, edges[e1[:, 0]], edges[e1[:, 1]], e1, pad)
-            ed = ee_distances(x, epairs, edges)
+            m = _overlapping(x, sweep, edges[e1[:, 0]], edges[e1[:, 1]], pad)
+            epairs = e1[m]
+            ed = ee_distances(x, epairs, edges) if distances is None else distances[1][m]
         if candidates is not None:
             candidates["ee"] = epairs
         if len(epairs):

@@ -829,3 +829,38 @@ def test_a_start_touching_itself_is_held_like_a_cut_lip():
     gap = np.linalg.norm(r.x[left] - r.x[right], axis=1)
     assert gap.min() > s.self_contact.dhat
     assert m.contact.lips.held()[0].size == held_before[0]
+
+
+def test_an_iterates_list_distances_are_computed_once_and_never_stale(monkeypatch):
+    """The Verlet list's pair distances at an iterate serve both the pairs found there
+    (the assembler) and the bound of the step from there: computed once per iterate, and
+    anew at the next one; the sets and bounds equal those of a solver computing them
+    every time."""
+    s, x0, upper = _folded()
+    sc = s.with_self_contact(dhat=0.01)
+    solver = contact.ContactSolver(sc, sc.assembler)
+    fresh = contact.ContactSolver(sc, sc.assembler)
+    fresh._list_distances = lambda x: (
+        geo.pt_distances(x, fresh._list.pt, fresh.triangles),
+        geo.ee_distances(x, fresh._list.ee, fresh.edges),
+    )
+    calls = []
+    real = contact.pt_distances
+    monkeypatch.setattr(contact, "pt_distances", lambda *a: calls.append(len(a[1])) or real(*a))
+    x = x0.copy()
+    x[upper, 2] = 0.012
+    dx = np.zeros_like(x)
+    dx[upper, 1] = 0.02 * solver.skin
+    dx[upper, 2] = -0.002
+    for _ in range(3):
+        a = solver.step_limit(x, dx)
+        assert a == fresh.step_limit(x, dx) and a > 0
+        x = x + a * dx
+        calls.clear()
+        asm, ref = solver.assembler(x), fresh.assembler(x)
+        assert calls == [len(solver._list.pt)]  # once, for the new iterate
+        for u, v in zip(asm.extra, ref.extra, strict=True):
+            np.testing.assert_array_equal(u.idx, v.idx)
+        calls.clear()
+        solver.step_limit(x, dx)
+        assert calls == []  # the bound from x reuses them

@@ -411,6 +411,9 @@ class ContactSolver:
         self._asm = base
         self._cand = None
         self._list: _Verlet | None = None
+        # (x, the list, its pt and ee pairs' distances at x): computed once an iterate,
+        # for the pairs found there and the next step's bound
+        self._dist: tuple | None = None
         self.lips = None
         if self.self_contact is None:
             return
@@ -466,7 +469,7 @@ class ContactSolver:
     def _forget(self) -> None:
         """Drop what a solve leaves for its next iterates (the Verlet list, the last
         step's candidates, the pairs' assembler and pattern): a new solve starts afresh."""
-        self._list = self._cand = None
+        self._list = self._cand = self._dist = None
         self._key, self._asm = b"", self.base
 
     @property
@@ -513,14 +516,17 @@ class ContactSolver:
         """
         no = np.zeros((0, 2), np.int64)
         self._sync()  # before the step's candidates are trusted
-        cand = None
+        cand = dist = None
         if excluded is None:
-            cand = self._from_step(x) if radius == self.radius else None
-            cand = self._from_list(x, radius) if cand is None else cand
+            cand = self._from_list(x, radius)
+            if cand is not None:  # (their distances serve the next step's bound too)
+                dist = self._list_distances(x)
+            elif radius == self.radius:
+                cand = self._from_step(x)
         excluded = self._excluded if excluded is None else excluded
         if cand is not None:
             pt, ee = cand
-            d = pt_distances(x, pt, self.triangles)
+            d = pt_distances(x, pt, self.triangles) if dist is None else dist[0]
             pt, d = pt[d < radius], d[d < radius]
         else:
             pt, d = point_triangle_pairs(x, self.triangles, radius, excluded, nodes=self.nodes)
@@ -529,7 +535,7 @@ class ContactSolver:
         if self.edges is None:
             return out[0], (no, np.zeros(0))
         if cand is not None:
-            ed = ee_distances(x, ee, self.edges)
+            ed = ee_distances(x, ee, self.edges) if dist is None else dist[1]
             ee, ed = ee[ed < radius], ed[ed < radius]
         else:
             ee, ed = edge_edge_pairs(x, self.edges, radius, excluded)
@@ -561,6 +567,17 @@ class ContactSolver:
         if float(geo._dot(d, d).max()) > (0.5 * (lst.reach - radius)) ** 2:
             return None
         return lst.pt, lst.ee
+
+    def _list_distances(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """The distances at x of the Verlet list's pairs (pt (P,), ee (Q,)), computed once
+        an iterate: the pairs found at x and the bound of the step from x share them."""
+        lst, held = self._list, self._dist
+        if held is not None and held[1] is lst and np.array_equal(held[0], x):
+            return held[2], held[3]
+        dpt = pt_distances(x, lst.pt, self.triangles)
+        dee = ee_distances(x, lst.ee, self.edges) if self.edges is not None else np.zeros(0)
+        self._dist = (np.array(x, float), lst, dpt, dee)
+        return dpt, dee
 
     def _build_list(self, x, pad: float, skin: float) -> None:
         """The Verlet list at x: every pair closer than ``pad + skin`` (see :meth:`_listed`)."""
@@ -693,7 +710,10 @@ class ContactSolver:
         else:
             pt, ee, part, whole = listed
             vmax = float(np.sqrt(geo._dot(dx, dx)).max())
-            alpha = safe_step(x, dx, reach=part * vmax, candidates=cand, pairs=(pt, ee), **kw)
+            dist = self._list_distances(x)
+            alpha = safe_step(
+                x, dx, reach=part * vmax, candidates=cand, pairs=(pt, ee), distances=dist, **kw
+            )
             if not whole and not alpha < STEP_FRACTION * part:
                 cand = {}
                 alpha = safe_step(x, dx, reach=self.reach, candidates=cand, **kw)
