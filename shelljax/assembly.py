@@ -520,6 +520,32 @@ def _unique(a: np.ndarray) -> np.ndarray:
     return a[keep]
 
 
+def _block_entries(pairs: np.ndarray, n: int) -> np.ndarray:
+    """Sorted DOF keys ``r·3n + c`` of the 3x3 blocks of node pairs ``I·n + J`` (P,)."""
+    N = 3 * n
+    I, J = pairs // n, pairs % n
+    ab = np.arange(3)
+    keys = (3 * I[:, None, None] + ab[:, None]) * N + 3 * J[:, None, None] + ab
+    return np.sort(keys.ravel())
+
+
+def _block_slots(keys: np.ndarray, indptr: np.ndarray, pk: np.ndarray, n: int) -> np.ndarray:
+    """(m, 9k²) CSR slots of the element Hessians (3k, 3k) of stencils whose node pairs
+    are ``pk`` (m, k, k) (``I·n + J``), in a pattern (sorted DOF keys, row pointers)
+    holding their whole 3x3 blocks, whose three rows of a node have the same columns
+    (every term couples a node's three DOFs alike): one search per node pair, at the
+    block's first row; the others sit as far into their rows."""
+    N = 3 * n
+    I, J = pk // n, pk % n
+    first = np.searchsorted(keys, 3 * I * N + 3 * J) - indptr[3 * I]  # (m, k, k) column rank
+    ab = np.arange(3)
+    m, k = pk.shape[:2]
+    # (m, k, 3, k, 3): node p's DOF a against node q's DOF b
+    rows = indptr[3 * I[:, :, None, :, None] + ab[None, None, :, None, None]]
+    slots = rows + first[:, :, None, :, None] + ab[None, None, None, None, :]
+    return slots.reshape(m, 9 * k * k)
+
+
 def _node_pairs(sets, n: int) -> np.ndarray:
     """Sorted unique ``I·n + J`` of every pair of node rows of the sets' stencils, with
     the diagonal: the dense 3×3 blocks of the pattern."""
@@ -952,19 +978,30 @@ class Combined:
         self.extra = [s for s in sets if len(s)]
         self.sets = list(base.sets) + self.extra
         n, N = self.n_nodes, 3 * self.n_nodes
-        dofs, ekeys, pkeys = [], [], [base._key]
+        # sets of node stencils (contact pairs) couple whole 3x3 blocks: their entries and
+        # slots are found per node pair, 9x fewer searches than per entry
+        blocks = all(s.scalars is None for s in self.extra)
+        dofs, ekeys, pkeys, bkeys = [], [], [base._key], []
         for s in self.extra:
             idx = np.asarray(s.idx, np.int64)
             if idx.min() < 0 or idx.max() >= n:
                 raise ValueError(f"element set {s.name!r} references unknown nodes")
             d = s.dofs()
             dofs.append(d)
+            pk = idx[:, :, None] * n + idx[:, None, :]
             if not s.linear:
-                ekeys.append((d[:, :, None] * N + d[:, None, :]).reshape(len(s), -1))
-            pkeys.append((idx[:, :, None] * n + idx[:, None, :]).ravel())
+                if blocks:
+                    bkeys.append(pk)
+                else:
+                    ekeys.append((d[:, :, None] * N + d[:, None, :]).reshape(len(s), -1))
+            pkeys.append(pk.ravel())
         kb = base._dof_key
-        kc = _unique(np.concatenate([k.ravel() for k in ekeys])) if ekeys else kb[:0]
-        extra = kc[~_in_sorted(kc, kb)]  # the entries the scene's pattern lacks
+        if blocks:  # the node pairs the scene's pattern lacks, as their 3x3 blocks' entries
+            kc = _unique(np.concatenate([k.ravel() for k in bkeys])) if bkeys else kb[:0]
+            extra = _block_entries(kc[~_in_sorted(kc, base._key)], n)
+        else:
+            kc = _unique(np.concatenate([k.ravel() for k in ekeys])) if ekeys else kb[:0]
+            extra = kc[~_in_sorted(kc, kb)]  # the entries the scene's pattern lacks
         reuse = False
         if like is not None and like.base is base:
             # the pattern of `like`, grown by the new entries: pair sets change a few
@@ -993,11 +1030,14 @@ class Combined:
         self._key = _unique(np.concatenate(pkeys))
         fixed_dof = self.fixed_dof
         self._parts = []
-        ek = iter(ekeys)
+        ek = iter(bkeys if blocks else ekeys)
         for s, d in zip(self.extra, dofs, strict=True):
             slots = keep = None
             if not s.linear:
-                slots = np.searchsorted(keys, next(ek))
+                k = next(ek)
+                slots = (
+                    _block_slots(keys, self.indptr, k, n) if blocks else np.searchsorted(keys, k)
+                )
                 keep = ~(fixed_dof[d][:, :, None] | fixed_dof[d][:, None, :]).reshape(len(s), -1)
             self._parts.append((s, d, slots, keep))
 

@@ -428,6 +428,17 @@ def test_psd_part_in_the_translations_complement_equals_the_full_one(rng, k, row
     assert (np.linalg.eigvalsh(H).min(1) < -1e-3).all()  # every H indefinite: projected
 
 
+def _folded_pairs():
+    """(x, the contact assembler at x) of a 6x6 sheet with contact, its upper half folded
+    back over the lower, 0.02 above it."""
+    sc = sj.Scene.rectangle(1.0, 1.0, 6, 6).with_self_contact(dhat=0.05)
+    v = sc.sheet.vertices
+    x = np.column_stack([v, np.zeros(len(v))])
+    top = v[:, 1] > 0.5 + 1e-9
+    x[top] = np.column_stack([v[top, 0], 1.0 - v[top, 1], np.full(top.sum(), 0.02)])
+    return x, sc.compile().contact.assembler(x)
+
+
 def test_a_combined_like_an_earlier_one_keeps_or_grows_its_pattern_with_the_same_values():
     """``Combined(base, sets, like=earlier)``: the earlier pattern's very arrays when it
     holds every entry (fewer pairs: the linear solver keeps its analysis), grown when
@@ -436,13 +447,7 @@ def test_a_combined_like_an_earlier_one_keeps_or_grows_its_pattern_with_the_same
     connectivity ``_key`` that of the present sets only."""
     from shelljax.assembly import Combined
 
-    sc = sj.Scene.rectangle(1.0, 1.0, 6, 6).with_self_contact(dhat=0.05)
-    v = sc.sheet.vertices
-    x = np.column_stack([v, np.zeros(len(v))])
-    top = v[:, 1] > 0.5 + 1e-9  # the upper half folded back over the lower, 0.02 above it
-    x[top] = np.column_stack([v[top, 0], 1.0 - v[top, 1], np.full(top.sum(), 0.02)])
-    model = sc.compile()
-    full = model.contact.assembler(x)
+    x, full = _folded_pairs()
     assert isinstance(full, Combined) and full.extra
     base = full.base
 
@@ -514,12 +519,7 @@ def test_a_dispatched_evaluation_is_the_evaluation_and_belongs_to_its_x_and_mode
     another mode or assembler is not used; one dispatched at another x is refused."""
     from shelljax.assembly import Combined
 
-    sc = sj.Scene.rectangle(1.0, 1.0, 6, 6).with_self_contact(dhat=0.05)
-    v = sc.sheet.vertices
-    x = np.column_stack([v, np.zeros(len(v))])
-    top = v[:, 1] > 0.5 + 1e-9
-    x[top] = np.column_stack([v[top, 0], 1.0 - v[top, 1], np.full(top.sum(), 0.02)])
-    comb = sc.compile().contact.assembler(x)
+    x, comb = _folded_pairs()
     assert isinstance(comb, Combined) and comb.extra
     base = comb.base
     for asm in (base, comb):
@@ -532,3 +532,24 @@ def test_a_dispatched_evaluation_is_the_evaluation_and_belongs_to_its_x_and_mode
         base.evaluate(x, "exact", pending=base.dispatch(x + 0.0, "exact"))
     with pytest.raises(ValueError, match="unknown Hessian mode"):
         base.dispatch(x, "newest")
+
+
+def test_a_combineds_block_pattern_and_slots_are_its_entries_own():
+    """Node-stencil sets (contact pairs) find their pattern entries and Hessian slots per
+    node pair (3x3 blocks); they are those of a search per entry: every entry of each
+    element Hessian is in the pattern at its slot, and the entries the scene's pattern
+    lacks are exactly the new ones."""
+    from shelljax.assembly import Combined
+
+    _, full = _folded_pairs()
+    comb = Combined(full.base, full.extra)
+    N = 3 * comb.n_nodes
+    wanted = []
+    for s, d, slots, _ in comb._parts:
+        ek = (d[:, :, None] * N + d[:, None, :]).reshape(len(s), -1)
+        np.testing.assert_array_equal(comb._keys[slots], ek)
+        wanted.append(ek.ravel())
+    wanted = np.unique(np.concatenate(wanted))
+    lacking = wanted[~np.isin(wanted, full.base._dof_key)]
+    np.testing.assert_array_equal(comb._extra_keys, lacking)
+    assert set(comb._keys) == set(full.base._dof_key) | set(lacking)
