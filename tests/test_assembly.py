@@ -428,15 +428,17 @@ def test_psd_part_in_the_translations_complement_equals_the_full_one(rng, k, row
     assert (np.linalg.eigvalsh(H).min(1) < -1e-3).all()  # every H indefinite: projected
 
 
-def _folded_pairs():
+def _folded_pairs(bending: str = "hinge"):
     """(x, the contact assembler at x) of a 6x6 sheet with contact, its upper half folded
-    back over the lower, 0.02 above it."""
-    sc = sj.Scene.rectangle(1.0, 1.0, 6, 6).with_self_contact(dhat=0.05)
+    back over the lower, 0.02 above it (with ``bending``'s scalar unknowns, if any, 0)."""
+    sc = sj.Scene.rectangle(1.0, 1.0, 6, 6).with_self_contact(dhat=0.05).with_bending(bending)
     v = sc.sheet.vertices
     x = np.column_stack([v, np.zeros(len(v))])
     top = v[:, 1] > 0.5 + 1e-9
     x[top] = np.column_stack([v[top, 0], 1.0 - v[top, 1], np.full(top.sum(), 0.02)])
-    return x, sc.compile().contact.assembler(x)
+    model = sc.compile()
+    x = np.vstack([x, np.zeros((model.n_aux, 3))])
+    return x, model.contact.assembler(x)
 
 
 def test_a_combined_like_an_earlier_one_keeps_or_grows_its_pattern_with_the_same_values():
@@ -534,14 +536,16 @@ def test_a_dispatched_evaluation_is_the_evaluation_and_belongs_to_its_x_and_mode
         base.dispatch(x, "newest")
 
 
-def test_a_combineds_block_pattern_and_slots_are_its_entries_own():
+@pytest.mark.parametrize("bending", ["hinge", "midedge_dof"])
+def test_a_combineds_block_pattern_and_slots_are_its_entries_own(bending):
     """Node-stencil sets (contact pairs) find their pattern entries and Hessian slots per
     node pair (3x3 blocks); they are those of a search per entry: every entry of each
     element Hessian is in the pattern at its slot, and the entries the scene's pattern
-    lacks are exactly the new ones."""
+    lacks are exactly the new ones (also beside the mid-edge directors' scalar unknowns,
+    whose columns the rows of a node share)."""
     from shelljax.assembly import Combined
 
-    _, full = _folded_pairs()
+    _, full = _folded_pairs(bending)
     comb = Combined(full.base, full.extra)
     N = 3 * comb.n_nodes
     wanted = []

@@ -510,9 +510,10 @@ class ContactSolver:
         pairs whose nodes are all fixed left out; ``excluded``: other exclusions than
         the solver's own.
 
-        At an iterate on the last bounded step (the usual case) the step bound's swept
-        candidates hold every such pair, and near where the Verlet list was built (a
-        solve's start) the list does: only their distances are computed then.
+        Where the Verlet list covers x (the usual case) it holds every such pair: the
+        distances of all its pairs are computed there, once, and the bound of the step
+        from x reuses them (:meth:`_list_distances`); else, at an iterate on the last
+        bounded step, its swept candidates hold them; only then does a broad phase run.
         """
         no = np.zeros((0, 2), np.int64)
         self._sync()  # before the step's candidates are trusted
