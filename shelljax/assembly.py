@@ -520,13 +520,11 @@ def _unique(a: np.ndarray) -> np.ndarray:
     return a[keep]
 
 
-def _block_entries(pairs: np.ndarray, n: int) -> np.ndarray:
-    """Sorted DOF keys ``r·3n + c`` of the 3x3 blocks of node pairs ``I·n + J`` (P,)."""
-    N = 3 * n
+def _block_keys(pairs: np.ndarray, n: int) -> np.ndarray:
+    """(P, 3, 3) DOF keys ``r·3n + c`` of the 3x3 blocks of node pairs ``I·n + J`` (P,)."""
     I, J = pairs // n, pairs % n
-    ab = np.arange(3)
-    keys = (3 * I[:, None, None] + ab[:, None]) * N + 3 * J[:, None, None] + ab
-    return np.sort(keys.ravel())
+    a = np.arange(3)
+    return (3 * I[:, None, None] + a[:, None]) * (3 * n) + 3 * J[:, None, None] + a
 
 
 def _block_slots(keys: np.ndarray, indptr: np.ndarray, pk: np.ndarray, n: int) -> np.ndarray:
@@ -660,7 +658,7 @@ class Assembler:
         n = self.n_nodes
         N = 3 * n
         key = _node_pairs(sets, n)
-        I, J = key // n, key % n
+        I = key // n
         nptr = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(np.bincount(I, minlength=n), out=nptr[1:])
         deg = np.diff(nptr)
@@ -671,9 +669,7 @@ class Assembler:
         start = 9 * nptr[I][:, None] + 3 * a[None, :] * deg[I][:, None] + 3 * (p - nptr[I])[:, None]
         keys = np.empty(9 * len(key), dtype=np.int64)
         pos = (start[:, :, None] + a[None, None, :]).ravel()
-        keys[pos] = (
-            (3 * I[:, None, None] + a[None, :, None]) * N + 3 * J[:, None, None] + a[None, None, :]
-        ).ravel()
+        keys[pos] = _block_keys(key, n).ravel()
         scal = [_scalar_pairs(s, N) for s in sets if s.scalars is not None]
         if scal:
             keys = _unique(np.concatenate([keys, *scal]))
@@ -998,7 +994,7 @@ class Combined:
         kb = base._dof_key
         if blocks:  # the node pairs the scene's pattern lacks, as their 3x3 blocks' entries
             kc = _unique(np.concatenate([k.ravel() for k in bkeys])) if bkeys else kb[:0]
-            extra = _block_entries(kc[~_in_sorted(kc, base._key)], n)
+            extra = np.sort(_block_keys(kc[~_in_sorted(kc, base._key)], n).ravel())
         else:
             kc = _unique(np.concatenate([k.ravel() for k in ekeys])) if ekeys else kb[:0]
             extra = kc[~_in_sorted(kc, kb)]  # the entries the scene's pattern lacks

@@ -312,7 +312,9 @@ def newton(
     taken from it at every accepted iterate (the contact set re-detected) and each
     Newton step is scaled by its conservative step bound before the line search, so no
     trial point crosses a contact. x0 must then be above a ground (``ValueError``); its
-    touching pairs are held out of contact until apart (``check``).
+    touching pairs are held out of contact until apart (``check``). Where it has a
+    ``base`` assembler (the scene's other terms), their evaluation at a new iterate is
+    dispatched before the pairs are found there (:meth:`Assembler.dispatch`).
     Without it nothing of this runs.
 
     ``factorizers``: from :func:`new_factorizers`, to keep PARDISO's symbolic analysis
@@ -371,10 +373,6 @@ def newton(
     if lag and contact is None and mode != "exact" and not definite:
         chord, chord_age = facs[True].latest(3 * asm.n_nodes), facs[True].lag_age
     use_chord = chord is not None and chord_age < lag
-
-    def use_chord_after(alpha):  # whether the next iteration steps with the lagged factor
-        return chord is not None and chord_age < lag and alpha == 1.0 and mode != "exact"
-
     if use_chord:
         (e, g), H = asm.energy_gradient(x), None
     else:
@@ -521,16 +519,16 @@ def newton(
                 or uncapped
             ):
                 mode = "exact"
+        # the next iteration steps with the lagged factor while it keeps full steps (and,
+        # after a chord step, halves the gradient): only energy and gradient needed then
+        use_chord = chord is not None and chord_age < lag and alpha == 1.0 and mode != "exact"
         pending = None
-        if contact is not None:
+        if contact is not None:  # (no lagged factor with contact: a full evaluation follows)
             base = getattr(contact, "base", None)
-            if pre is None and not use_chord_after(alpha) and hasattr(base, "dispatch"):
+            if pre is None and hasattr(base, "dispatch"):
                 # the scene's terms start evaluating at x while the host finds the pairs
                 pending = base.dispatch(x, mode)
             asm = contact.assembler(x)  # contact pairs re-detected at the new iterate
-        # the next iteration steps with the lagged factor while it keeps full steps (and,
-        # after a chord step, halves the gradient): only energy and gradient needed then
-        use_chord = use_chord_after(alpha)
         if pre is not None and pre[0] is asm and pre[1] == mode:
             e, g, H = pre[2:]
         elif use_chord:
