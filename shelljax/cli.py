@@ -55,7 +55,8 @@ def _simulate(scene, options: dict, out: Path, name: str, report=None) -> int:
         + (
             ""
             if res.stable is None
-            else f"{'intersection-free' if res.intersection_free else 'SELF-INTERSECTING'}, "
+            else f"{'intersection-free' if res.intersection_free else 'SELF-INTERSECTING'}"
+            f"{' (along glued seams only)' if res.seams_cross else ''}, "
             f"{'stable' if res.stable else 'UNSTABLE (saddle)'}, "
         )
         + f"{dt:.1f} s -> {out.resolve()}"

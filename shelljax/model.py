@@ -403,17 +403,22 @@ class Model:
             return res  # (a try stopped by the callback or max_iter is not tried again)
         from .settle import perturbed_start
 
-        tries = [res]
+        tries, good = [res], []
         while res.status.converged:
             self.check(res)
-            if res.intersection_free and res.stable or len(tries) > restarts:
+            # (a glued seam's crossing is left to the result's flag: the contact phase that
+            # follows a contact-free closing starts from it either way)
+            good.append(res.stable and not len(self._crossings(res.x, glued="seams")))
+            if good[-1] or len(tries) > restarts:
                 break
             k = len(tries)
             start = perturbed_start(self.scene, k, base=x)  # a bowl, cylinder or saddle
             res = self.close(start, **options)[0]
             tries.append(res)
         done = [r for r in tries if r.status.converged]
-        ok = [r for r in done if r.intersection_free and r.stable]
+        ok = [
+            r for r, g in zip(tries, good, strict=False) if g
+        ]  # (an unconverged last try: unchecked)
         best = ok[0] if ok else min(done, key=lambda r: r.energy)
         if len(tries) > 1:
             best.history = [{**rec, "restart": k} for k, r in enumerate(tries) for rec in r.history]
@@ -605,7 +610,11 @@ class Model:
             return r1
         ok = r1.status != "non_finite"
         if ok:
-            crossing = self_intersections(free.scene, r1.x, min_angle=COINCIDENT_DEGREES)
+            # (crossings of glued layers are left out here: the contact phase holds their
+            # touching pairs until apart, and the result check reports them)
+            crossing = self_intersections(
+                free.scene, r1.x, glued="seams", min_angle=COINCIDENT_DEGREES
+            )
             ok = not len(crossing)
         if ok:
             try:
@@ -702,15 +711,18 @@ class Model:
         return final, results
 
     def check(self, res: Result) -> Result:
-        """Fill in ``res.intersection_free``, ``res.min_eigenvalue`` and ``res.stable``.
+        """Fill in ``res.intersection_free`` (and ``seams_cross``), ``res.min_eigenvalue``
+        and ``res.stable``.
 
         Intersections: an independent triangle–triangle test on the state (not the
-        contact barrier's bookkeeping); glued layers at a pin's handles, which its
-        springs pull onto each other, are not counted, and without self-contact
-        neither are layers lying on each other (planes less than 2° apart: glued layers
-        coincide and cross at round-off level). Until 2026-12-18 this was 30°, which
-        let a tab glued at three points pass while its layers crossed at 15-38° between
-        them (1-3 mm deep). Stability: the smallest
+        contact barrier's bookkeeping); glued layers at a pin's handles, which the
+        contact-free model's springs pull onto each other, are not counted where they
+        cross at round-off level only (:data:`~shelljax.settle.GLUED_ROUNDOFF`), and
+        without self-contact neither are layers lying on each other (planes less than 2°
+        apart). Until 2026-12-18 this was 30°, which let a tab glued at three points
+        pass while its layers crossed at 15-38° between them (1-3 mm deep); until
+        2026-12-25 every crossing around the pins was left out, which passed the
+        designs' glued seams crossing 0.5-3 d̂ deep. Stability: the smallest
         eigenvalue of the exact Hessian on the free degrees of freedom with the exact
         rigid zero modes removed (:func:`shelljax.settle.stability`), relative to the
         Hessian's scale; ``stable`` unless it is below ``-1e-9``.
@@ -720,16 +732,23 @@ class Model:
 
     def _check(self, res: Result):
         """:meth:`check`, returning the :class:`~shelljax.settle.Stability` found."""
-        from .settle import self_intersections
-
-        # without self-contact glued layers coincide (cross at round-off level): every
-        # crossing of planes more than 2° apart counts there
-        angle = 0.0 if self.scene.self_contact is not None else COINCIDENT_DEGREES
-        res.intersection_free = not len(self_intersections(self.scene, res.x, min_angle=angle))
+        res.intersection_free = not len(self._crossings(res.x))
+        res.seams_cross = not res.intersection_free and not len(
+            self._crossings(res.x, glued="seams")
+        )
         st = self._stability(res.x, res.aux)
         res.min_eigenvalue = st.min_eigenvalue / st.scale
         res.stable = st.stable
         return st
+
+    def _crossings(self, x, glued: str = "roundoff") -> np.ndarray:
+        """(k, 2) crossing triangle pairs at x (:func:`shelljax.settle.self_intersections`,
+        ``glued`` as there); without self-contact glued layers coincide (cross at round-off
+        level): only crossings of planes more than 2° apart count there."""
+        from .settle import self_intersections
+
+        angle = 0.0 if self.scene.self_contact is not None else COINCIDENT_DEGREES
+        return self_intersections(self.scene, x, glued=glued, min_angle=angle)
 
     def _stability(self, x, aux=None):
         """:func:`shelljax.settle.stability` of this model at x (n, 3) (its auxiliary

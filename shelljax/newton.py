@@ -81,6 +81,10 @@ class Result:
             time (s since start).
         intersection_free: whether no two non-adjacent triangles of x intersect (an
             independent check, not the barrier's bookkeeping); None if not checked.
+        seams_cross: where x crosses itself, whether only along glued seams (layers a
+            pin glues, :func:`shelljax.pins.glued_regions`: the closing leaves a seam's
+            free ends crossed at the glue line, benchmarks/RESULTS.md 2026-12-25
+            (second)); None if not checked.
         min_eigenvalue: smallest eigenvalue of the Hessian on the free degrees of
             freedom (free rigid motions removed), relative to the Hessian's scale
             (< 0: a saddle); None if not checked.
@@ -98,6 +102,7 @@ class Result:
     history: list[dict] = field(default_factory=list)
     time: float = 0.0
     intersection_free: bool | None = None
+    seams_cross: bool | None = None
     min_eigenvalue: float | None = None
     stable: bool | None = None
     aux: np.ndarray | None = None
@@ -110,6 +115,8 @@ class Result:
         extra = ""
         if self.intersection_free is not None:
             extra += ", intersection-free" if self.intersection_free else ", SELF-INTERSECTING"
+            if self.seams_cross:
+                extra += " (along glued seams only)"
         if self.stable is not None:
             extra += ", stable" if self.stable else ", UNSTABLE (saddle)"
         return (

@@ -49,9 +49,11 @@ from .pins import glued_regions
 
 __all__ = [
     "COINCIDENT_DEGREES",
+    "GLUED_ROUNDOFF",
     "Settled",
     "Stability",
     "close_pins",
+    "crossing_depths",
     "perturbed_start",
     "pin_gaps",
     "rigid_modes",
@@ -256,8 +258,30 @@ def stability(
 COINCIDENT_DEGREES = 2.0
 
 
+#: a crossing of layers a pin glues is at round-off level (layers coinciding, as the
+#: contact-free model's pins pull them) when neither triangle reaches through the other's
+#: plane by more than this fraction of the mean rest edge
+GLUED_ROUNDOFF = 1e-6
+
+
+def crossing_depths(x: np.ndarray, triangles: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """(k,) how deep each crossing pair of triangles (k, 2) goes at x (n, 3): the larger,
+    over the two triangles, of how far the fewer-sided part of one reaches through the
+    other's plane (0 for triangles that only touch it)."""
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    P = np.asarray(x, float)[np.asarray(triangles, np.int64)]
+    depth = np.zeros(len(pairs))
+    for a, b in ((0, 1), (1, 0)):
+        A, B = P[pairs[:, a]], P[pairs[:, b]]
+        n = np.cross(B[:, 1] - B[:, 0], B[:, 2] - B[:, 0])
+        n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+        s = np.einsum("pkc,pc->pk", A - B[:, :1], n)
+        depth = np.maximum(depth, np.minimum(s.max(1), -s.min(1)).clip(0.0))
+    return depth
+
+
 def self_intersections(
-    scene, x: np.ndarray, *, glued: bool = False, min_angle: float = 0.0
+    scene, x: np.ndarray, *, glued: str = "roundoff", min_angle: float = 0.0
 ) -> np.ndarray:
     """(k, 2) pairs of triangles (sharing no node) that cross each other at x (n, 3).
 
@@ -267,10 +291,17 @@ def self_intersections(
     (glued overlaps without contact coincide and cross at round-off level), keeping
     transversal penetrations.
 
-    Pairs of triangles around the two handles of one pin
-    (:func:`shelljax.pins.glued_regions`) are glued layers, pulled together at a point; their crossing
-    at round-off level is not a penetration and is left out unless ``glued``.
+    ``glued``: which crossings of the layers a pin glues (triangles around its two
+    handles, :func:`shelljax.pins.glued_regions`) are left out: ``"roundoff"`` (the
+    result checks) those at round-off depth only (:data:`GLUED_ROUNDOFF`, by
+    :func:`crossing_depths`: the contact-free model pulls the glued points onto each
+    other); ``"none"`` none; ``"seams"`` all of them (a closing's path test: the contact
+    phase holds such touching pairs out until apart). Until 2026-12-25 the result checks
+    left out every crossing there, which passed every design with contact while its
+    glued layers crossed along the seams 0.5-3 d̂ deep (benchmarks/RESULTS.md).
     """
+    if glued not in ("roundoff", "none", "seams"):
+        raise ValueError(f"glued must be 'roundoff', 'none' or 'seams', got {glued!r}")
     T = np.asarray(scene.sheet.triangles)
     P = np.asarray(x, float)[T]
     pairs = intersecting_triangle_pairs(x, T)
@@ -279,10 +310,13 @@ def self_intersections(
         nrm /= np.linalg.norm(nrm, axis=1)[:, None]
         c = np.abs(np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]]))
         pairs = pairs[c < np.cos(np.radians(min_angle))]
-    if len(pairs) and not glued:
+    if len(pairs) and glued != "none":
         at_pin = np.zeros(len(pairs), bool)
         for na, nb in glued_regions(scene.sheet, scene.pins):
             at_pin |= (na[pairs[:, 0]] & nb[pairs[:, 1]]) | (nb[pairs[:, 0]] & na[pairs[:, 1]])
+        if glued == "roundoff" and at_pin.any():
+            tol = GLUED_ROUNDOFF * scene.rest_edge_length
+            at_pin[at_pin] = crossing_depths(x, T, pairs[at_pin]) <= tol
         pairs = pairs[~at_pin]
     return np.asarray(pairs, np.int64).reshape(-1, 2)
 
@@ -384,7 +418,8 @@ def settle(
         stages: closing stages (:func:`close_pins`; 1 is the plain solve).
         starts: number of starts: the given one and ``starts - 1`` perturbed ones
             (:func:`perturbed_start`, seeds 1, 2, …); the lowest-energy result that is
-            converged, stable and intersection-free wins (else the lowest-energy one).
+            converged, stable and intersection-free wins, else the lowest-energy one
+            of those crossing only along glued seams, else the lowest-energy one.
         check: compute :func:`stability` and :func:`self_intersections` at the result
             (needed to choose among several starts).
         min_angle: intersections between nearly parallel glued layers (planes less than
@@ -398,18 +433,21 @@ def settle(
     if starts < 1:
         raise ValueError(f"starts must be >= 1, got {starts}")
     angle = 0.0 if scene.self_contact is not None else min_angle
-    best, total = None, 0
+    best, best_key, total = None, None, 0
     for k in range(starts):
         xs = x0 if k == 0 else perturbed_start(scene, k, base=x0)
         res, sts = close_pins(scene, xs, stages=stages, **options)
         total += sum(r.iterations for r in sts)
         stab = inter = None
+        apart = False  # no crossings outside glued seams (they cross from every start)
         if check and res.status != "non_finite":
             stab = stability(scene.contact_assembler(res.x), res.x, scene.fixed_mask)
             inter = self_intersections(scene, res.x, min_angle=angle)
+            apart = not len(self_intersections(scene, res.x, glued="seams", min_angle=angle))
         cand = Settled(res.x, res, sts, res.energy, 0, 0.0, stab, inter, k)
-        if best is None or (cand.ok, -cand.energy) > (best.ok, -best.energy):
-            best = cand
+        key = (cand.ok, apart and cand.converged and stab.stable, -cand.energy)
+        if best is None or key > best_key:
+            best, best_key = cand, key
     best.iterations = total
     best.time = time.perf_counter() - t0
     return best

@@ -675,6 +675,7 @@ class Session:
             scene.compile().check(res)
             checks = {
                 "intersection_free": bool(res.intersection_free),
+                "seams_only": bool(res.seams_cross),  # crossings along glued seams only
                 "stable": bool(res.stable),
                 "min_eigenvalue": _num(res.min_eigenvalue),
             }

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import crossings_outside_seams
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -434,7 +435,8 @@ def test_the_packaged_boat_settles_once_gravity_is_turned_on():
         if not s.step():
             break
     assert s.settled and s.stats["status"] == "converged", s.stats
-    assert s.checks["intersection_free"] and s.checks["stable"], s.checks
+    assert crossings_outside_seams(s.scene, s.x) == 0 and s.checks["stable"], s.checks
+    assert s.checks["intersection_free"] or s.checks["seams_only"], s.checks
     free = ~s.scene.fixed_mask
     assert s.x[free, 2].min() > 0.0  # on the table, not through it
     foot, tip = (s.scene.sheet.locate(np.array([p]))[0] for p in sj.designs.BOAT_MAST)
@@ -648,7 +650,8 @@ def test_with_self_contact_the_page_hears_the_contact_free_closing_then_the_cont
     # settled at an equilibrium of the contact model (pins resting at d̂), through nothing
     m = scene.compile()
     assert np.abs(m.gradient(s.x, eliminate=True)).max() < 1e-5
-    assert s.checks["intersection_free"] and s.checks["stable"], s.checks
+    assert crossings_outside_seams(scene, s.x) == 0 and s.checks["stable"], s.checks
+    assert s.checks["intersection_free"] or s.checks["seams_only"], s.checks
     assert s.frame()["contact_phase"] is None  # settled: no closing any more
 
 
@@ -821,7 +824,7 @@ def test_an_edit_of_a_settled_scene_settles_to_a_minimum_with_the_exact_hessian(
     res = m.solve(s.x, check=False)
     assert res.iterations <= 1  # s.x is the equilibrium
     m.check(res)
-    assert res.stable and res.intersection_free
+    assert res.stable and crossings_outside_seams(moved, res.x) == 0
     # a cut (a new sheet, its state transferred) settles with the hybrid, as sj.solve
     used.clear()
     ok(s, {"type": "cut_polyline", "points": [[1.05, 3.0], [1.05, 2.6]]})

@@ -858,7 +858,9 @@ export function mount(root, transport, options = {}) {
     const c = i.checks, parts = [`settled, residual |g| ${g}`, words];
     if (c && c.error) parts.push("checks failed: " + c.error);
     else if (c) {
-      parts.push(c.intersection_free ? "intersection-free" : "SELF-INTERSECTING");
+      parts.push(c.intersection_free ? "intersection-free"
+        : c.seams_only ? "SELF-INTERSECTING along glued seams (their free ends cross at the glue line)"
+        : "SELF-INTERSECTING");
       const ev = c.min_eigenvalue == null ? "" : ` (smallest eigenvalue ${c.min_eigenvalue.toExponential(1)})`;
       parts.push(c.stable ? "stable" + ev : "UNSTABLE: a saddle, it may snap to another shape" + ev);
     }
