@@ -406,9 +406,9 @@ class Model:
         tries, good = [res], []
         while res.status.converged:
             self.check(res)
-            # (a glued seam's crossing is left to the result's flag: the contact phase that
-            # follows a contact-free closing starts from it either way)
-            good.append(res.stable and not len(self._crossings(res.x, glued="seams")))
+            # (a crossing along glued seams only is left to the result's flag: the contact
+            # phase that follows a contact-free closing starts from it either way)
+            good.append(res.stable and (res.intersection_free or res.seams_cross))
             if good[-1] or len(tries) > restarts:
                 break
             k = len(tries)
@@ -416,9 +416,7 @@ class Model:
             res = self.close(start, **options)[0]
             tries.append(res)
         done = [r for r in tries if r.status.converged]
-        ok = [
-            r for r, g in zip(tries, good, strict=False) if g
-        ]  # (an unconverged last try: unchecked)
+        ok = [r for r, g in zip(tries, good, strict=False) if g]  # (a last try unconverged)
         best = ok[0] if ok else min(done, key=lambda r: r.energy)
         if len(tries) > 1:
             best.history = [{**rec, "restart": k} for k, r in enumerate(tries) for rec in r.history]
@@ -732,23 +730,18 @@ class Model:
 
     def _check(self, res: Result):
         """:meth:`check`, returning the :class:`~shelljax.settle.Stability` found."""
-        res.intersection_free = not len(self._crossings(res.x))
-        res.seams_cross = not res.intersection_free and not len(
-            self._crossings(res.x, glued="seams")
-        )
+        from .settle import checked_crossings
+
+        # without self-contact glued layers coincide (cross at round-off level): only
+        # crossings of planes more than 2° apart count there
+        angle = 0.0 if self.scene.self_contact is not None else COINCIDENT_DEGREES
+        counted, outside = checked_crossings(self.scene, res.x, angle)
+        res.intersection_free = not len(counted)
+        res.seams_cross = bool(len(counted)) and not len(outside)
         st = self._stability(res.x, res.aux)
         res.min_eigenvalue = st.min_eigenvalue / st.scale
         res.stable = st.stable
         return st
-
-    def _crossings(self, x, glued: str = "roundoff") -> np.ndarray:
-        """(k, 2) crossing triangle pairs at x (:func:`shelljax.settle.self_intersections`,
-        ``glued`` as there); without self-contact glued layers coincide (cross at round-off
-        level): only crossings of planes more than 2° apart count there."""
-        from .settle import self_intersections
-
-        angle = 0.0 if self.scene.self_contact is not None else COINCIDENT_DEGREES
-        return self_intersections(self.scene, x, glued=glued, min_angle=angle)
 
     def _stability(self, x, aux=None):
         """:func:`shelljax.settle.stability` of this model at x (n, 3) (its auxiliary

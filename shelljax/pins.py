@@ -154,8 +154,10 @@ def glued_regions(sheet: Sheet, pins) -> list[tuple[np.ndarray, np.ndarray]]:
     A triangle is in a handle's region when its centroid lies within the handle size
     plus 1.5 mean edge lengths of the handle's centre (template coordinates): the
     layers a pin pulls together at a point. Their crossing is not reported as an
-    intersection (:func:`shelljax.settle.self_intersections`); self-contact does not
-    exclude them (with contact the pin's springs rest at d̂ instead).
+    intersection where it is at round-off level only (the contact-free model's glued
+    points coincide: :func:`shelljax.settle.self_intersections`), and a result crossing
+    nowhere else says so (``Result.seams_cross``); self-contact does not exclude them
+    (with contact the pin's springs rest at d̂ instead).
     """
     if not pins:
         return []

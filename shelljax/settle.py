@@ -52,6 +52,7 @@ __all__ = [
     "GLUED_ROUNDOFF",
     "Settled",
     "Stability",
+    "checked_crossings",
     "close_pins",
     "crossing_depths",
     "perturbed_start",
@@ -302,23 +303,40 @@ def self_intersections(
     """
     if glued not in ("roundoff", "none", "seams"):
         raise ValueError(f"glued must be 'roundoff', 'none' or 'seams', got {glued!r}")
+    pairs, seam, shallow = _classified(scene, x, min_angle, depths=glued == "roundoff")
+    drop = {"none": np.zeros(len(pairs), bool), "seams": seam, "roundoff": seam & shallow}
+    return pairs[~drop[glued]]
+
+
+def checked_crossings(scene, x: np.ndarray, min_angle: float = 0.0):
+    """(the crossing pairs the result checks count, of them those outside glued seams):
+    :func:`self_intersections` with ``glued="roundoff"`` and ``"seams"``, from one
+    triangle–triangle test."""
+    pairs, seam, shallow = _classified(scene, x, min_angle, depths=True)
+    return pairs[~(seam & shallow)], pairs[~seam]
+
+
+def _classified(scene, x, min_angle: float, depths: bool):
+    """(k, 2) crossing pairs at x (planes at least ``min_angle`` apart), whether each is of
+    layers a pin glues, and (with ``depths``) whether such a one crosses at round-off
+    depth only (else False)."""
     T = np.asarray(scene.sheet.triangles)
     P = np.asarray(x, float)[T]
-    pairs = intersecting_triangle_pairs(x, T)
+    pairs = np.asarray(intersecting_triangle_pairs(x, T), np.int64).reshape(-1, 2)
     if min_angle > 0 and len(pairs):
         nrm = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
         nrm /= np.linalg.norm(nrm, axis=1)[:, None]
         c = np.abs(np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]]))
         pairs = pairs[c < np.cos(np.radians(min_angle))]
-    if len(pairs) and glued != "none":
-        at_pin = np.zeros(len(pairs), bool)
+    seam = np.zeros(len(pairs), bool)
+    if len(pairs):
         for na, nb in glued_regions(scene.sheet, scene.pins):
-            at_pin |= (na[pairs[:, 0]] & nb[pairs[:, 1]]) | (nb[pairs[:, 0]] & na[pairs[:, 1]])
-        if glued == "roundoff" and at_pin.any():
-            tol = GLUED_ROUNDOFF * scene.rest_edge_length
-            at_pin[at_pin] = crossing_depths(x, T, pairs[at_pin]) <= tol
-        pairs = pairs[~at_pin]
-    return np.asarray(pairs, np.int64).reshape(-1, 2)
+            seam |= (na[pairs[:, 0]] & nb[pairs[:, 1]]) | (nb[pairs[:, 0]] & na[pairs[:, 1]])
+    shallow = np.zeros(len(pairs), bool)
+    if depths and seam.any():
+        tol = GLUED_ROUNDOFF * scene.rest_edge_length
+        shallow[seam] = crossing_depths(x, T, pairs[seam]) <= tol
+    return pairs, seam, shallow
 
 
 # ---------------------------------------------------------------------------- settle
@@ -442,8 +460,8 @@ def settle(
         apart = False  # no crossings outside glued seams (they cross from every start)
         if check and res.status != "non_finite":
             stab = stability(scene.contact_assembler(res.x), res.x, scene.fixed_mask)
-            inter = self_intersections(scene, res.x, min_angle=angle)
-            apart = not len(self_intersections(scene, res.x, glued="seams", min_angle=angle))
+            inter, outside = checked_crossings(scene, res.x, angle)
+            apart = not len(outside)
         cand = Settled(res.x, res, sts, res.energy, 0, 0.0, stab, inter, k)
         key = (cand.ok, apart and cand.converged and stab.stable, -cand.energy)
         if best is None or key > best_key:

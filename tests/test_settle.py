@@ -13,6 +13,7 @@ import shelljax as sj
 from shelljax.demos import tube
 from shelljax.settle import (
     GLUED_ROUNDOFF,
+    checked_crossings,
     close_pins,
     crossing_depths,
     perturbed_start,
@@ -363,6 +364,8 @@ def test_glued_layers_crossing_only_at_round_off_are_left_out_and_deeper_crossin
     cross = self_intersections(s, x)
     seams = self_intersections(s, x, glued="seams")
     assert len(cross) > len(seams)  # the glued layers' crossing counts
+    both = checked_crossings(s, x)  # (the result check's: both from one triangle test)
+    assert np.array_equal(both[0], cross) and np.array_equal(both[1], seams)
     assert crossing_depths(x, T, cross).max() > 1e-3
     r = s.compile().solve(x, max_iter=0, check=True, close=False)
     assert r.intersection_free is False
