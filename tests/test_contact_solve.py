@@ -419,7 +419,7 @@ def test_every_entry_point_keeps_the_fold_on_itself():
 
 def test_closing_with_self_contact_goes_contact_free_first():
     """From the flat sheet a self-contact scene is closed contact-free, then settled with
-    the barrier on from that (intersection-free) shape: an equilibrium of the contact
+    the barrier on from that shape (crossing nowhere outside its seam): an equilibrium of the contact
     model, reported as such, each record saying its phase."""
     # README's tube
     s, opts = demos.tube()
@@ -495,9 +495,9 @@ def test_contact_free_closing_that_passes_through_falls_back_to_contact():
 def test_contact_solves_of_coarse_tubes_end_at_stable_minima():
     """A coarse tube, where nodes rest on another layer's edges (saddles of the barrier,
     its ``b′∇²d`` along the edge): the contact solve (positive-definite Newton matrices,
-    contact Hessians projected while far, exact near the end) ends at a stable,
-    intersection-free minimum. This 8x12 tube with 12 pins jammed before the projection
-    (E 0.246, |g| 4.2 after 200 iterations)."""
+    contact Hessians projected while far, exact near the end) ends at a stable minimum
+    crossing nowhere outside its seam. This 8x12 tube with 12 pins jammed before the
+    projection (E 0.246, |g| 4.2 after 200 iterations)."""
     s, opts = demos.tube(8, 12, pins=12)
     sc = s.with_self_contact()
     r = sj.solve(sc, **opts)
@@ -766,14 +766,14 @@ def test_restarts_with_contact_close_contact_free_again_before_closing_with_cont
     """With self-contact a closing's restarts are of its contact-free phase: the thesis'
     three-pin tube crosses itself from every start, so both contact-free tries are made
     (restart 0 and 1) and then, once, the contact closing from flat (phase 1, in stages),
-    which is intersection-free. (Before, every restart paid that contact closing.)"""
+    which crosses nowhere outside its seam. (Before, every restart paid that contact closing.)"""
     three, opts = demos.tube(8, 12, pins=3)
     r = three.with_self_contact().compile().solve(restarts=1, **opts)
     assert r.status.converged and crossings_outside_seams(three, r.x) == 0
     assert {rec["restart"] for rec in r.history if rec["phase"] == 0} == {0, 1}
     contact = [rec for rec in r.history if rec["phase"] == 1]
     assert contact and all("stage" in rec and "restart" not in rec for rec in contact)
-    glued, opts = demos.tube(8, 12, pins=12)  # closes intersection-free at once: no restart
+    glued, opts = demos.tube(8, 12, pins=12)  # closes apart off its seam at once: no restart
     r = glued.with_self_contact().compile().solve(restarts=2, **opts)
     assert crossings_outside_seams(glued, r.x) == 0 and r.stable
     assert all("restart" not in rec for rec in r.history)

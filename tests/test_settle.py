@@ -228,7 +228,7 @@ def test_held_out_designs_from_flat():
     assert settled_apart(free, out) and abs(out.energy - cyl.energy) <= 0.01 * cyl.energy
     plain = sj.solve(free, close=False, **opts)
     assert plain.energy > 2 * cyl.energy  # the plain solve crosses itself
-    # with self-contact (the default) from flat: intersection-free, stable, about the
+    # with self-contact (the default) from flat: apart off the seam, stable, about the
     # contact-free minimum (0.0685 against 0.0697: the tab's layers rest d̂ apart)
     out = settle(s, **opts)
     assert settled_apart(s, out) and abs(out.energy - cyl.energy) <= 0.05 * cyl.energy
@@ -305,7 +305,7 @@ def test_restarts_close_again_from_perturbed_starts_only_when_a_closing_crosses_
     # close_free_first of a contact-free scene is its closing, restarts included
     again = m.close_free_first(m.initial_state(), restarts=1, **opts)
     assert again.energy == r.energy and again.iterations == r.iterations
-    # glued along its tab it closes intersection-free at once: no restart
+    # glued along its tab it closes apart off its seam at once: no restart
     glued, opts = tube(8, 12, pins=12)
     glued = glued.without_self_contact()
     r = glued.compile().solve(restarts=2, **opts)
