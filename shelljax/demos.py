@@ -22,8 +22,8 @@ def tube(nx: int = 14, ny: int = 20, pins: int = 15) -> tuple[Scene, dict]:
     Glued at three points only, the two layers of the tab bend apart between the pins
     and cross each other at 15-38° (1-3 mm deep at A4 scale), which no paper does (the
     result says SELF-INTERSECTING); glued along its length, as a glue tab is, the layers
-    cross nowhere between the pins, but the tab's two free ends still cross in an X at
-    the glue line (the result says so: ``seams_cross``; docs/contact.md, known defect).
+    cross nowhere: with self-contact the closing puts the tab's two layers in one order
+    (one free end inside the other; docs/contact.md), intersection-free.
     """
     if isinstance(pins, bool) or not isinstance(pins, int) or pins < 1:
         raise ValueError(f"pins must be an integer >= 1, got {pins!r}")

@@ -40,6 +40,7 @@ import scipy.sparse.linalg as spla
 
 from . import elements
 from .assembly import Assembler, ElementSet
+from .contact_geometry import intersecting_triangle_pairs
 from .elements import spring
 from .elements.contact import ContactSolver
 from .newton import Result, _int_option, check_options, new_factorizers, newton
@@ -570,6 +571,12 @@ class Model:
         for ``solve(check=False)``. Measured (docs/contact.md, 2026-12-24): tube
         76 + 11 iterations, crown 210 + 9, boat 139 + 12, animal head 982 + 8 (three of
         its four tries crossed; closed to 0: 67 + 13, 249 + 22, 143 + 28, 384 + 23).
+
+        Where phase 1's glued layers cross (an X at each seam's glue line), each seam is
+        put in one order before phase 2 (:meth:`_seams_in_order`; records with
+        ``order``, in phase 0): since 2026-12-25 the tube (93 + 12 iterations) and the
+        crown (233 + 8) settle intersection-free; where that cannot be done phase 2
+        starts from phase 1's shape as before (the boat, the animal head).
         """
         from .settle import self_intersections
 
@@ -607,6 +614,13 @@ class Model:
             r1.history = [{**rec, "phase": 0} for rec in r1.history]
             return r1
         ok = r1.status != "non_finite"
+        if ok:
+            ordered = self._seams_in_order(free, r1, options, opts1.get("callback"))
+            if ordered is not None:
+                r1 = ordered
+            if stopped[0]:  # stopped while putting the seams in order: no contact phase
+                r1.history = [{**rec, "phase": 0} for rec in r1.history]
+                return r1
         if ok:
             # (crossings of glued layers are left out here: the contact phase holds their
             # touching pairs until apart, and the result check reports them)
@@ -654,6 +668,102 @@ class Model:
             )
             r2 = _joined([r2, r3], key="phase", labels=[None, 1])
         return r2
+
+    def _seams_in_order(
+        self, free: Model, r1: Result, options: dict, callback=None
+    ) -> Result | None:
+        """The contact-free closing ``r1`` (of ``free``) with each glued seam's layers in
+        one order and apart, for the contact phase to start from; None where its layers
+        cross nowhere (or it cannot be done: the contact phase then starts from r1).
+
+        Closed contact-free, a seam's two layers meet in an X at the glue line (each
+        free end goes straight, outside the other's curved body), which contact then
+        holds. Here each seam gets a side: the a-layer above or below the b-layer
+        (where its layers cross, the side of lower energy, both solved; else the side
+        its pins are on), the pins hold their corners d̂ over the other layer on that
+        side (``pin_offset``) and the free model is solved from r1; what still crosses
+        (free flaps' corners) is moved apart (:func:`~shelljax.settle.untangle_seams`).
+        """
+        from .elements.pin import corner_heights
+        from .pins import glued_regions, glued_seams
+        from .settle import untangle_seams
+
+        es = next((s for s in self.sets if s.name == "pin"), None)
+        gap = float(np.max(self.params["pin_rest"])) if es is not None else 0.0
+        T = np.asarray(self.scene.sheet.triangles)
+        if not gap > 0 or not len(crossing := intersecting_triangle_pairs(r1.x, T)):
+            return None
+        label, rev = glued_seams(self.scene.sheet, self.scene.pins)
+        h, aligned = corner_heights(es, r1.x)
+        conv = np.repeat(np.where(rev, -1.0, 1.0), 3) * np.where(np.repeat(rev, 3), aligned, 1.0)
+        corners = np.repeat(label, 3)
+        regions = glued_regions(self.scene.sheet, self.scene.pins)
+        crossed = set()
+        for i, (na, nb) in enumerate(regions):
+            t, u = crossing.T
+            if np.any((na[t] & nb[u]) | (nb[t] & na[u])):
+                crossed.add(int(label[i]))
+        results, seen, stopped = [r1], {}, [False]
+
+        def solved(sides: np.ndarray) -> Result:
+            """The free model from r1 with the pins' corners held d̂ over the other layer
+            on their ``sides`` (±1; 0: the pin as it is); records have ``order`` (0, 1,
+            …) and the callback counts on."""
+            if sides.tobytes() in seen:  # (a seam's better order is the whole answer)
+                return seen[sides.tobytes()]
+            on = sides != 0
+            m = free.with_params({
+                "pin_rest": np.where(on, 0.0, gap), "pin_offset": sides * gap
+            })  # fmt: skip
+            opts = dict(options)
+            if callback is not None:
+                done, k = sum(r.iterations for r in results), len(results) - 1
+
+                def cb(it, xk, rec):
+                    stopped[0] = bool(callback(done + it, xk, {**rec, "order": k}))
+                    return stopped[0]
+
+                opts["callback"] = cb
+            r = m._newton(m.assembler, m._contact, r1.x, opts)  # (a ground, if any)
+            results.append(r)
+            seen[sides.tobytes()] = r
+            return r
+
+        def joined() -> Result:
+            return _joined(results, key="order", labels=[None, *range(len(results) - 1)])
+
+        sides = np.zeros(len(h))
+        for g in np.unique(label):
+            on = corners == g
+            if int(g) in crossed:  # the order of lower energy
+                tried = {}
+                for sg in (1.0, -1.0):
+                    tried[sg] = solved(np.where(on, sg * conv, 0.0))
+                    if stopped[0]:
+                        return joined()
+                ok = {sg: r.energy for sg, r in tried.items() if r.status.converged}
+                if not ok:
+                    return None
+                sides[on] = min(ok, key=ok.get) * conv[on]
+            else:  # the side its corners are on
+                sides[on] = (1.0 if np.sum(conv[on] * h[on]) >= 0 else -1.0) * conv[on]
+        r = solved(sides)
+        if stopped[0]:
+            return joined()
+        if not r.status.converged:
+            return None
+        # (the chosen solve last, whose state the contact phase takes)
+        results[:] = [q for q in results if q is not r] + [r]
+        x = untangle_seams(self.scene, r.x, sides, 0.5 * gap)
+        if x is None:
+            return None
+        try:
+            self.contact.check(x)  # (moved through a ground)
+        except ValueError:
+            return None
+        out = joined()
+        out.x = x
+        return out
 
     def ramp_moments(
         self, x0=None, *, steps: int = 8, check: bool = True, **options

@@ -28,6 +28,7 @@ __all__ = [
     "handle_corners",
     "glued_handle",
     "glued_regions",
+    "glued_seams",
 ]
 
 
@@ -172,3 +173,50 @@ def glued_regions(sheet: Sheet, pins) -> list[tuple[np.ndarray, np.ndarray]]:
         ]
         out.append((near[0], near[1]))
     return out
+
+
+def _glue_map(pin: Pin) -> tuple[np.ndarray, np.ndarray]:
+    """(2, 2) A and (2,) t of the template map p -> A p + t that takes handle a's
+    corners onto handle b's (a rigid motion, a reflection where the paper turns over)."""
+    ca = handle_corners(np.asarray(pin.a.center), pin.a.angle, pin.a.size, pin.a.flip)
+    cb = handle_corners(np.asarray(pin.b.center), pin.b.angle, pin.b.size, pin.b.flip)
+    M = np.linalg.solve(np.c_[ca, np.ones(3)], cb)  # (3, 2): rows A^T, then t
+    return M[:2].T, M[2]
+
+
+def glued_seams(sheet: Sheet, pins) -> tuple[np.ndarray, np.ndarray]:
+    """Which pins glue the same two layers: ((P,) seam label, (P,) reversed).
+
+    Pins i and j are on one seam when their a handles lie on one piece of the sheet and
+    i's glue map (handle a's corners onto b's: :func:`_glue_map`) takes j's a centre onto
+    its b centre (``reversed``: j's ends swapped against its seam's first pin). A tab
+    glued at a few points far apart is one seam; a box's tabs meeting at a corner are
+    not (their maps differ). A seam's layers lie one on the other in one order, so its
+    pins meet from one side.
+    """
+    maps = [_glue_map(p) for p in pins]
+    h = float(np.linalg.norm(np.diff(sheet.vertices[sheet.edges], axis=1)[:, 0], axis=1).mean())
+    piece = sheet.components()
+    where = sheet.locate(np.array([p.a.center for p in pins], float).reshape(-1, 2)) if pins else []
+    part = [int(piece[w.triangle]) for w in where]
+    n = len(pins)
+    label = np.full(n, -1, np.int64)
+    rev = np.zeros(n, bool)
+
+    def maps_onto(k, p, q) -> bool:  # pin k's glue map takes template point p near q
+        A, t = maps[k]
+        return float(np.linalg.norm(A @ np.asarray(p) + t - np.asarray(q))) < 0.5 * h
+
+    for i in range(n):
+        if label[i] >= 0:
+            continue
+        label[i] = i
+        for j in range(i + 1, n):
+            if label[j] >= 0 or part[j] != part[i]:
+                continue
+            pa, pb = pins[j].a.center, pins[j].b.center
+            if maps_onto(i, pa, pb):
+                label[j] = i
+            elif maps_onto(i, pb, pa):
+                label[j], rev[j] = i, True
+    return label, rev

@@ -61,6 +61,7 @@ __all__ = [
     "self_intersections",
     "settle",
     "stability",
+    "untangle_seams",
 ]
 
 
@@ -324,8 +325,7 @@ def _classified(scene, x, min_angle: float, depths: bool):
     P = np.asarray(x, float)[T]
     pairs = np.asarray(intersecting_triangle_pairs(x, T), np.int64).reshape(-1, 2)
     if min_angle > 0 and len(pairs):
-        nrm = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-        nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+        nrm = _unit_normals(P)
         c = np.abs(np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]]))
         pairs = pairs[c < np.cos(np.radians(min_angle))]
     seam = np.zeros(len(pairs), bool)
@@ -337,6 +337,58 @@ def _classified(scene, x, min_angle: float, depths: bool):
         tol = GLUED_ROUNDOFF * scene.rest_edge_length
         shallow[seam] = crossing_depths(x, T, pairs[seam]) <= tol
     return pairs, seam, shallow
+
+
+def _unit_normals(P: np.ndarray) -> np.ndarray:
+    """(m, 3) unit normals of triangles P (m, 3, 3)."""
+    c = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    return c / np.linalg.norm(c, axis=1)[:, None]
+
+
+def untangle_seams(scene, x: np.ndarray, sides: np.ndarray, gap: float, rounds: int = 20):
+    """x (n, 3) with the glued layers that cross each other moved apart, or None.
+
+    ``sides`` (3P,): per pin corner, the side (±1, along the b-layer's normal) its
+    a-layer is to be on (the pin energy's ``side``). For each crossing pair of triangles
+    of layers a pin glues, the nodes of one of them on the wrong side of the other's
+    plane are moved along its normal to ``gap`` on the right side (the triangle needing
+    the smaller move; fixed nodes are not moved, nor any through a ground); repeated while crossings remain (``rounds`` at most). None when a
+    crossing is not of glued layers or some remain: the caller keeps its state.
+    """
+    T = np.asarray(scene.sheet.triangles)
+    regions = glued_regions(scene.sheet, scene.pins)
+    side = np.asarray(sides, float)[::3]
+    fixed = np.asarray(scene.fixed_mask, bool)
+    floor = -np.inf if scene.ground is None else scene.ground.height + gap
+    x = np.array(x, float)
+    for _ in range(rounds):
+        pairs = np.asarray(intersecting_triangle_pairs(x, T), np.int64).reshape(-1, 2)
+        if not len(pairs):
+            return x
+        for t, u in pairs:
+            pin = next(
+                ((i, a, b) for i, (na, nb) in enumerate(regions)
+                 for a, b in ((t, u), (u, t)) if na[a] and nb[b]),
+                None,
+            )  # fmt: skip
+            if pin is None:
+                return None
+            i, a, b = pin
+            na, nb = _unit_normals(x[T[[a, b]]])
+            sa = side[i]  # a on this side of b along nb; b on this side of a along na:
+            sb = -sa * np.sign(np.dot(na, nb) or 1.0)
+            moves = []
+            for tri, other, n, sg in ((a, b, nb, sa), (b, a, na, sb)):
+                h = sg * (x[T[tri]] - x[T[other][0]]) @ n
+                need = np.where(h < 0, gap - h, 0.0)
+                through = (x[T[tri], 2] + need * sg * n[2] <= floor) & (need > 0)
+                held = fixed[T[tri]] & (need > 0)
+                cost = np.inf if np.any(held | through) else need.sum()
+                moves.append((cost, need, T[tri], sg * n))
+            for cost, need, nodes, n in moves:
+                if np.isfinite(cost):  # (fixed nodes stay put, none goes through a ground)
+                    x[nodes] += need[:, None] * n
+    return x if not len(intersecting_triangle_pairs(x, T)) else None
 
 
 # ---------------------------------------------------------------------------- settle

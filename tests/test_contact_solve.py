@@ -438,7 +438,9 @@ def test_closing_with_self_contact_goes_contact_free_first():
     # to d̂ (the rest length they have with contact), not to 0, so the layers meet from
     # the side they come from; the contact phase then moved it (closing with contact
     # from the start, the fallback, is the next test's)
-    free = [h for h in r.history if h["phase"] == 0]
+    free = [h for h in r.history if h["phase"] == 0 and "order" not in h]
+    # (then its seam's layers put in one order: solves with records marked "order")
+    assert any("order" in h for h in r.history if h["phase"] == 0)
     thesis, dhat = s.without_self_contact(), sc.self_contact.dhat
     glue = thesis.compile().with_params({"pin_rest": m.params["pin_rest"]})
     closed = glue.solve(**opts)
@@ -502,7 +504,8 @@ def test_contact_solves_of_coarse_tubes_end_at_stable_minima():
     sc = s.with_self_contact()
     r = sj.solve(sc, **opts)
     assert r.converged and crossings_outside_seams(sc, r.x) == 0 and r.stable, r.summary()
-    assert r.energy < 0.15
+    assert r.energy < 0.16  # its tab's layers in one order (0.154; crossed in an X, 0.14)
+    assert r.intersection_free
     assert any(h["hessian"] == "exact" for h in r.history if h["phase"] == 1)
     with pytest.raises(ValueError, match="definite"):
         sj.solve(sc, definite=1, **opts)

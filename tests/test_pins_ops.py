@@ -218,3 +218,30 @@ def test_glue_refuses_bad_seams_and_leaves_the_scene(a, b, pins, match):
     with pytest.raises(sj.SceneError, match=match):
         s.glue(a, b, pins=pins)
     assert s.pins == ()
+
+
+def test_glued_seams_group_the_pins_that_glue_the_same_two_layers():
+    from shelljax.demos import tube
+    from shelljax.designs import cube_net
+    from shelljax.pins import Handle, Pin, glued_seams
+
+    s, _ = tube()
+    label, rev = glued_seams(s.sheet, s.pins)
+    assert set(label) == {0} and not rev.any()  # one tab, 15 pins along it
+    # a pin given the other way round (b on the tab's first side) is the same seam, reversed
+    p = s.pins[7]
+    swapped = s.pins[:7] + (Pin(p.b, p.a),) + s.pins[8:]
+    label, rev = glued_seams(s.sheet, swapped)
+    assert set(label) == {0} and list(np.flatnonzero(rev)) == [7]
+    # the thesis' tube, glued at three points 1.0 apart: one tab, one seam; pins with
+    # another glue map (here the tab glued 0.1 further round) are another seam
+    three = sj.Scene.rectangle(nx=14, ny=20)
+    for y, x in ((0.5, 2.02), (1.5, 2.02), (2.5, 2.02), (0.2, 1.92), (0.4, 1.92)):
+        three = three.add_pin(Handle((0.08, y)), Handle((x, y)))
+    assert list(glued_seams(three.sheet, three.pins)[0]) == [0, 0, 0, 3, 3]
+    # a cube's seven tabs, three pins each: pins of two tabs that meet at a corner have
+    # overlapping regions but glue different faces (their glue maps differ): 7 seams
+    cube = cube_net()
+    label, rev = glued_seams(cube.sheet, cube.pins)
+    assert len(set(label)) == 7 and not rev.any()
+    assert all(np.sum(label == g) == 3 for g in set(label))

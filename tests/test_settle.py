@@ -22,6 +22,7 @@ from shelljax.settle import (
     self_intersections,
     settle,
     stability,
+    untangle_seams,
 )
 
 
@@ -249,10 +250,24 @@ def test_held_out_designs_from_flat():
     xfail_where_seams_cross(*outs, out)
 
 
+def _layered_cylinder(scene, gap):
+    """:func:`_cylinder` with the tab's first layer (x < 0.16) ``gap`` inside the other,
+    rising to the circle over the next edge: the round tube, its layers in order."""
+    x = _cylinder(scene)
+    u = scene.sheet.vertices[:, 0]
+    inside = gap * np.clip((0.31 - u) / 0.15, 0.0, 1.0)
+    R = 1.94 / (2 * np.pi)
+    c = np.array([0.0, R])  # the circle's centre in the (x, z) plane
+    xz = x[:, [0, 2]] - c
+    x[:, [0, 2]] = c + xz * (1 - inside / R)[:, None]
+    return x
+
+
 def test_a_plain_solve_from_flat_is_the_round_tube_and_says_so(tube_scene):
     """The default solve closes the pins (from the flat sheet) and checks its result;
-    with self-contact (the default scene) too, where the cylinder start's layers of the
-    tab touch (held like a cut's lips) and both reach one minimum (0.133387)."""
+    with self-contact (the default scene) too, where it reaches the minimum of the
+    cylinder start with the tab's two layers in order (0.1536; the cylinder start with
+    coinciding layers, held like a cut's lips, ends crossed at 0.1334)."""
     scene, opts = tube_scene
     res = sj.solve(scene, **opts)
     cyl = sj.solve(scene, x0=_cylinder(scene), **opts)
@@ -264,11 +279,14 @@ def test_a_plain_solve_from_flat_is_the_round_tube_and_says_so(tube_scene):
     assert not plain.intersection_free
     contact, opts = tube(nx=8, ny=10)
     res = sj.solve(contact, **opts)
-    cyl = sj.solve(contact, x0=_cylinder(contact), **opts)
+    start = _layered_cylinder(contact, 2 * contact.self_contact.dhat)
+    assert not len(self_intersections(contact, start, glued="none"))
+    cyl = sj.solve(contact, x0=start, **opts)
     assert res.converged and abs(res.energy - cyl.energy) <= 0.05 * cyl.energy, res.summary()
-    assert crossings_outside_seams(contact, res.x) == 0 and res.stable and cyl.stable
-    assert crossings_outside_seams(contact, cyl.x) == 0
-    assert {h["stage"] for h in res.history if h["phase"] == 0} == set(range(5))
+    assert res.intersection_free and res.stable and cyl.stable and cyl.intersection_free
+    closing = [h for h in res.history if h["phase"] == 0 and "order" not in h]
+    assert {h["stage"] for h in closing} == set(range(5))
+    assert any("order" in h for h in res.history)  # its tab's layers put in one order
 
 
 def test_a_tab_glued_at_three_points_crosses_itself_and_is_flagged():
@@ -371,3 +389,39 @@ def test_glued_layers_crossing_only_at_round_off_are_left_out_and_deeper_crossin
     assert r.intersection_free is False
     with pytest.raises(ValueError, match="glued must be"):
         self_intersections(s, x, glued="yes")
+
+
+def _folded_through(s):
+    """The right half of s folded over the left about x = 1, lifted and pushed through
+    the left half around x = 0.4 (the two layers cross): x (n, 3)."""
+    v = s.sheet.vertices
+    x = np.column_stack([np.where(v[:, 0] > 1.0, 2.0 - v[:, 0], v[:, 0]), v[:, 1], 0 * v[:, 1]])
+    right = v[:, 0] > 1.0
+    x[right, 2] += 0.005 + 0.02 * np.sin(np.pi * (v[right, 0] - 1.6) / 0.8)
+    return x
+
+
+def test_untangle_seams_moves_glued_layers_apart_in_the_given_order():
+    s = sj.Scene.rectangle(width=2.0, height=0.5, nx=8, ny=2)
+    s = s.add_pin(sj.Handle((0.6, 0.25), 0.0, 0.05), sj.Handle((1.4, 0.25), 0.0, 0.05))
+    x = _folded_through(s)
+    assert len(self_intersections(s, x, glued="none")) > 0
+    assert not len(self_intersections(s, x, glued="seams"))  # only the glued layers cross
+    # order: the left (a) layer on the side of the right (b) layer's normal, which the
+    # fold turned downwards: below it
+    sides = np.ones(3)
+    y = untangle_seams(s, x, sides, gap=0.002)
+    assert y is not None and not len(self_intersections(s, y, glued="none"))
+    moved = np.linalg.norm(y - x, axis=1)
+    assert 0 < moved.max() < 0.03  # a local mend, not a new shape
+    assert np.all(moved[s.sheet.vertices[:, 0] < 0.2] == 0)  # far from the crossing: as was
+    # fixed nodes stay where the scene holds them (the other triangle of a pair moves)
+    held = int(np.argmax(moved))
+    f = s.fix([held])
+    yf = untangle_seams(f, x, sides, gap=0.002)
+    assert yf is not None and np.array_equal(yf[held], x[held])
+    assert not len(self_intersections(f, yf, glued="none"))
+    # a crossing of layers no pin glues is not mended: None (the caller keeps its state)
+    assert untangle_seams(s.delete_pin(0), x, np.zeros(0), gap=0.002) is None
+    assert untangle_seams(s, x, sides, gap=0.002, rounds=0) is None
+    assert np.array_equal(x, _folded_through(s))  # the input is not changed

@@ -835,6 +835,8 @@ class Session:
                 "stages": self.stages if self.closing else None,
                 # with self-contact, closing from flat: 0 contact-free, 1 with contact
                 "contact_phase": self.stats.get("phase") if self.closing else None,
+                # between them: the solves putting glued seams' layers in one order (0, …)
+                "seam_order": self.stats.get("order") if self.closing else None,
                 "checks": self.checks,
                 "energy": _num(self.stats.get("energy")),
                 "grad_norm": _num(self.stats.get("grad_norm")),

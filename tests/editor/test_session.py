@@ -640,18 +640,22 @@ def test_with_self_contact_the_page_hears_the_contact_free_closing_then_the_cont
 
     def look(f):
         if f["phase"] == "solving" and f["contact_phase"] is not None:
-            seen.append((f["contact_phase"], f["stage"]))
+            seen.append((f["contact_phase"], f["stage"], f["seam_order"]))
 
     _settle_watching_frames(s, look)
     assert s.settled
-    phases = [p for p, _ in seen]
+    phases = [p for p, _, _ in seen]
     assert phases and phases[0] == 0 and phases[-1] == 1 and phases == sorted(phases)
-    assert all(st is not None for p, st in seen if p == 0)  # stages of the free closing
+    # the free closing's stages, then the solves putting its seam's layers in one order
+    free = [(st, o) for p, st, o in seen if p == 0]
+    assert all((st is None) != (o is None) for st, o in free)
+    k = next(i for i, (st, _) in enumerate(free) if st is None)
+    assert all(st is not None for st, _ in free[:k]) and all(st is None for st, _ in free[k:])
+    assert all(o is None for p, _, o in seen if p == 1)
     # settled at an equilibrium of the contact model (pins resting at d̂), through nothing
     m = scene.compile()
     assert np.abs(m.gradient(s.x, eliminate=True)).max() < 1e-5
-    assert crossings_outside_seams(scene, s.x) == 0 and s.checks["stable"], s.checks
-    assert s.checks["intersection_free"] or s.checks["seams_only"], s.checks
+    assert s.checks["intersection_free"] and s.checks["stable"], s.checks
     assert s.frame()["contact_phase"] is None  # settled: no closing any more
 
 
@@ -795,7 +799,8 @@ def test_an_edit_of_a_settled_scene_settles_to_a_minimum_with_the_exact_hessian(
     """The opening settle is sj.solve's (hybrid, closing in stages); an edit from a settled
     shape takes the exact Hessian made definite: the same minimum as sj.solve's from the
     same start in fewer iterations (a pin moved 0.05 on this tube: 30 against 157; at
-    20x30 32 against 61; with self-contact, since 2026-12-24, 24 against the hybrid's 47)."""
+    20x30 32 against 61; with self-contact, since 2026-12-24, 24 against the hybrid's 47,
+    measured from a start whose tab crossed in an X; from one in order, 13 against 15)."""
     from shelljax.demos import tube
 
     scene, opts = tube(10, 15, pins=8)
@@ -818,8 +823,9 @@ def test_an_edit_of_a_settled_scene_settles_to_a_minimum_with_the_exact_hessian(
     moved = scene.move_pin(4, "b", (2.02, 1.7375))
     ref = sj.solve(moved, start, check=False, **opts)
     assert sj.energy(moved, s.x) == pytest.approx(ref.energy, rel=1e-8)
-    # (contact-free 30 against 157 here; with self-contact 14 against 24)
-    assert s.iteration - before < ref.iterations / (1.5 if contact else 2)
+    # (contact-free 30 against 157 here; with self-contact 13 against 15: from a start
+    # whose tab layers lie in order, since 2026-12-25; 14 against 24 from a crossed one)
+    assert s.iteration - before < ref.iterations / (1 if contact else 2)
     m = moved.compile()
     res = m.solve(s.x, check=False)
     assert res.iterations <= 1  # s.x is the equilibrium

@@ -172,3 +172,57 @@ def test_finite_when_springs_overlap_nodes():
     assert np.all(np.isfinite(g))
     w = np.concatenate([w0[0], -w1[0]])
     np.testing.assert_allclose(g, o.spring_gradient(x[0], w, 0, KP), atol=1e-12)
+
+
+def _normal(t):
+    c = np.cross(t[1] - t[0], t[2] - t[0])
+    return c / np.linalg.norm(c)
+
+
+def test_pin_offset_holds_the_corner_over_the_other_layer_on_its_side():
+    # the closing's layer order (Model.close_free_first): energy kp/2 |d - offset·n_b|²
+    p, w0, w1, x = _pins(10, b=6)
+    off = np.array([0.3, -0.3, 0.05, -0.05, 1.0, -1.0])
+    q = {**p, "offset": jnp.asarray(off)}
+    E = np.asarray(_pin_e(x, q))
+    res = np.asarray(jax.vmap(pin.residual)(x, q))
+    for i in range(len(x)):
+        d = w0[i] @ x[i, :3] - w1[i] @ x[i, 3:]
+        e = d - off[i] * _normal(x[i, 3:])
+        np.testing.assert_allclose(E[i], 0.5 * KP * e @ e, rtol=1e-12)
+    np.testing.assert_allclose((res * res).sum(1), E, rtol=1e-12)
+    # at rest where the a-corner stands offset high over the b-triangle, on its sign's
+    # side: no force, and the other side is not a rest (an order, not a distance)
+    y = x.copy()
+    for i in range(len(y)):
+        p1 = w1[i] @ y[i, 3:]
+        shift = p1 + off[i] * _normal(y[i, 3:]) - w0[i] @ y[i, :3]
+        y[i, :3] += shift  # weights sum to 1: moves the a-corner by shift
+    assert np.abs(np.asarray(_pin_e(y, q))).max() < 1e-20
+    assert np.abs(np.asarray(_pin_g(y, q))).max() < 1e-9
+    flipped = {**q, "offset": -q["offset"]}
+    np.testing.assert_allclose(np.asarray(_pin_e(y, flipped)), 2 * KP * off**2, rtol=1e-9)
+    # rigid motions (the normal turns with the triangle)
+    R = o.random_rotation(np.random.default_rng(2))
+    np.testing.assert_allclose(np.asarray(_pin_e(x @ R.T + 0.3, q)), E, rtol=1e-10)
+    H = np.asarray(_pin_h(x, q)).reshape(-1, 18, 18)
+    np.testing.assert_allclose(H, np.swapaxes(H, 1, 2), atol=1e-10 * np.abs(H).max())
+
+
+def test_pin_offset_central_differences_and_no_nan_when_unused_on_a_flat_triangle():
+    p, _, _, x = _pins(11, b=1)
+    for rest, off in ((0.0, 0.2), (0.4, -0.1)):
+        q = {**p, "rest": jnp.asarray([rest]), "offset": jnp.asarray([off])}
+        f = lambda y, q=q: float(_pin_e(y[None], q)[0])
+        grad = lambda y, q=q: np.asarray(_pin_g(y[None], q)[0]).ravel()
+        g, H = grad(x[0]), np.asarray(_pin_h(x[:1], q)[0]).reshape(18, 18)
+        errs = [o.central_difference_gradient(f, x[0], h).ravel() for h in FD_STEPS]
+        assert o.best_relative_error(g, errs) < 1e-8
+        hs = [o.central_difference_hessian(grad, x[0], h) for h in FD_STEPS]
+        assert o.best_relative_error(H, hs) < 1e-7
+    # offset 0 with the b-triangle degenerate (collapsed): the thesis' pin, finite
+    y = x.copy()
+    y[0, 4] = y[0, 5] = y[0, 3]
+    for f in (_pin_e, _pin_g, _pin_h):
+        assert np.all(np.isfinite(np.asarray(f(y, p))))
+    np.testing.assert_array_equal(np.asarray(_pin_e(y, p)), np.asarray(_energy(y, p)))

@@ -843,6 +843,9 @@ export function mount(root, transport, options = {}) {
     const g = i.grad_norm == null ? "–" : i.grad_norm.toExponential(1);
     if (i.phase === "compiling") return "compiling the physics of this new kind of scene (a few seconds, once)…";
     if (i.phase === "error") return "stopped: see the message above";
+    if (i.phase === "solving" && i.seam_order != null) {
+      return `putting each glued seam's two layers in one order (contact-free, solve ${i.seam_order + 1}): iteration ${i.iteration || 0}, residual |g| ${g}`;
+    }
     if (i.phase === "solving" && i.stage != null) {
       const free = i.contact_phase === 0 ? " (contact-free first)" : i.contact_phase === 1 ? " (with contact)" : "";
       if (i.stage < 0) return `folding the creases first, pins and drags slack${free}: iteration ${i.iteration || 0}, residual |g| ${g}`;
