@@ -69,7 +69,9 @@ def test_packaged_design_solves_from_flat_to_an_intersection_free_stable_shape(n
     assert crossings_outside_seams(scene, res.x) == 0 and res.stable, res.summary()
     if scene.ground is not None:  # nothing passes through the table it stands on
         assert res.x[~scene.fixed_mask, 2].min() > scene.ground.height
-    xfail_where_seams_cross(res)
+    if name == "crown":  # its seam's layers put in one order (since 2026-12-25)
+        assert res.intersection_free, res.summary()
+    xfail_where_seams_cross(res)  # the boat's and the head's seams: not yet
 
 
 def test_designs_weigh_what_paper_weighs():

@@ -247,7 +247,8 @@ def test_held_out_designs_from_flat():
     c, opts = designs["cone"]
     out = settle(c, **opts)
     assert settled_apart(c, out) and len(c.sheet.vertices) > 17 * 17, out.summary()
-    xfail_where_seams_cross(*outs, out)
+    # each seam's layers in one order (since 2026-12-25): crossing nowhere, seams too
+    assert all(o.ok for o in (*outs, out)), [o.summary() for o in (*outs, out)]
 
 
 def _layered_cylinder(scene, gap):
