@@ -30,6 +30,7 @@ sparsity pattern, the kernels and the linear solvers' symbolic analysis.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import threading
 from collections import OrderedDict
@@ -673,8 +674,9 @@ class Model:
         self, free: Model, r1: Result, options: dict, callback=None
     ) -> Result | None:
         """The contact-free closing ``r1`` (of ``free``) with each glued seam's layers in
-        one order and apart, for the contact phase to start from; None where its layers
-        cross nowhere (or it cannot be done: the contact phase then starts from r1).
+        one order and apart, for the contact phase to start from; None where glued layers
+        cross nowhere. Where it cannot be done, r1's state with the solves' history (the
+        contact phase then starts from the closing, as before).
 
         Closed contact-free, a seam's two layers meet in an X at the glue line (each
         free end goes straight, outside the other's curved body), which contact then
@@ -703,6 +705,8 @@ class Model:
             t, u = crossing.T
             if np.any((na[t] & nb[u]) | (nb[t] & na[u])):
                 crossed.add(int(label[i]))
+        if not crossed:  # (crossings of unglued layers only: nothing to put in order)
+            return None
         results, seen, stopped = [r1], {}, [False]
 
         def solved(sides: np.ndarray) -> Result:
@@ -732,6 +736,12 @@ class Model:
         def joined() -> Result:
             return _joined(results, key="order", labels=[None, *range(len(results) - 1)])
 
+        def as_was() -> Result:
+            """r1's state with the history, iterations and time of the solves tried: the
+            contact phase starts from the closing, and the callback's count goes on."""
+            results.append(dataclasses.replace(r1, history=[], iterations=0, time=0.0))
+            return _joined(results, key="order", labels=[None, *range(len(results) - 2), None])
+
         sides = np.zeros(len(h))
         for g in np.unique(label):
             on = corners == g
@@ -743,7 +753,7 @@ class Model:
                         return joined()
                 ok = {sg: r.energy for sg, r in tried.items() if r.status.converged}
                 if not ok:
-                    return None
+                    return as_was()
                 sides[on] = min(ok, key=ok.get) * conv[on]
             else:  # the side its corners are on
                 sides[on] = (1.0 if np.sum(conv[on] * h[on]) >= 0 else -1.0) * conv[on]
@@ -751,16 +761,16 @@ class Model:
         if stopped[0]:
             return joined()
         if not r.status.converged:
-            return None
+            return as_was()
         # (the chosen solve last, whose state the contact phase takes)
         results[:] = [q for q in results if q is not r] + [r]
         x = untangle_seams(self.scene, r.x, sides, 0.5 * gap)
         if x is None:
-            return None
+            return as_was()
         try:
             self.contact.check(x)  # (moved through a ground)
         except ValueError:
-            return None
+            return as_was()
         out = joined()
         out.x = x
         return out

@@ -773,7 +773,9 @@ def test_restarts_with_contact_close_contact_free_again_before_closing_with_cont
     three, opts = demos.tube(8, 12, pins=3)
     r = three.with_self_contact().compile().solve(restarts=1, **opts)
     assert r.status.converged and crossings_outside_seams(three, r.x) == 0
-    assert {rec["restart"] for rec in r.history if rec["phase"] == 0} == {0, 1}
+    # (the closing's tries; then the solves putting its seam in order, with "order")
+    closing = [rec for rec in r.history if rec["phase"] == 0 and "order" not in rec]
+    assert {rec["restart"] for rec in closing} == {0, 1}
     contact = [rec for rec in r.history if rec["phase"] == 1]
     assert contact and all("stage" in rec and "restart" not in rec for rec in contact)
     glued, opts = demos.tube(8, 12, pins=12)  # closes apart off its seam at once: no restart
@@ -869,3 +871,21 @@ def test_an_iterates_list_distances_are_computed_once_and_never_stale(monkeypatc
         calls.clear()
         solver.step_limit(x, dx)
         assert calls == []  # the bound from x reuses them
+
+
+def test_seams_that_cannot_be_put_in_order_are_counted_and_settled_from_the_closing():
+    """The boat: its seams' mend would pass nodes through its table, so the contact phase
+    starts from the contact-free closing as before; the ordering solves it tried are
+    counted (iterations, history with ``order``, the callback's count going on)."""
+    s, opts = demos.boat()
+    seen = []
+    r = sj.solve(s, callback=lambda it, x, rec: seen.append(it), **opts)
+    assert r.converged and r.stable and r.seams_cross, r.summary()
+    order = [h for h in r.history if "order" in h]
+    assert order and all(h["phase"] == 0 for h in order)
+    assert r.iterations == len(r.history) == len(seen) and seen == list(range(1, len(seen) + 1))
+    # the contact phase went on from the closing's own state: its first energy is the
+    # contact model's at the last closing stage's end, not at an ordering solve's
+    closing = [h for h in r.history if h["phase"] == 0 and "order" not in h]
+    assert closing[-1]["stage"] == 4 and not any("stage" in h for h in r.history if h["phase"] == 1)
+    assert r.x[~s.fixed_mask, 2].min() > s.ground.height

@@ -344,7 +344,8 @@ def test_a_cube_net_folds_then_glues_into_a_cube_from_flat():
     res = sj.solve(s)
     assert res.converged and crossings_outside_seams(s, res.x) == 0 and res.stable, res.summary()
     assert res.energy < 0.005, res.summary()
-    assert min(h["stage"] for h in res.history if h.get("phase") == 0) == -1  # folded first
+    closing = [h for h in res.history if h.get("phase") == 0 and "order" not in h]
+    assert min(h["stage"] for h in closing) == -1  # folded first
     # a cube: the six face centres about their mean at ±½ along three orthogonal axes
     sheet = s.sheet
     centres = [(0.5, 1.5), (1.5, 1.5), (2.5, 1.5), (3.5, 1.5), (1.5, 2.5), (1.5, 0.5)]
