@@ -577,7 +577,7 @@ class Model:
         put in one order before phase 2 (:meth:`_seams_in_order`; records with
         ``order``, in phase 0): since 2026-12-25 the tube (93 + 12 iterations) and the
         crown (233 + 8) settle intersection-free; where that cannot be done phase 2
-        starts from phase 1's shape as before (the boat, the animal head).
+        starts from phase 1's shape as before (the boat, the animal head, a cube's net).
         """
         from .settle import self_intersections
 

@@ -149,6 +149,12 @@ def locate_handle(
     return corners, out
 
 
+def _mean_edge(sheet: Sheet) -> float:
+    """Mean rest edge length of the sheet (template units)."""
+    v = sheet.vertices
+    return float(np.linalg.norm(np.diff(v[sheet.edges], axis=1)[:, 0], axis=1).mean())
+
+
 def glued_regions(sheet: Sheet, pins) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per pin, the (m,) masks of triangles around its handles a and b that it glues.
 
@@ -162,9 +168,8 @@ def glued_regions(sheet: Sheet, pins) -> list[tuple[np.ndarray, np.ndarray]]:
     """
     if not pins:
         return []
-    v = sheet.vertices
-    tc = v[sheet.triangles].mean(1)
-    h = float(np.linalg.norm(np.diff(v[sheet.edges], axis=1)[:, 0], axis=1).mean())
+    tc = sheet.vertices[sheet.triangles].mean(1)
+    h = _mean_edge(sheet)
     out = []
     for pin in pins:
         near = [
@@ -195,7 +200,7 @@ def glued_seams(sheet: Sheet, pins) -> tuple[np.ndarray, np.ndarray]:
     pins meet from one side.
     """
     maps = [_glue_map(p) for p in pins]
-    h = float(np.linalg.norm(np.diff(sheet.vertices[sheet.edges], axis=1)[:, 0], axis=1).mean())
+    h = _mean_edge(sheet)
     piece = sheet.components()
     where = sheet.locate(np.array([p.a.center for p in pins], float).reshape(-1, 2)) if pins else []
     part = [int(piece[w.triangle]) for w in where]

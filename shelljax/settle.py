@@ -349,11 +349,12 @@ def untangle_seams(scene, x: np.ndarray, sides: np.ndarray, gap: float, rounds: 
     """x (n, 3) with the glued layers that cross each other moved apart, or None.
 
     ``sides`` (3P,): per pin corner, the side (±1, along the b-layer's normal) its
-    a-layer is to be on (the pin energy's ``side``). For each crossing pair of triangles
-    of layers a pin glues, the nodes of one of them on the wrong side of the other's
-    plane are moved along its normal to ``gap`` on the right side (the triangle needing
-    the smaller move; fixed nodes are not moved, nor any through a ground); repeated while crossings remain (``rounds`` at most). None when a
-    crossing is not of glued layers or some remain: the caller keeps its state.
+    a-layer is to be on (the sign of the pin energy's ``offset``). For each crossing
+    pair of triangles of layers a pin glues, the nodes of each that are on the wrong
+    side of the other's plane are moved along that normal to ``gap`` on the right side
+    (a triangle whose move would shift a fixed node or pass one through a ground is left
+    as it is); repeated while crossings remain (``rounds`` at most). None when a crossing
+    is not of glued layers or some remain: the caller keeps its state.
     """
     T = np.asarray(scene.sheet.triangles)
     regions = glued_regions(scene.sheet, scene.pins)
@@ -381,13 +382,11 @@ def untangle_seams(scene, x: np.ndarray, sides: np.ndarray, gap: float, rounds: 
             for tri, other, n, sg in ((a, b, nb, sa), (b, a, na, sb)):
                 h = sg * (x[T[tri]] - x[T[other][0]]) @ n
                 need = np.where(h < 0, gap - h, 0.0)
-                through = (x[T[tri], 2] + need * sg * n[2] <= floor) & (need > 0)
-                held = fixed[T[tri]] & (need > 0)
-                cost = np.inf if np.any(held | through) else need.sum()
-                moves.append((cost, need, T[tri], sg * n))
-            for cost, need, nodes, n in moves:
-                if np.isfinite(cost):  # (fixed nodes stay put, none goes through a ground)
-                    x[nodes] += need[:, None] * n
+                through = x[T[tri], 2] + need * sg * n[2] <= floor
+                if not np.any((fixed[T[tri]] | through) & (need > 0)):
+                    moves.append((T[tri], need[:, None] * sg * n))
+            for nodes, move in moves:  # (both planes judged before either moves)
+                x[nodes] += move
     return x if not len(intersecting_triangle_pairs(x, T)) else None
 
 
