@@ -575,9 +575,10 @@ class Model:
 
         Where phase 1's glued layers cross (an X at each seam's glue line), each seam is
         put in one order before phase 2 (:meth:`_seams_in_order`; records with
-        ``order``, in phase 0): since 2026-12-25 the tube (93 + 12 iterations) and the
-        crown (233 + 8) settle intersection-free; where that cannot be done phase 2
-        starts from phase 1's shape as before (the boat, the animal head, a cube's net).
+        ``order``, in phase 0): since 2026-12-25 every packaged design settles
+        intersection-free (the tube 93 + 12 iterations, the crown 233 + 8, the boat
+        245 + 22, the animal head 1047 + 88, a cube's net 522 + 11); where that cannot
+        be done phase 2 starts from phase 1's shape as before.
         """
         from .settle import self_intersections
 
@@ -616,7 +617,10 @@ class Model:
             return r1
         ok = r1.status != "non_finite"
         if ok:
-            ordered = self._seams_in_order(free, r1, options, opts1.get("callback"))
+            closing = dict(stages=stages, stage_gtol=stage_gtol, fold_first=fold_first)
+            ordered = self._seams_in_order(
+                free, r1, options, opts1.get("callback"), x0=x0, closing=closing
+            )
             if ordered is not None:
                 r1 = ordered
             if stopped[0]:  # stopped while putting the seams in order: no contact phase
@@ -671,7 +675,14 @@ class Model:
         return r2
 
     def _seams_in_order(
-        self, free: Model, r1: Result, options: dict, callback=None
+        self,
+        free: Model,
+        r1: Result,
+        options: dict,
+        callback=None,
+        *,
+        x0: np.ndarray | None = None,
+        closing: dict | None = None,
     ) -> Result | None:
         """The contact-free closing ``r1`` (of ``free``) with each glued seam's layers in
         one order and apart, for the contact phase to start from; None where glued layers
@@ -685,6 +696,12 @@ class Model:
         its pins are on), the pins hold their corners d̂ over the other layer on that
         side (``pin_offset``) and the free model is solved from r1; what still crosses
         (free flaps' corners) is moved apart (:func:`~shelljax.settle.untangle_seams`).
+
+        Where that mend cannot finish (flaps that meet a ground or another seam's flap at
+        a corner: the boat, a cube's net), the pins with those sides close from ``x0``
+        with contact on (:meth:`close` with ``closing``'s stages, its fold stage
+        included): each layer arrives on its side, and the contact phase starts from
+        that intersection-free shape.
         """
         from .elements.pin import corner_heights
         from .pins import glued_regions, glued_seams
@@ -709,14 +726,12 @@ class Model:
             return None
         results, seen, stopped = [r1], {}, [False]
 
-        def solved(sides: np.ndarray) -> Result:
-            """The free model from r1 with the pins' corners held d̂ over the other layer
-            on their ``sides`` (±1; 0: the pin as it is); records have ``order`` (0, 1,
-            …) and the callback counts on."""
-            if sides.tobytes() in seen:  # (a seam's better order is the whole answer)
-                return seen[sides.tobytes()]
+        def ordered(model: Model, sides: np.ndarray) -> tuple[Model, dict]:
+            """``model`` with the pins' corners held d̂ over the other layer on their
+            ``sides`` (±1; 0: the pin as it is), and Newton options whose records have
+            ``order`` (0, 1, …) and whose callback counts on."""
             on = sides != 0
-            m = free.with_params({
+            m = model.with_params({
                 "pin_rest": np.where(on, 0.0, gap), "pin_offset": sides * gap
             })  # fmt: skip
             opts = dict(options)
@@ -728,9 +743,28 @@ class Model:
                     return stopped[0]
 
                 opts["callback"] = cb
+            return m, opts
+
+        def solved(sides: np.ndarray) -> Result:
+            """The free model from r1 with the pins on their ``sides`` (see ordered)."""
+            if sides.tobytes() in seen:  # (a seam's better order is the whole answer)
+                return seen[sides.tobytes()]
+            m, opts = ordered(free, sides)
             r = m._newton(m.assembler, m._contact, r1.x, opts)  # (a ground, if any)
             results.append(r)
             seen[sides.tobytes()] = r
+            return r
+
+        def closed_in_order(sides: np.ndarray) -> Result | None:
+            """This model (contact on) closed from x0 with the pins on their ``sides``,
+            or None where that does not end converged and intersection-free."""
+            if x0 is None:
+                return None
+            m, opts = ordered(self, sides)
+            r = m.close(x0, free_first=False, **(closing or {}), **opts)[0]
+            results.append(r)
+            if stopped[0] or not r.status.converged or len(intersecting_triangle_pairs(r.x, T)):
+                return None
             return r
 
         def joined() -> Result:
@@ -765,12 +799,16 @@ class Model:
         # (the chosen solve last, whose state the contact phase takes)
         results[:] = [q for q in results if q is not r] + [r]
         x = untangle_seams(self.scene, r.x, sides, 0.5 * gap)
+        if x is not None:
+            try:
+                self.contact.check(x)  # (moved through a ground)
+            except ValueError:
+                x = None
         if x is None:
-            return as_was()
-        try:
-            self.contact.check(x)  # (moved through a ground)
-        except ValueError:
-            return as_was()
+            rc = closed_in_order(sides)
+            if stopped[0]:
+                return joined()
+            return as_was() if rc is None else joined()
         out = joined()
         out.x = x
         return out

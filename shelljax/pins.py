@@ -28,6 +28,7 @@ __all__ = [
     "handle_corners",
     "glued_handle",
     "glued_regions",
+    "glued_pairs",
     "glued_seams",
 ]
 
@@ -187,6 +188,39 @@ def _glue_map(pin: Pin) -> tuple[np.ndarray, np.ndarray]:
     cb = handle_corners(np.asarray(pin.b.center), pin.b.angle, pin.b.size, pin.b.flip)
     M = np.linalg.solve(np.c_[ca, np.ones(3)], cb)  # (3, 2): rows A^T, then t
     return M[:2].T, M[2]
+
+
+def glued_pairs(sheet: Sheet, pins, pairs, reach: float = 2.0) -> np.ndarray:
+    """Which pin glues each pair of triangles, and which of them is its a-layer.
+
+    ``pairs`` (k, 2) triangle indices. Returns (k, 3) rows ``(pin, a, b)``: the pin whose
+    regions (:func:`glued_regions`) hold the pair, else the pin whose glue map
+    (:func:`_glue_map`) takes one triangle's centroid within ``reach`` mean edge
+    lengths of the other's (the layers a seam lays on each other, beyond its handles'
+    regions), with ``a`` the triangle on its a-side; ``(-1, t, u)`` where no pin does.
+    """
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    out = np.column_stack([np.full(len(pairs), -1, np.int64), pairs])
+    if not pins or not len(pairs):
+        return out
+    tc = sheet.vertices[sheet.triangles].mean(1)
+    limit = reach * _mean_edge(sheet)
+    t, u = pairs.T
+    todo = np.ones(len(pairs), bool)
+    for i, (na, nb) in enumerate(glued_regions(sheet, pins)):
+        for a, b in ((t, u), (u, t)):
+            hit = todo & na[a] & nb[b]
+            out[hit] = np.column_stack([np.full(hit.sum(), i), a[hit], b[hit]])
+            todo &= ~hit
+    best = np.full(len(pairs), np.inf)
+    for i, pin in enumerate(pins):
+        A, m = _glue_map(pin)
+        for a, b in ((t, u), (u, t)):
+            d = np.linalg.norm(tc[a] @ A.T + m - tc[b], axis=1)
+            hit = todo & (d < limit) & (d < best)
+            out[hit] = np.column_stack([np.full(hit.sum(), i), a[hit], b[hit]])
+            best[hit] = d[hit]
+    return out
 
 
 def glued_seams(sheet: Sheet, pins) -> tuple[np.ndarray, np.ndarray]:

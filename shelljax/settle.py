@@ -45,7 +45,7 @@ import scipy.sparse.linalg as spla
 
 from .contact_geometry import intersecting_triangle_pairs
 from .newton import Result
-from .pins import glued_regions
+from .pins import glued_pairs, glued_regions
 
 __all__ = [
     "COINCIDENT_DEGREES",
@@ -352,12 +352,14 @@ def untangle_seams(scene, x: np.ndarray, sides: np.ndarray, gap: float, rounds: 
     a-layer is to be on (the sign of the pin energy's ``offset``). For each crossing
     pair of triangles of layers a pin glues, the nodes of each that are on the wrong
     side of the other's plane are moved along that normal to ``gap`` on the right side
-    (a triangle whose move would shift a fixed node or pass one through a ground is left
-    as it is); repeated while crossings remain (``rounds`` at most). None when a crossing
-    is not of glued layers or some remain: the caller keeps its state.
+    (a triangle whose move would shift a fixed node, or lower one under a ground's
+    ``gap`` or lower one already under it, is left as it is: a node on the table may
+    rise); repeated while crossings remain (``rounds`` at most). A pair's pin is the one
+    whose handles' regions hold it, else the one whose glue map takes one triangle onto
+    the other (:func:`~shelljax.pins.glued_pairs`). None when a crossing is not of glued
+    layers or some remain: the caller keeps its state.
     """
     T = np.asarray(scene.sheet.triangles)
-    regions = glued_regions(scene.sheet, scene.pins)
     side = np.asarray(sides, float)[::3]
     fixed = np.asarray(scene.fixed_mask, bool)
     floor = -np.inf if scene.ground is None else scene.ground.height + gap
@@ -366,15 +368,9 @@ def untangle_seams(scene, x: np.ndarray, sides: np.ndarray, gap: float, rounds: 
         pairs = np.asarray(intersecting_triangle_pairs(x, T), np.int64).reshape(-1, 2)
         if not len(pairs):
             return x
-        for t, u in pairs:
-            pin = next(
-                ((i, a, b) for i, (na, nb) in enumerate(regions)
-                 for a, b in ((t, u), (u, t)) if na[a] and nb[b]),
-                None,
-            )  # fmt: skip
-            if pin is None:
+        for i, a, b in glued_pairs(scene.sheet, scene.pins, pairs):
+            if i < 0:
                 return None
-            i, a, b = pin
             na, nb = _unit_normals(x[T[[a, b]]])
             sa = side[i]  # a on this side of b along nb; b on this side of a along na:
             sb = -sa * np.sign(np.dot(na, nb) or 1.0)
@@ -382,7 +378,10 @@ def untangle_seams(scene, x: np.ndarray, sides: np.ndarray, gap: float, rounds: 
             for tri, other, n, sg in ((a, b, nb, sa), (b, a, na, sb)):
                 h = sg * (x[T[tri]] - x[T[other][0]]) @ n
                 need = np.where(h < 0, gap - h, 0.0)
-                through = x[T[tri], 2] + need * sg * n[2] <= floor
+                # lowered under the floor (or lowered at all when already under it:
+                # a node on the table may still rise)
+                z = x[T[tri], 2]
+                through = z + need * sg * n[2] < np.minimum(z, floor)
                 if not np.any((fixed[T[tri]] | through) & (need > 0)):
                     moves.append((T[tri], need[:, None] * sg * n))
             for nodes, move in moves:  # (both planes judged before either moves)

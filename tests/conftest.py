@@ -53,14 +53,6 @@ def rng():
     return np.random.default_rng(20181)
 
 
-#: why a design's ``intersection_free`` is False today: its glued seams cross
-SEAMS_CROSS = (
-    "glued seams cross: the contact-free closing leaves a seam's free ends crossed in an X "
-    "at the glue line, and the contact phase holds those touching pairs out "
-    "(benchmarks/RESULTS.md, 2026-12-25 (second))"
-)
-
-
 def crossings_outside_seams(scene, x) -> int:
     """How many triangle pairs cross at x (n, 3) other than the layers a pin glues: what
     the solves guarantee today (``Result.intersection_free`` counts the seams too)."""
@@ -68,18 +60,6 @@ def crossings_outside_seams(scene, x) -> int:
 
     angle = 0.0 if scene.self_contact is not None else COINCIDENT_DEGREES
     return len(self_intersections(scene, x, glued="seams", min_angle=angle))
-
-
-def xfail_where_seams_cross(*results) -> None:
-    """After a test's other checks: xfail (with :data:`SEAMS_CROSS`) where a result that
-    crosses nowhere else is not ``intersection_free``; the known defect then shows in
-    every run, and the test passes once the seams are fixed."""
-
-    def crosses(r):  # a Result's flag, or a settle() Settled's crossing pairs
-        return len(r.intersections) > 0 if hasattr(r, "intersections") else not r.intersection_free
-
-    if any(crosses(r) for r in results):
-        pytest.xfail(SEAMS_CROSS)
 
 
 def settled_apart(scene, out) -> bool:

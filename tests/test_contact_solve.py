@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import crossings_outside_seams, xfail_where_seams_cross
+from conftest import crossings_outside_seams
 
 import shelljax as sj
 from shelljax import contact_geometry as geo
@@ -449,7 +449,7 @@ def test_closing_with_self_contact_goes_contact_free_first():
     # (the thesis' own closing ends with the glued points on each other)
     assert pin_gaps(thesis.assembler, sj.solve(thesis, **opts).x).max() < 0.2 * dhat
     assert abs(r.energy - free[-1]["energy"]) > 1e-6 and r.iterations > len(free)
-    xfail_where_seams_cross(r)  # README's tube: its seam crosses at the glue line
+    assert r.intersection_free and not r.seams_cross, r.summary()  # (since 2026-12-25)
 
 
 def test_a_closing_that_ends_at_a_saddle_is_moved_off_it(monkeypatch):
@@ -768,16 +768,21 @@ def test_implicit_euler_steps_keep_the_lips_a_solve_or_step_released():
 def test_restarts_with_contact_close_contact_free_again_before_closing_with_contact():
     """With self-contact a closing's restarts are of its contact-free phase: the thesis'
     three-pin tube crosses itself from every start, so both contact-free tries are made
-    (restart 0 and 1) and then, once, the contact closing from flat (phase 1, in stages),
-    which crosses nowhere outside its seam. (Before, every restart paid that contact closing.)"""
+    (restart 0 and 1); then its seam is put in order, the tab's layers between the pins
+    mended too (they are the pins' glue-map counterparts, beyond the handles' regions),
+    and the contact phase starts from that shape: a round tube, intersection-free.
+    (Until 2026-12-25 (fourth) the contact closing from flat followed: E 0.934, a
+    crumpled tube; before, every restart paid that contact closing.)"""
     three, opts = demos.tube(8, 12, pins=3)
     r = three.with_self_contact().compile().solve(restarts=1, **opts)
-    assert r.status.converged and crossings_outside_seams(three, r.x) == 0
+    assert r.status.converged and r.intersection_free and r.stable, r.summary()
+    assert r.energy < 0.2, r.summary()  # (the 12-pin tube of this mesh: ~0.15)
     # (the closing's tries; then the solves putting its seam in order, with "order")
     closing = [rec for rec in r.history if rec["phase"] == 0 and "order" not in rec]
     assert {rec["restart"] for rec in closing} == {0, 1}
+    assert any("order" in rec for rec in r.history if rec["phase"] == 0)
     contact = [rec for rec in r.history if rec["phase"] == 1]
-    assert contact and all("stage" in rec and "restart" not in rec for rec in contact)
+    assert contact and not any("stage" in rec or "restart" in rec for rec in contact)
     glued, opts = demos.tube(8, 12, pins=12)  # closes apart off its seam at once: no restart
     r = glued.with_self_contact().compile().solve(restarts=2, **opts)
     assert crossings_outside_seams(glued, r.x) == 0 and r.stable
@@ -873,16 +878,44 @@ def test_an_iterates_list_distances_are_computed_once_and_never_stale(monkeypatc
         assert calls == []  # the bound from x reuses them
 
 
-def test_seams_that_cannot_be_put_in_order_are_counted_and_settled_from_the_closing():
-    """The boat: its seams' mend would pass nodes through its table, so the contact phase
-    starts from the contact-free closing as before; the ordering solves it tried are
+def test_the_boats_seams_are_mended_in_order_on_its_table_and_counted():
+    """The boat: its flaps' corners stand on its table; the mend raises nodes there
+    (never lowers one under the table's gap), and the seams' ordering solves are
     counted (iterations, history with ``order``, the callback's count going on)."""
+    s, opts = demos.boat()
+    seen = []
+    r = sj.solve(s, callback=lambda it, x, rec: seen.append(it), **opts)
+    assert r.converged and r.stable and r.intersection_free, r.summary()
+    order = [h for h in r.history if "order" in h]
+    assert order and all(h["phase"] == 0 for h in order)
+    assert r.iterations == len(r.history) == len(seen) and seen == list(range(1, len(seen) + 1))
+    assert r.x[~s.fixed_mask, 2].min() > s.ground.height
+
+
+def test_seams_that_cannot_be_put_in_order_are_counted_and_settled_from_the_closing(monkeypatch):
+    """Where neither the mend nor the closing in order ends free of crossings (both made
+    to fail here, on the boat), the contact phase starts from the contact-free closing's
+    own state, and every solve tried is counted."""
+    from shelljax import model as model_mod
+    from shelljax import settle
+
+    close = model_mod.Model.close
+
+    def failing_in_order(self, x0, *, free_first=True, **kw):
+        r, rs = close(self, x0, free_first=free_first, **kw)
+        if not free_first and np.any(self.params.get("pin_offset", 0.0)):
+            r.status = sj.Status.MAX_ITERATIONS  # (only the closing in order fails)
+        return r, rs
+
+    monkeypatch.setattr(settle, "untangle_seams", lambda *a, **k: None)
+    monkeypatch.setattr(model_mod.Model, "close", failing_in_order)
     s, opts = demos.boat()
     seen = []
     r = sj.solve(s, callback=lambda it, x, rec: seen.append(it), **opts)
     assert r.converged and r.stable and r.seams_cross, r.summary()
     order = [h for h in r.history if "order" in h]
     assert order and all(h["phase"] == 0 for h in order)
+    assert any("stage" in h for h in order)  # the closing in order was tried, and counted
     assert r.iterations == len(r.history) == len(seen) and seen == list(range(1, len(seen) + 1))
     # the contact phase went on from the closing's own state: its first energy is the
     # contact model's at the last closing stage's end, not at an ordering solve's

@@ -5,7 +5,7 @@ from importlib import resources
 
 import numpy as np
 import pytest
-from conftest import crossings_outside_seams, xfail_where_seams_cross
+from conftest import crossings_outside_seams
 
 import shelljax as sj
 from shelljax import designs
@@ -69,9 +69,9 @@ def test_packaged_design_solves_from_flat_to_an_intersection_free_stable_shape(n
     assert crossings_outside_seams(scene, res.x) == 0 and res.stable, res.summary()
     if scene.ground is not None:  # nothing passes through the table it stands on
         assert res.x[~scene.fixed_mask, 2].min() > scene.ground.height
-    if name == "crown":  # its seam's layers put in one order (since 2026-12-25)
-        assert res.intersection_free, res.summary()
-    xfail_where_seams_cross(res)  # the boat's and the head's seams: not yet
+    # every seam's layers in one order (the crown since 2026-12-25, the boat and the
+    # head since 2026-12-25 (fourth)): nothing crosses, glued seams included
+    assert res.intersection_free and not res.seams_cross, res.summary()
 
 
 def test_designs_weigh_what_paper_weighs():

@@ -245,3 +245,29 @@ def test_glued_seams_group_the_pins_that_glue_the_same_two_layers():
     label, rev = glued_seams(cube.sheet, cube.pins)
     assert len(set(label)) == 7 and not rev.any()
     assert all(np.sum(label == g) == 3 for g in set(label))
+
+
+def test_glued_pairs_name_the_pin_and_its_a_layer_beyond_the_handles_regions():
+    from shelljax.pins import glued_pairs, glued_regions
+
+    s = sj.Scene.rectangle(width=2.0, height=0.5, nx=16, ny=4)
+    s = s.add_pin(sj.Handle((0.6, 0.25), 0.0, 0.05), sj.Handle((1.4, 0.25), 0.0, 0.05))
+    tc = s.sheet.vertices[s.sheet.triangles].mean(1)
+
+    def near(p):
+        return int(np.argmin(np.linalg.norm(tc - np.asarray(p), axis=1)))
+
+    ((na, nb),) = glued_regions(s.sheet, s.pins)
+    at_a, at_b = near((0.6, 0.25)), near((1.4, 0.25))
+    beyond_a, beyond_b = near((0.2, 0.25)), near((1.0, 0.25))  # the glue map's images
+    assert na[at_a] and nb[at_b] and not na[beyond_a] and not nb[beyond_b]
+    pairs = [(at_a, at_b), (at_b, at_a), (beyond_b, beyond_a), (beyond_a, near((1.8, 0.25)))]
+    out = glued_pairs(s.sheet, s.pins, pairs)
+    assert out.tolist() == [
+        [0, at_a, at_b],
+        [0, at_a, at_b],  # (given the other way round: still a first)
+        [0, beyond_a, beyond_b],  # beyond the regions, counterparts under the glue map
+        [-1, beyond_a, near((1.8, 0.25))],  # 0.8 off its counterpart: no pin glues them
+    ]
+    assert (glued_pairs(s.sheet, (), pairs)[:, 0] == -1).all()
+    assert glued_pairs(s.sheet, s.pins, np.zeros((0, 2), int)).shape == (0, 3)

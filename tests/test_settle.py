@@ -6,7 +6,6 @@ import scipy.sparse as sp
 from conftest import (
     crossings_outside_seams,
     settled_apart,
-    xfail_where_seams_cross,
 )
 
 import shelljax as sj
@@ -358,7 +357,11 @@ def test_a_cube_net_folds_then_glues_into_a_cube_from_flat():
     axes = np.array([d[i] for i, _ in opposite]) / 0.5
     np.testing.assert_allclose(axes @ axes.T, np.eye(3), atol=0.05)
     assert pin_gaps(s.assembler, res.x).max() < 5e-3 + s.self_contact.dhat
-    xfail_where_seams_cross(res)
+    # its tabs meet at the corners, where one seam's mend crosses another's: the pins
+    # close from the flat net with contact on, each tab on its side (since 2026-12-25
+    # (fourth); records with both ``order`` and ``stage``)
+    assert res.intersection_free and not res.seams_cross, res.summary()
+    assert any("stage" in h for h in res.history if "order" in h)
 
 
 def test_glued_layers_crossing_only_at_round_off_are_left_out_and_deeper_crossings_count():
@@ -427,3 +430,10 @@ def test_untangle_seams_moves_glued_layers_apart_in_the_given_order():
     assert untangle_seams(s.delete_pin(0), x, np.zeros(0), gap=0.002) is None
     assert untangle_seams(s, x, sides, gap=0.002, rounds=0) is None
     assert np.array_equal(x, _folded_through(s))  # the input is not changed
+    # on a table just under the lower layer (within the gap): none of its nodes is
+    # lowered, the layer above rises instead
+    t = s.with_ground(height=-0.001)
+    yt = untangle_seams(t, x, sides, gap=0.002)
+    assert yt is not None and not len(self_intersections(t, yt, glued="none"))
+    low = x[:, 2] < t.ground.height + 0.002
+    assert np.all(yt[low, 2] >= x[low, 2]) and (yt[low, 2] > x[low, 2]).any()
