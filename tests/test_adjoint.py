@@ -90,9 +90,11 @@ def test_gradient_matches_finite_differences_for_every_parameter(grads, seed):
         fd = _fd(loss, P, k, d, h, xs)
         an = float(np.sum(np.asarray(G[k]) * d))
         # relative, but to 1e-10 absolute for the tiniest: lam's (λ = 0.5 beside
-        # μ = 750) is ~3e-6 and, since the closing puts the pinned layers in one order
-        # (2026-12-25), off by 5e-11 at every step 1e-3..1e-5 (the rest: 1e-13 or less;
-        # against a gradient of ~5 in the drag targets)
+        # μ = 750) is ~3e-6, and the reference itself is off by ~5e-11 there: each
+        # perturbed solve stops at |g| <= GTOL, which leaves ~1.5e-10 in dx/dλ (solved to
+        # round-off instead, the reference agrees with the implicit dx/dλ to 2e-12 and the
+        # loss's derivative to 1e-11 absolute, the difference's own round-off, as every
+        # other parameter does in absolute terms: RESULTS, 2026-12-25 (fourth))
         err = abs(an - fd) / max(abs(fd), 1e-5)
         if err > 1e-5:
             bad[k] = (an, fd, err)
