@@ -93,8 +93,8 @@ def test_gradient_matches_finite_differences_for_every_parameter(grads, seed):
         # μ = 750) is ~3e-6, and the reference itself is off by ~5e-11 there: each
         # perturbed solve stops at |g| <= GTOL, which leaves ~1.5e-10 in dx/dλ (solved to
         # round-off instead, the reference agrees with the implicit dx/dλ to 2e-12 and the
-        # loss's derivative to 1e-11 absolute, the difference's own round-off, as every
-        # other parameter does in absolute terms: RESULTS, 2026-12-25 (fourth))
+        # loss's derivative to 1e-11 absolute: the round-off of a difference of losses
+        # ~1.5 over steps ~1e-4; RESULTS, 2026-12-25 (fourth))
         err = abs(an - fd) / max(abs(fd), 1e-5)
         if err > 1e-5:
             bad[k] = (an, fd, err)
