@@ -87,6 +87,11 @@ def structure_key(scene, stencils=None) -> bytes:
 #: how many times a closing with self-contact (:meth:`Model.close_free_first`) that ends
 #: at a saddle is moved off it along its unstable mode and solved again
 SADDLE_ESCAPES = 2
+#: the closing in order (:meth:`Model._seams_in_order`'s last resort) stops after this
+#: many times the contact-free closing's iterations (at least 100): a cube's net needs
+#: 264 after a closing of 258; the animal head's, before the mend reached its overlap
+#: band, ran 2,738 without converging (benchmarks/RESULTS.md, 2026-12-25 (fourth))
+ORDER_CLOSING_BUDGET = 2
 
 #: scene fields that hold values a model depends on (beyond the design parameters)
 VALUE_FIELDS = (
@@ -757,10 +762,18 @@ class Model:
 
         def closed_in_order(sides: np.ndarray) -> Result | None:
             """This model (contact on) closed from x0 with the pins on their ``sides``,
-            or None where that does not end converged and intersection-free."""
+            or None where that does not end converged and intersection-free within
+            :data:`ORDER_CLOSING_BUDGET` times the contact-free closing's iterations."""
             if x0 is None:
                 return None
             m, opts = ordered(self, sides)
+            budget = ORDER_CLOSING_BUDGET * max(r1.iterations, 100)
+            inner = opts.get("callback")
+
+            def bounded(it, xk, rec):  # (the user's stop, or the budget spent)
+                return (inner is not None and bool(inner(it, xk, rec))) or it >= budget
+
+            opts["callback"] = bounded
             r = m.close(x0, free_first=False, **(closing or {}), **opts)[0]
             results.append(r)
             if stopped[0] or not r.status.converged or len(intersecting_triangle_pairs(r.x, T)):

@@ -894,28 +894,25 @@ def test_the_boats_seams_are_mended_in_order_on_its_table_and_counted():
 
 def test_seams_that_cannot_be_put_in_order_are_counted_and_settled_from_the_closing(monkeypatch):
     """Where neither the mend nor the closing in order ends free of crossings (both made
-    to fail here, on the boat), the contact phase starts from the contact-free closing's
-    own state, and every solve tried is counted."""
+    to fail here, on the boat: no mend, and the closing in order stopped by its budget
+    of iterations), the contact phase starts from the contact-free closing's own state,
+    and every solve tried is counted."""
     from shelljax import model as model_mod
     from shelljax import settle
 
-    close = model_mod.Model.close
-
-    def failing_in_order(self, x0, *, free_first=True, **kw):
-        r, rs = close(self, x0, free_first=free_first, **kw)
-        if not free_first and np.any(self.params.get("pin_offset", 0.0)):
-            r.status = sj.Status.MAX_ITERATIONS  # (only the closing in order fails)
-        return r, rs
-
     monkeypatch.setattr(settle, "untangle_seams", lambda *a, **k: None)
-    monkeypatch.setattr(model_mod.Model, "close", failing_in_order)
+    monkeypatch.setattr(model_mod, "ORDER_CLOSING_BUDGET", 0.05)  # 8 iterations here
     s, opts = demos.boat()
     seen = []
     r = sj.solve(s, callback=lambda it, x, rec: seen.append(it), **opts)
     assert r.converged and r.stable and r.seams_cross, r.summary()
     order = [h for h in r.history if "order" in h]
     assert order and all(h["phase"] == 0 for h in order)
-    assert any("stage" in h for h in order)  # the closing in order was tried, and counted
+    # the closing in order (the last solve tried) stopped at its budget, and counted
+    free = [h for h in r.history if h["phase"] == 0 and "order" not in h]
+    last = max(h["order"] for h in order)
+    tried = [h for h in order if h["order"] == last]
+    assert len(tried) == int(0.05 * len(free)) + 1
     assert r.iterations == len(r.history) == len(seen) and seen == list(range(1, len(seen) + 1))
     # the contact phase went on from the closing's own state: its first energy is the
     # contact model's at the last closing stage's end, not at an ordering solve's
