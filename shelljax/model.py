@@ -92,6 +92,11 @@ SADDLE_ESCAPES = 2
 #: 264 after a closing of 258; the animal head's, before the mend reached its overlap
 #: band, ran 2,738 without converging (benchmarks/RESULTS.md, 2026-12-25 (fourth))
 ORDER_CLOSING_BUDGET = 2
+#: ... and its shape is kept where the contact phase from it ends within this many times
+#: the energy of the contact-free solve in order: a cube's net 1.2x (E 0.000699 against
+#: 0.000587); a three-pin tube with a pin moved 0.2 off its seam's line was crumpled,
+#: 4.6x (E 3.35 against 0.72; from its crossing closing 0.30: tests/test_sweep.py)
+ORDER_ENERGY = 2.0
 
 #: scene fields that hold values a model depends on (beyond the design parameters)
 VALUE_FIELDS = (
@@ -621,9 +626,10 @@ class Model:
             r1.history = [{**rec, "phase": 0} for rec in r1.history]
             return r1
         ok = r1.status != "non_finite"
+        closed, bound = r1, None  # the closing itself; an energy bound on the ordered start
         if ok:
             closing = dict(stages=stages, stage_gtol=stage_gtol, fold_first=fold_first)
-            ordered = self._seams_in_order(
+            ordered, bound = self._seams_in_order(
                 free, r1, options, opts1.get("callback"), x0=x0, closing=closing
             )
             if ordered is not None:
@@ -631,18 +637,23 @@ class Model:
             if stopped[0]:  # stopped while putting the seams in order: no contact phase
                 r1.history = [{**rec, "phase": 0} for rec in r1.history]
                 return r1
-        if ok:
+
+        def startable(r) -> bool:
+            """Whether the contact phase may start from r's state."""
             # (crossings of glued layers are left out here: the contact phase holds their
             # touching pairs until apart, and the result check reports them)
             crossing = self_intersections(
-                free.scene, r1.x, glued="seams", min_angle=COINCIDENT_DEGREES
+                free.scene, r.x, glued="seams", min_angle=COINCIDENT_DEGREES
             )
-            ok = not len(crossing)
-        if ok:
+            if len(crossing):
+                return False
             try:
-                self.contact.check(r1.x)  # layers on each other: held until apart
+                self.contact.check(r.x)  # layers on each other: held until apart
             except ValueError:
-                ok = False
+                return False
+            return True
+
+        ok = ok and startable(r1)
 
         def counted_on(done: int) -> dict:
             """Newton options whose callback counts on after ``done`` iterations."""
@@ -657,7 +668,19 @@ class Model:
         opts2 = counted_on(r1.iterations)
         if ok:
             r2 = self._newton(self.assembler, self._contact, r1.x, opts2, aux=r1.aux)
-        else:  # it passed through itself (or touches): close with contact from x0 instead
+            if bound is not None and r2.status.converged and not r2.energy <= bound:
+                # the closing in order crumpled the design (a tab pulled across the sheet
+                # far from where the contact-free closing put it): its contact phase
+                # counted as one more ordering try, the contact phase from the closing
+                tried = dataclasses.replace(r2, history=[{**h, "phase": 0} for h in r2.history])
+                last = max(h["order"] for h in r1.history if "order" in h)
+                here = dataclasses.replace(closed, history=[], iterations=0, time=0.0)
+                r1 = _joined([r1, tried, here], key="order", labels=[None, last + 1, None])
+                ok = startable(r1)
+                opts2 = counted_on(r1.iterations)
+                if ok:
+                    r2 = self._newton(self.assembler, self._contact, r1.x, opts2, aux=r1.aux)
+        if not ok:  # it passed through itself (or touches): close with contact from x0 instead
             r2 = self.close(
                 x0, stages=stages, stage_gtol=stage_gtol, free_first=False, fold_first=fold_first,
                 **opts2,
@@ -688,10 +711,11 @@ class Model:
         *,
         x0: np.ndarray | None = None,
         closing: dict | None = None,
-    ) -> Result | None:
-        """The contact-free closing ``r1`` (of ``free``) with each glued seam's layers in
-        one order and apart, for the contact phase to start from; None where glued layers
-        cross nowhere. Where it cannot be done, r1's state with the solves' history (the
+    ) -> tuple[Result | None, float | None]:
+        """(The contact-free closing ``r1`` (of ``free``) with each glued seam's layers in
+        one order and apart, for the contact phase to start from, or None where glued
+        layers cross nowhere; a bound on the energy of the contact phase from it, or
+        None). Where it cannot be done, r1's state with the solves' history (the
         contact phase then starts from the closing, as before).
 
         Closed contact-free, a seam's two layers meet in an X at the glue line (each
@@ -706,7 +730,10 @@ class Model:
         a corner: the boat, a cube's net), the pins with those sides close from ``x0``
         with contact on (:meth:`close` with ``closing``'s stages, its fold stage
         included): each layer arrives on its side, and the contact phase starts from
-        that intersection-free shape.
+        that intersection-free shape, which is kept where it ends within
+        :data:`ORDER_ENERGY` times the energy of the contact-free solve in order (the bound
+        returned; else the closing crumpled the design, and the contact phase starts
+        from r1, see :meth:`close_free_first`).
         """
         from .elements.pin import corner_heights
         from .pins import glued_regions, glued_seams
@@ -716,7 +743,7 @@ class Model:
         gap = float(np.max(self.params["pin_rest"])) if es is not None else 0.0
         T = np.asarray(self.scene.sheet.triangles)
         if not gap > 0 or not len(crossing := intersecting_triangle_pairs(r1.x, T)):
-            return None
+            return None, None
         label, rev = glued_seams(self.scene.sheet, self.scene.pins)
         h, aligned = corner_heights(es, r1.x)
         conv = np.repeat(np.where(rev, -1.0, 1.0), 3) * np.where(np.repeat(rev, 3), aligned, 1.0)
@@ -728,7 +755,7 @@ class Model:
             if np.any((na[t] & nb[u]) | (nb[t] & na[u])):
                 crossed.add(int(label[i]))
         if not crossed:  # (crossings of unglued layers only: nothing to put in order)
-            return None
+            return None, None
         results, seen, stopped = [r1], {}, [False]
 
         def ordered(model: Model, sides: np.ndarray) -> tuple[Model, dict]:
@@ -797,18 +824,18 @@ class Model:
                 for sg in (1.0, -1.0):
                     tried[sg] = solved(np.where(on, sg * conv, 0.0))
                     if stopped[0]:
-                        return joined()
+                        return joined(), None
                 ok = {sg: r.energy for sg, r in tried.items() if r.status.converged}
                 if not ok:
-                    return as_was()
+                    return as_was(), None
                 sides[on] = min(ok, key=ok.get) * conv[on]
             else:  # the side its corners are on
                 sides[on] = (1.0 if np.sum(conv[on] * h[on]) >= 0 else -1.0) * conv[on]
         r = solved(sides)
         if stopped[0]:
-            return joined()
+            return joined(), None
         if not r.status.converged:
-            return as_was()
+            return as_was(), None
         # (the chosen solve last, whose state the contact phase takes)
         results[:] = [q for q in results if q is not r] + [r]
         x = untangle_seams(self.scene, r.x, sides, 0.5 * gap)
@@ -820,11 +847,11 @@ class Model:
         if x is None:
             rc = closed_in_order(sides)
             if stopped[0]:
-                return joined()
-            return as_was() if rc is None else joined()
+                return joined(), None
+            return (as_was(), None) if rc is None else (joined(), ORDER_ENERGY * r.energy)
         out = joined()
         out.x = x
-        return out
+        return out, None
 
     def ramp_moments(
         self, x0=None, *, steps: int = 8, check: bool = True, **options

@@ -163,7 +163,10 @@ def test_free_sheet_rigid_invariant_loss():
     G = jax.grad(dist)(P)
     xs = np.asarray(equilibrium(sc, P, **OPTS))
     d = np.random.default_rng(3).normal(size=P["pin_centers"].shape)
-    fd = _fd(dist, P, "pin_centers", d, 1e-3, xs)
+    # 1e-5: its pin's layers lie in order within the barrier's band since 2026-12-25
+    # (fourth), and steps of 1e-3 (1e-4) move a pair across d̂, where the barrier is only
+    # C²: the difference is then -0.0283 (0.05669) against 0.05663
+    fd = _fd(dist, P, "pin_centers", d, 1e-5, xs)
     assert abs(float(np.sum(G["pin_centers"] * d)) - fd) <= 1e-5 * abs(fd)
     fd = _fd(dist, P, "kb", 1.0, 1e-5, xs)
     assert abs(float(G["kb"]) - fd) <= 1e-5 * abs(fd)

@@ -919,3 +919,26 @@ def test_seams_that_cannot_be_put_in_order_are_counted_and_settled_from_the_clos
     closing = [h for h in r.history if h["phase"] == 0 and "order" not in h]
     assert closing[-1]["stage"] == 4 and not any("stage" in h for h in r.history if h["phase"] == 1)
     assert r.x[~s.fixed_mask, 2].min() > s.ground.height
+
+
+def test_a_closing_in_order_that_crumples_the_design_is_not_kept():
+    """The three-pin tube with its middle pin's b end moved 0.2 along the tab (a pin of
+    another glue map, on its own seam): the mend cannot finish and the closing in
+    order ends crumpled (E 3.35, 4.6x the contact-free solve in order); that start is
+    refused, its contact phase counted as one more try, and the contact phase goes on
+    from the closing's own state (E 0.30, crossing along the seams, and flagged)."""
+    from shelljax.model import ORDER_ENERGY
+    from shelljax.sweep import edit
+
+    three, opts = demos.tube(6, 8, pins=3)
+    s = edit(three, **{"pin1.b": (2.02, 1.7)})
+    r = sj.solve(s, **opts)
+    assert r.converged and r.stable and r.energy < 0.5, r.summary()
+    assert r.seams_cross, r.summary()
+    order = [h for h in r.history if "order" in h]
+    last = max(h["order"] for h in order)
+    tried = [h for h in order if h["order"] == last]
+    closed = [h for h in order if h["order"] == last - 1]
+    assert any("stage" in h for h in closed)  # the closing in order, then its contact phase
+    assert tried[-1]["energy"] > ORDER_ENERGY * min(h["energy"] for h in order if "stage" not in h)
+    assert r.iterations == len(r.history)

@@ -41,10 +41,22 @@ def width(scene, x):
     return {"width": float(np.linalg.norm(x[a] - x[b]))}
 
 
+def width_and_kernels(scene, x):
+    """width, and the scene's kernels traced so far in this process (the contact pairs'
+    pieces apart: each compiles when a solve first meets its closest-feature case)."""
+    from shelljax.assembly import compile_count
+
+    pieces = compile_count("self_contact") + compile_count("edge_contact")
+    return {**width(scene, x), "scene_kernels": compile_count() - pieces}
+
+
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory):
     out = tmp_path_factory.mktemp("serial")
-    return out, sweep(SCENE, PARAMS, measure=width, solve_options=OPTS, out=out, progress=False)
+    res = sweep(
+        SCENE, PARAMS, measure=width_and_kernels, solve_options=OPTS, out=out, progress=False
+    )
+    return out, res
 
 
 def _same(a: Results, b: Results):
@@ -77,8 +89,12 @@ def test_serial_records_in_input_order_with_the_error_recorded(serial):
     assert bad["status"] == "error" and bad["x"] is None and bad["energy"] is None
     assert bad["error"]["type"] == "SceneError" and "pin 0 handle a" in bad["error"]["message"]
     assert res.errors == [bad]
-    # one topology: every task after the first reuses this process's kernels
-    assert all(r["compiles"] == 0 for r in res[1:])
+    # one topology: every task after the first reuses this process's scene kernels (a
+    # moved pin's closing in order may meet a contact case the first did not: its piece
+    # compiles then, 2 kernels in task 1 since 2026-12-25 (fourth))
+    assert res[0]["compiles"] > 0
+    assert len({r["values"]["scene_kernels"] for r in res[:4]}) == 1
+    assert all(r["compiles"] == 0 for r in res[2:])
     # the same solve as by hand
     direct = __import__("shelljax").solve(edit(SCENE, **PARAMS[3]), **OPTS)
     assert res[3]["energy"] == direct.energy
@@ -97,7 +113,7 @@ def test_two_local_processes_give_the_serial_records(serial):
     res = sweep(
         SCENE,
         PARAMS,
-        measure=width,
+        measure=width_and_kernels,
         solve_options=OPTS,
         executor="processes",
         workers=2,
@@ -115,7 +131,7 @@ def test_dask_cluster_by_address_gives_the_serial_records(serial):
         res = sweep(
             SCENE,
             PARAMS,
-            measure=width,
+            measure=width_and_kernels,
             solve_options=OPTS,
             executor=cluster.scheduler_address,
             progress=False,
@@ -127,7 +143,7 @@ def test_dask_cluster_by_address_gives_the_serial_records(serial):
                 sweep(
                     SCENE,
                     PARAMS[:2],
-                    measure=width,
+                    measure=width_and_kernels,
                     solve_options=OPTS,
                     executor=client,
                     progress=False,
@@ -147,7 +163,7 @@ def test_records_on_disk_are_reused_bit_for_bit(serial):
     again = sweep(
         SCENE,
         PARAMS,
-        measure=width,
+        measure=width_and_kernels,
         solve_options=OPTS,
         out=out,
         progress=False,
@@ -166,7 +182,7 @@ def test_records_on_disk_are_reused_bit_for_bit(serial):
         solve_options={**OPTS, "gtol": 1e-6},
         out=out,
         progress=False,
-        measure=width,
+        measure=width_and_kernels,
     )
     assert not other[0]["cached"]
 
