@@ -843,6 +843,10 @@ export function mount(root, transport, options = {}) {
     const g = i.grad_norm == null ? "–" : i.grad_norm.toExponential(1);
     if (i.phase === "compiling") return "compiling the physics of this new kind of scene (a few seconds, once)…";
     if (i.phase === "error") return "stopped: see the message above";
+    if (i.phase === "solving" && i.seam_order != null && i.stage != null) {
+      // (the seams' last resort: closed again from flat with contact on, each layer on its side)
+      return `closing again from the flat sheet with each glued seam's layers on their side (with contact): stage ${i.stage + 1} of ${i.stages}, iteration ${i.iteration || 0}, residual |g| ${g}`;
+    }
     if (i.phase === "solving" && i.seam_order != null) {
       return `putting each glued seam's two layers in one order (contact-free, solve ${i.seam_order + 1}): iteration ${i.iteration || 0}, residual |g| ${g}`;
     }
