@@ -53,16 +53,19 @@ def rng():
     return np.random.default_rng(20181)
 
 
-def crossings_outside_seams(scene, x) -> int:
-    """How many triangle pairs cross at x (n, 3) other than the layers a pin glues: what
-    the solves guarantee today (``Result.intersection_free`` counts the seams too)."""
+def counted_crossings(scene, x) -> int:
+    """How many triangle pairs cross at x (n, 3): with self-contact every crossing, the
+    glued seams' included (since 2026-12-25 every seam is put in order, as
+    ``Result.intersection_free`` counts them); without it, those other than the layers a
+    pin glues (the thesis' pins pull them onto each other, to cross at any depth)."""
     from shelljax.settle import COINCIDENT_DEGREES, self_intersections
 
-    angle = 0.0 if scene.self_contact is not None else COINCIDENT_DEGREES
-    return len(self_intersections(scene, x, glued="seams", min_angle=angle))
+    if scene.self_contact is not None:
+        return len(self_intersections(scene, x))
+    return len(self_intersections(scene, x, glued="seams", min_angle=COINCIDENT_DEGREES))
 
 
 def settled_apart(scene, out) -> bool:
     """A :func:`shelljax.settle.settle` result converged, stable and crossing nowhere
     outside the glued seams (its ``ok`` counts the seams too)."""
-    return out.converged and out.stability.stable and crossings_outside_seams(scene, out.x) == 0
+    return out.converged and out.stability.stable and counted_crossings(scene, out.x) == 0

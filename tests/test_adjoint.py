@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import crossings_outside_seams
+from conftest import counted_crossings
 
 import shelljax as sj
 from shelljax.adjoint import EquilibriumError, equilibrium
@@ -243,7 +243,7 @@ def test_equilibrium_from_the_flat_sheet_closes_pins_as_solve_does():
         # of 1e-10 into ~3e-8 in x
         r = sj.solve(scene, gtol=1e-11, rtol=0.0, **opts)
         eq = np.asarray(sj.equilibrium(scene, gtol=1e-11, **opts))
-        assert r.converged and r.stable and crossings_outside_seams(scene, r.x) == 0
+        assert r.converged and r.stable and counted_crossings(scene, r.x) == 0
         # the same shape: the difference less its free rigid motion (the tube holds
         # nothing; with contact the two solves drift apart by a 3e-8 rigid motion)
         d = (eq - r.x).ravel()

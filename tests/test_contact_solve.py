@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import crossings_outside_seams
+from conftest import counted_crossings
 
 import shelljax as sj
 from shelljax import contact_geometry as geo
@@ -426,7 +426,7 @@ def test_closing_with_self_contact_goes_contact_free_first():
     sc = s.with_self_contact()
     seen = []
     r = sj.solve(sc, callback=lambda it, x, rec: seen.append((it, rec["phase"])), **opts)
-    assert r.converged and crossings_outside_seams(sc, r.x) == 0 and r.stable, r.summary()
+    assert r.converged and counted_crossings(sc, r.x) == 0 and r.stable, r.summary()
     phases = [h["phase"] for h in r.history]
     assert phases[0] == 0 and phases[-1] == 1 and phases == sorted(phases)
     assert not any("stage" in h for h in r.history if h["phase"] == 1)  # no fallback
@@ -503,7 +503,7 @@ def test_contact_solves_of_coarse_tubes_end_at_stable_minima():
     s, opts = demos.tube(8, 12, pins=12)
     sc = s.with_self_contact()
     r = sj.solve(sc, **opts)
-    assert r.converged and crossings_outside_seams(sc, r.x) == 0 and r.stable, r.summary()
+    assert r.converged and counted_crossings(sc, r.x) == 0 and r.stable, r.summary()
     assert r.energy < 0.16  # its tab's layers in one order (0.154; crossed in an X, 0.14)
     assert r.intersection_free
     assert any(h["hessian"] == "exact" for h in r.history if h["phase"] == 1)
@@ -785,7 +785,7 @@ def test_restarts_with_contact_close_contact_free_again_before_closing_with_cont
     assert contact and not any("stage" in rec or "restart" in rec for rec in contact)
     glued, opts = demos.tube(8, 12, pins=12)  # closes apart off its seam at once: no restart
     r = glued.with_self_contact().compile().solve(restarts=2, **opts)
-    assert crossings_outside_seams(glued, r.x) == 0 and r.stable
+    assert counted_crossings(glued, r.x) == 0 and r.stable
     assert all("restart" not in rec for rec in r.history)
 
 

@@ -5,7 +5,7 @@ from importlib import resources
 
 import numpy as np
 import pytest
-from conftest import crossings_outside_seams
+from conftest import counted_crossings
 
 import shelljax as sj
 from shelljax import designs
@@ -66,7 +66,7 @@ def test_packaged_design_solves_from_flat_to_an_intersection_free_stable_shape(n
     scene, opts = designs.design(name)
     res = sj.solve(scene, **opts)
     assert res.converged, res.summary()
-    assert crossings_outside_seams(scene, res.x) == 0 and res.stable, res.summary()
+    assert counted_crossings(scene, res.x) == 0 and res.stable, res.summary()
     if scene.ground is not None:  # nothing passes through the table it stands on
         assert res.x[~scene.fixed_mask, 2].min() > scene.ground.height
     # every seam's layers in one order (the crown since 2026-12-25, the boat and the

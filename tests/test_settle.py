@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 from conftest import (
-    crossings_outside_seams,
+    counted_crossings,
     settled_apart,
 )
 
@@ -272,10 +272,10 @@ def test_a_plain_solve_from_flat_is_the_round_tube_and_says_so(tube_scene):
     res = sj.solve(scene, **opts)
     cyl = sj.solve(scene, x0=_cylinder(scene), **opts)
     assert res.converged and abs(res.energy - cyl.energy) <= 0.05 * cyl.energy
-    assert crossings_outside_seams(scene, res.x) == 0 and res.stable and res.min_eigenvalue > 0
+    assert counted_crossings(scene, res.x) == 0 and res.stable and res.min_eigenvalue > 0
     assert {h["stage"] for h in res.history} == set(range(5))
     plain = sj.solve(scene, close=False, **opts)
-    assert crossings_outside_seams(scene, plain.x) > 0  # the figure-eight, flagged
+    assert counted_crossings(scene, plain.x) > 0  # the figure-eight, flagged
     assert not plain.intersection_free
     contact, opts = tube(nx=8, ny=10)
     res = sj.solve(contact, **opts)
@@ -295,12 +295,12 @@ def test_a_tab_glued_at_three_points_crosses_itself_and_is_flagged():
     # length (the demo: a pin every 0.2) no triangles cross at any angle
     three, opts = tube(14, 20, pins=3)
     r3 = sj.solve(three.without_self_contact(), **opts)
-    assert r3.converged and crossings_outside_seams(three.without_self_contact(), r3.x) > 0
+    assert r3.converged and counted_crossings(three.without_self_contact(), r3.x) > 0
     assert not r3.intersection_free, r3.summary()
     glued, opts = tube(14, 20)
     free = glued.without_self_contact()
     r = sj.solve(free, **opts)
-    assert r.converged and crossings_outside_seams(free, r.x) == 0 and r.stable, r.summary()
+    assert r.converged and counted_crossings(free, r.x) == 0 and r.stable, r.summary()
     # but glued or not, the seam's free ends cross at the glue line (an X), now counted
     assert not r.intersection_free and len(self_intersections(glued, r.x)) > 0
     assert len(self_intersections(glued, r.x, glued="seams")) == 0
@@ -315,7 +315,7 @@ def test_restarts_close_again_from_perturbed_starts_only_when_a_closing_crosses_
     three = three.without_self_contact()
     m = three.compile()
     r = m.solve(restarts=1, **opts)
-    assert crossings_outside_seams(three, r.x) > 0
+    assert counted_crossings(three, r.x) > 0
     assert {rec["restart"] for rec in r.history} == {0, 1}
     tries = [m.solve(**opts), m.solve(perturbed_start(three, 1), close=True, **opts)]
     assert r.energy == min(t.energy for t in tries)
@@ -327,7 +327,7 @@ def test_restarts_close_again_from_perturbed_starts_only_when_a_closing_crosses_
     glued, opts = tube(8, 12, pins=12)
     glued = glued.without_self_contact()
     r = glued.compile().solve(restarts=2, **opts)
-    assert crossings_outside_seams(glued, r.x) == 0 and r.stable
+    assert counted_crossings(glued, r.x) == 0 and r.stable
     assert all("restart" not in rec for rec in r.history)
     with pytest.raises(ValueError, match="restarts must be"):
         glued.compile().solve(restarts=-1)
@@ -341,7 +341,7 @@ def test_a_cube_net_folds_then_glues_into_a_cube_from_flat():
 
     s = cube_net()
     res = sj.solve(s)
-    assert res.converged and crossings_outside_seams(s, res.x) == 0 and res.stable, res.summary()
+    assert res.converged and counted_crossings(s, res.x) == 0 and res.stable, res.summary()
     assert res.energy < 0.005, res.summary()
     closing = [h for h in res.history if h.get("phase") == 0 and "order" not in h]
     assert min(h["stage"] for h in closing) == -1  # folded first

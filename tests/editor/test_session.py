@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import crossings_outside_seams
+from conftest import counted_crossings
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -435,7 +435,7 @@ def test_the_packaged_boat_settles_once_gravity_is_turned_on():
         if not s.step():
             break
     assert s.settled and s.stats["status"] == "converged", s.stats
-    assert crossings_outside_seams(s.scene, s.x) == 0 and s.checks["stable"], s.checks
+    assert counted_crossings(s.scene, s.x) == 0 and s.checks["stable"], s.checks
     assert s.checks["intersection_free"] or s.checks["seams_only"], s.checks
     free = ~s.scene.fixed_mask
     assert s.x[free, 2].min() > 0.0  # on the table, not through it
@@ -830,7 +830,7 @@ def test_an_edit_of_a_settled_scene_settles_to_a_minimum_with_the_exact_hessian(
     res = m.solve(s.x, check=False)
     assert res.iterations <= 1  # s.x is the equilibrium
     m.check(res)
-    assert res.stable and crossings_outside_seams(moved, res.x) == 0
+    assert res.stable and counted_crossings(moved, res.x) == 0
     # a cut (a new sheet, its state transferred) settles with the hybrid, as sj.solve
     used.clear()
     ok(s, {"type": "cut_polyline", "points": [[1.05, 3.0], [1.05, 2.6]]})
