@@ -95,7 +95,8 @@ ORDER_CLOSING_BUDGET = 2
 #: ... and its shape is kept where the contact phase from it ends within this many times
 #: the energy of the contact-free solve in order: a cube's net 1.2x (E 0.000699 against
 #: 0.000587); a three-pin tube with a pin moved 0.2 off its seam's line was crumpled,
-#: 4.6x (E 3.35 against 0.72; from its crossing closing 0.30: tests/test_sweep.py)
+#: 4.6x (E 3.35 against 0.72; from its crossing closing 0.30: tests/test_sweep.py's
+#: variant, tests/test_contact_solve.py)
 ORDER_ENERGY = 2.0
 
 #: scene fields that hold values a model depends on (beyond the design parameters)
@@ -726,8 +727,8 @@ class Model:
         side (``pin_offset``) and the free model is solved from r1; what still crosses
         (free flaps' corners) is moved apart (:func:`~shelljax.settle.untangle_seams`).
 
-        Where that mend cannot finish (flaps that meet a ground or another seam's flap at
-        a corner: the boat, a cube's net), the pins with those sides close from ``x0``
+        Where that mend cannot finish (flaps that meet another seam's flap at a corner: a
+        cube's net), the pins with those sides close from ``x0``
         with contact on (:meth:`close` with ``closing``'s stages, its fold stage
         included): each layer arrives on its side, and the contact phase starts from
         that intersection-free shape, which is kept where it ends within
