@@ -13,6 +13,7 @@ kernels), so the host and the kernels classify closest features identically.
   :class:`Exclusions`;
 * CCD: :func:`pt_toi`, :func:`ee_toi` (roots of the coplanarity cubic of linear
   trajectories), combined into the conservative line-search bound :func:`safe_step`;
+* normals: :func:`triangle_normals` (the seams' mend, the pins' sides, the pictures);
 * intersection: :func:`intersecting_triangle_pairs`, :func:`is_intersection_free`
   (orientation predicates with a float64 error filter and exact rational fallback).
 
@@ -44,6 +45,7 @@ __all__ = [
     "ee_distances",
     "Exclusions",
     "mesh_edges",
+    "triangle_normals",
     "box_pairs",
     "point_triangle_pairs",
     "edge_edge_pairs",
@@ -212,6 +214,13 @@ def ee_distance2(a0, a1, b0, b1, xp=np):
 
 
 # ---------------------------------------------------------------------------- exclusions
+def triangle_normals(P: np.ndarray) -> np.ndarray:
+    """(m, 3) unit normals of triangles P (m, 3, 3) (corners in order; 0 for a
+    degenerate triangle)."""
+    c = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    return c / np.maximum(np.linalg.norm(c, axis=1, keepdims=True), 1e-300)
+
+
 def mesh_edges(triangles: np.ndarray) -> np.ndarray:
     """(E, 2) unique undirected edges (smaller id first, sorted) of triangles (m, 3)."""
     t = np.asarray(triangles, np.int64).reshape(-1, 3)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .contact_geometry import triangle_normals
 from .pins import handle_corners
 from .values import as_state
 
@@ -170,14 +171,9 @@ def _view_dir(elev: float, azim: float) -> np.ndarray:
     return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
 
 
-def _normals(tri_xyz: np.ndarray) -> np.ndarray:
-    n = np.cross(tri_xyz[:, 1] - tri_xyz[:, 0], tri_xyz[:, 2] - tri_xyz[:, 0])
-    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-
-
 def _light(tri_xyz: np.ndarray, view: np.ndarray | None = None) -> np.ndarray:
     """(m,) Lambert shade in [0.35, 1] of two-sided paper, lit from over the viewer."""
-    n = _normals(tri_xyz)
+    n = triangle_normals(tri_xyz)
     light = np.array([0.3, -0.5, 0.8]) if view is None else view + np.array([0.0, 0.0, 0.6])
     light = light / np.linalg.norm(light)
     return 0.35 + 0.65 * np.abs(n @ light)
@@ -203,7 +199,7 @@ def _face_colors(scene, x, view, field, norm=None):
     tri = x[scene.sheet.triangles]
     shade = _light(tri, view)[:, None]
     if field is None:
-        front = (_normals(tri) @ view) >= 0
+        front = (triangle_normals(tri) @ view) >= 0
         base = np.where(front[:, None], _FRONT, _BACK)
     else:
         base = matplotlib.colormaps[field[2]](norm(field[0]))[:, :3]

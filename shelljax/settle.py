@@ -43,7 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .contact_geometry import intersecting_triangle_pairs
+from .contact_geometry import intersecting_triangle_pairs, triangle_normals
 from .newton import Result
 from .pins import glued_pairs, glued_regions
 
@@ -325,7 +325,7 @@ def _classified(scene, x, min_angle: float, depths: bool):
     P = np.asarray(x, float)[T]
     pairs = np.asarray(intersecting_triangle_pairs(x, T), np.int64).reshape(-1, 2)
     if min_angle > 0 and len(pairs):
-        nrm = _unit_normals(P)
+        nrm = triangle_normals(P)
         c = np.abs(np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]]))
         pairs = pairs[c < np.cos(np.radians(min_angle))]
     seam = np.zeros(len(pairs), bool)
@@ -337,12 +337,6 @@ def _classified(scene, x, min_angle: float, depths: bool):
         tol = GLUED_ROUNDOFF * scene.rest_edge_length
         shallow[seam] = crossing_depths(x, T, pairs[seam]) <= tol
     return pairs, seam, shallow
-
-
-def _unit_normals(P: np.ndarray) -> np.ndarray:
-    """(m, 3) unit normals of triangles P (m, 3, 3)."""
-    c = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    return c / np.linalg.norm(c, axis=1)[:, None]
 
 
 def untangle_seams(scene, x: np.ndarray, sides: np.ndarray, gap: float, rounds: int = 20):
@@ -371,7 +365,7 @@ def untangle_seams(scene, x: np.ndarray, sides: np.ndarray, gap: float, rounds: 
         for i, a, b in glued_pairs(scene.sheet, scene.pins, pairs):
             if i < 0:
                 return None
-            na, nb = _unit_normals(x[T[[a, b]]])
+            na, nb = triangle_normals(x[T[[a, b]]])
             sa = side[i]  # a on this side of b along nb; b on this side of a along na:
             sb = -sa * np.sign(np.dot(na, nb) or 1.0)
             moves = []

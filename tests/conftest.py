@@ -67,5 +67,6 @@ def counted_crossings(scene, x) -> int:
 
 def settled_apart(scene, out) -> bool:
     """A :func:`shelljax.settle.settle` result converged, stable and crossing nowhere
-    outside the glued seams (its ``ok`` counts the seams too)."""
+    (:func:`counted_crossings`: for a contact-free scene, nowhere outside the glued
+    seams; its ``ok`` counts those too)."""
     return out.converged and out.stability.stable and counted_crossings(scene, out.x) == 0

@@ -230,3 +230,16 @@ def test_host_dot_and_cross_by_components_equal_numpys_reductions(rng):
         np.testing.assert_array_equal(geo._dot(u, v), np.sum(u * v, axis=-1))
         np.testing.assert_array_equal(geo._cross(u, v), np.cross(u, v))
         np.testing.assert_allclose(geo._cross(u, v, jnp), np.cross(u, v), rtol=1e-15, atol=1e-12)
+
+
+def test_triangle_normals_are_unit_oriented_by_corner_order_and_zero_when_degenerate():
+    P = np.array(
+        [
+            [[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 3.0, 0.0]],  # counter-clockwise in z
+            [[0.0, 0.0, 0.0], [0.0, 3.0, 0.0], [2.0, 0.0, 0.0]],  # the same, turned over
+            [[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [2.0, 2.0, 2.0]],  # collinear
+        ]
+    )
+    n = geo.triangle_normals(P)
+    np.testing.assert_array_equal(n, [[0, 0, 1], [0, 0, -1], [0, 0, 0]])
+    assert np.all(np.isfinite(n))

@@ -878,18 +878,26 @@ def test_an_iterates_list_distances_are_computed_once_and_never_stale(monkeypatc
         assert calls == []  # the bound from x reuses them
 
 
-def test_the_boats_seams_are_mended_in_order_on_its_table_and_counted():
-    """The boat: its flaps' corners stand on its table; the mend raises nodes there
-    (never lowers one under the table's gap), and the seams' ordering solves are
-    counted (iterations, history with ``order``, the callback's count going on)."""
+def _boat_counted():
+    """The boat solved from flat with a callback: (result, its ``order`` records), the
+    ordering solves counted in phase 0 (iterations, history, the callback's count going
+    on) and nothing through its table."""
     s, opts = demos.boat()
     seen = []
     r = sj.solve(s, callback=lambda it, x, rec: seen.append(it), **opts)
-    assert r.converged and r.stable and r.intersection_free, r.summary()
     order = [h for h in r.history if "order" in h]
     assert order and all(h["phase"] == 0 for h in order)
     assert r.iterations == len(r.history) == len(seen) and seen == list(range(1, len(seen) + 1))
     assert r.x[~s.fixed_mask, 2].min() > s.ground.height
+    return r, order
+
+
+def test_the_boats_seams_are_mended_in_order_on_its_table_and_counted():
+    """The boat: its flaps' corners stand on its table; the mend raises nodes there
+    (never lowers one under the table's gap), and the seams' ordering solves are
+    counted."""
+    r, _ = _boat_counted()
+    assert r.converged and r.stable and r.intersection_free, r.summary()
 
 
 def test_seams_that_cannot_be_put_in_order_are_counted_and_settled_from_the_closing(monkeypatch):
@@ -902,23 +910,16 @@ def test_seams_that_cannot_be_put_in_order_are_counted_and_settled_from_the_clos
 
     monkeypatch.setattr(settle, "untangle_seams", lambda *a, **k: None)
     monkeypatch.setattr(model_mod, "ORDER_CLOSING_BUDGET", 0.05)  # 8 iterations here
-    s, opts = demos.boat()
-    seen = []
-    r = sj.solve(s, callback=lambda it, x, rec: seen.append(it), **opts)
+    r, order = _boat_counted()
     assert r.converged and r.stable and r.seams_cross, r.summary()
-    order = [h for h in r.history if "order" in h]
-    assert order and all(h["phase"] == 0 for h in order)
     # the closing in order (the last solve tried) stopped at its budget, and counted
-    free = [h for h in r.history if h["phase"] == 0 and "order" not in h]
+    closing = [h for h in r.history if h["phase"] == 0 and "order" not in h]
     last = max(h["order"] for h in order)
     tried = [h for h in order if h["order"] == last]
-    assert len(tried) == int(0.05 * len(free)) + 1
-    assert r.iterations == len(r.history) == len(seen) and seen == list(range(1, len(seen) + 1))
-    # the contact phase went on from the closing's own state: its first energy is the
-    # contact model's at the last closing stage's end, not at an ordering solve's
-    closing = [h for h in r.history if h["phase"] == 0 and "order" not in h]
+    assert len(tried) == int(0.05 * len(closing)) + 1
+    # the contact phase went on from the closing's own state (its last stage's end),
+    # not from an ordering solve's
     assert closing[-1]["stage"] == 4 and not any("stage" in h for h in r.history if h["phase"] == 1)
-    assert r.x[~s.fixed_mask, 2].min() > s.ground.height
 
 
 def test_a_closing_in_order_that_crumples_the_design_is_not_kept():

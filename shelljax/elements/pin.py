@@ -23,6 +23,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ..contact_geometry import triangle_normals
 from ..pins import handle_corners
 from .base import Term, lift
 
@@ -97,12 +98,7 @@ def corner_heights(es, x) -> tuple[np.ndarray, np.ndarray]:
     idx, w = np.asarray(es.idx), np.asarray(es.params["w"])
     P = np.asarray(x, float)[idx]  # (3P, 6, 3)
     d = np.einsum("ek,ekc->ec", w, P)
-
-    def normal(t):
-        c = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-        return c / np.linalg.norm(c, axis=1)[:, None]
-
-    na, nb = normal(P[:, :3]), normal(P[:, 3:])
+    na, nb = triangle_normals(P[:, :3]), triangle_normals(P[:, 3:])
     return np.einsum("ec,ec->e", nb, d), np.where(np.einsum("ec,ec->e", na, nb) >= 0, 1.0, -1.0)
 
 
