@@ -6,11 +6,16 @@ topology (in NumPy), and a map from every entry of every element Hessian to its 
 slot; each evaluation then only computes element values (``jax.vmap`` of JAX
 derivatives of the element energy) and scatters them into that fixed pattern.
 
-Speed (see ``benchmarks/RESULTS.md``): all element sets of a scene are evaluated by
-*one* jitted kernel per mode (one dispatch, one host transfer per evaluation). Element
-Hessians are symmetric, so only their upper triangles are scattered (into the upper
-triangle of the pattern; XLA's scatter-add measured faster here than ``np.bincount`` or
-a sorted segment sum) and mirrored by one gather. Energy and gradient come out of the
+Speed and compile time (see ``benchmarks/RESULTS.md``): each element set is evaluated
+by its element type's jitted kernel per mode, dispatched one after another (JAX runs
+them asynchronously; one host transfer per evaluation), the gradient passed through
+them in turn. A scene with one term more than one already compiled (a first drag or
+pin in the editor) compiles that term's kernels only: one kernel fused over all of a
+scene's terms recompiled all of them for every new combination of terms (a first drag
+on the demo tube: 11 s, now 1.6 s). Element Hessians are symmetric, so only their upper
+triangles are scattered (into the upper triangle of the pattern, by one small kernel per
+set; XLA's scatter-add measured faster here than ``np.bincount`` or a sorted segment
+sum) and mirrored by one gather. Energy and gradient come out of the
 same forward-over-reverse pass as the Hessian (``jacfwd`` of ``value_and_grad``), and in
 Gauss–Newton mode out of the residual's Jacobian (``E = |r|²``, ``g = 2Jᵀr``,
 ``H = 2JᵀJ``), so no element is evaluated twice.
@@ -54,8 +59,9 @@ _COMPILES: dict[str, int] = {}
 def compile_count(name: str | None = None) -> int:
     """How many times element kernels of set ``name`` (or of all sets) have been traced.
 
-    A trace is a compilation: each fused kernel (energy; energy+gradient; energy,
-    gradient and Hessian per mode) counts once for every element set it contains.
+    A trace is a compilation: each element type's kernels (energy; energy+gradient;
+    energy, gradient and Hessian per mode) count once per new shape of its padded
+    arrays (the small scatters that add the sets' values together are not counted).
     """
     if name is None:
         return sum(_COMPILES.values())
@@ -398,7 +404,7 @@ def _value_and_grad(energy, xl, p):
 def _jitted(f, *args, **kw):
     """``jax.jit(partial(f, *args, **kw))``, one per argument set (per-element functions).
 
-    Inside the fused kernels this is a nested jit: its trace depends on one element's
+    Inside the element-set kernels this is a nested jit: its trace depends on one element's
     shapes only, so JAX reuses it for every element count (a new capacity bucket then
     re-traces only the batched outer kernel); XLA inlines it, so the compiled code is
     the same.
@@ -406,83 +412,120 @@ def _jitted(f, *args, **kw):
     return jax.jit(partial(f, *args, **kw)) if args or kw else jax.jit(f)
 
 
-def _fused(sets: tuple[ElementSet, ...]):
-    """Jitted (energy, energy+gradient, energy+gradient+Hessian) kernels of a set list.
+def _add_gradient(g, idx, sc, mask, ge):
+    """g (n_cap, 3) plus the masked element gradients ge (m, k + r, 3) at their stencils."""
+    k = idx.shape[1]
+    g = g.at[idx].add(mask[:, None, None] * ge[:, :k])
+    if sc is None:
+        return g
+    gs = mask[:, None] * ge[:, k:].reshape(sc.shape)
+    return g.reshape(-1).at[sc].add(gs).reshape(g.shape)
 
-    Keyed by the sets' functions and names only, so scenes with the same terms share
-    compiled code (shapes are bucketed by :func:`capacity`).
-    """
-    key = tuple(
-        (s.energy, s.residual, s.name, s.linear, s.translation_invariant, s.chain) for s in sets
-    )
+
+@jax.jit
+def _scatter_upper(data, up_slots, vals):
+    """data (U,) plus an element set's upper-triangle Hessian values at their slots."""
+    return data.at[up_slots].add(vals)
+
+
+@jax.jit
+def _mirrored(data, full_of_upper):
+    """The full pattern's values (nnz_cap,) from its upper triangle's (U,)."""
+    return data[full_of_upper]
+
+
+def _set_kernels(key: tuple):
+    """Jitted (energy, energy+gradient, energy+gradient+Hessian values) of one element
+    set, keyed by its functions and name only: their shapes are the set's own padded
+    arrays and the padded nodes, so a scene with one term more or less (a first pin, a
+    drag, gravity) compiles only that term's kernels (and the scatters', which take
+    milliseconds), not all of its terms again."""
     if key in _KERNELS:
         return _KERNELS[key]
-    funcs = key
+    energy, residual, name, linear, invariant, chain = key
 
     def _count():
-        for _, _, name, *_ in funcs:
-            _COMPILES[name] = _COMPILES.get(name, 0) + 1
-
-    def total(x, arrays):
-        e = 0.0
-        for (energy, *_), (idx, sc, params, mask) in zip(funcs, arrays, strict=True):
-            e = e + jnp.sum(mask * jax.vmap(_jitted(energy))(gather(x, idx, sc), params))
-        return e
-
-    def add_gradient(g, idx, sc, mask, ge):
-        k = idx.shape[1]
-        g = g.at[idx].add(mask[:, None, None] * ge[:, :k])
-        if sc is None:
-            return g
-        gs = mask[:, None] * ge[:, k:].reshape(sc.shape)
-        return g.reshape(-1).at[sc].add(gs).reshape(g.shape)
+        _COMPILES[name] = _COMPILES.get(name, 0) + 1
 
     @jax.jit
-    def k_e(x, arrays):
+    def k_e(x, idx, sc, params, mask):
         _count()
-        return total(x, arrays)
+        return jnp.sum(mask * jax.vmap(_jitted(energy))(gather(x, idx, sc), params))
 
+    # the gradient g (n_cap, 3) goes through each set's kernel in turn: the sums of the
+    # sets' contributions at a node are then added in one order, whichever sets a scene has
     @jax.jit
-    def k_eg(x, arrays):
+    def k_eg(x, g, idx, sc, params, mask):
         _count()
-        return jax.value_and_grad(total)(x, arrays)
+        e, ge = jax.vmap(_jitted(_value_and_grad, energy))(gather(x, idx, sc), params)
+        return jnp.sum(mask * e), _add_gradient(g, idx, sc, mask, ge)
 
-    @partial(jax.jit, static_argnames=("nnz_up_cap", "mode"))
-    def k_egh(x, arrays, slots, full_of_upper, nnz_up_cap, mode):
+    @partial(jax.jit, static_argnames=("mode",))
+    def k_egh(x, g, idx, sc, params, mask, local, weight, mode):
         _count()
-        E = 0.0
-        g = jnp.zeros_like(x)
-        data = jnp.zeros(nnz_up_cap, dtype=x.dtype)
-        for (energy, residual, _, linear, invariant, chain), (idx, sc, params, mask), sl in zip(
-            funcs, arrays, slots, strict=True
-        ):
-            xl = gather(x, idx, sc)
-            if linear:  # zero Hessian: energy and gradient only
-                e, ge = jax.vmap(_jitted(_value_and_grad, energy))(xl, params)
-                E = E + jnp.sum(mask * e)
-                g = add_gradient(g, idx, sc, mask, ge)
-                continue
-            egh = _jitted(
-                _element_egh,
-                energy,
-                residual,
-                mode,
-                translation_invariant=invariant,
-                nodes=idx.shape[1],
-                chain=chain,
-            )
-            e, ge, He = jax.vmap(egh)(xl, params)
-            E = E + jnp.sum(mask * e)
-            g = add_gradient(g, idx, sc, mask, ge)
-            local, up_slots, weight = sl
-            vals = He.reshape(He.shape[0], -1)[:, local] * mask[:, None]
-            if weight is not None:
-                vals = vals * weight
-            data = data.at[up_slots].add(vals)
-        return E, g, data[full_of_upper]
+        egh = _jitted(
+            _element_egh,
+            energy,
+            residual,
+            mode,
+            translation_invariant=invariant,
+            nodes=idx.shape[1],
+            chain=chain,
+        )
+        e, ge, He = jax.vmap(egh)(gather(x, idx, sc), params)
+        vals = He.reshape(He.shape[0], -1)[:, local] * mask[:, None]
+        if weight is not None:
+            vals = vals * weight
+        return jnp.sum(mask * e), _add_gradient(g, idx, sc, mask, ge), vals
 
     _KERNELS[key] = (k_e, k_eg, k_egh)
     return _KERNELS[key]
+
+
+def _fused(sets: tuple[ElementSet, ...]):
+    """(energy, energy+gradient, energy+gradient+Hessian) of a set list, from each set's
+    own kernels (:func:`_set_kernels`): scenes that share a term share its compiled
+    code (shapes are bucketed by :func:`capacity`).
+
+    The sets' kernels are dispatched one after another (JAX runs them asynchronously)
+    and their sums taken in set order; the Hessian's upper-triangle values are scattered
+    into the pattern by one small kernel per set, then mirrored.
+    """
+    kernels = [
+        (
+            _set_kernels(
+                (s.energy, s.residual, s.name, s.linear, s.translation_invariant, s.chain)
+            ),
+            s.linear,
+        )
+        for s in sets
+    ]
+
+    def k_e(x, arrays):
+        parts = [k[0](x, *a) for (k, _), a in zip(kernels, arrays, strict=True)]
+        return sum((float(e) for e in parts), 0.0)
+
+    def k_eg(x, arrays):
+        E, g = 0.0, jnp.zeros_like(x)
+        for (k, _), a in zip(kernels, arrays, strict=True):
+            e, g = k[1](x, g, *a)
+            E = E + e
+        return E, g
+
+    def k_egh(x, arrays, slots, full_of_upper, nnz_up_cap, mode):
+        E, g = 0.0, jnp.zeros_like(x)
+        data = jnp.zeros(nnz_up_cap, dtype=x.dtype)
+        for (k, linear), a, sl in zip(kernels, arrays, slots, strict=True):
+            if linear:  # zero Hessian: energy and gradient only
+                e, g = k[1](x, g, *a)
+            else:
+                local, up_slots, weight = sl
+                e, g, vals = k[2](x, g, *a, local, weight, mode=mode)
+                data = _scatter_upper(data, up_slots, vals)
+            E = E + e
+        return E, g, _mirrored(data, full_of_upper)
+
+    return k_e, k_eg, k_egh
 
 
 def _pad(a: np.ndarray, cap: int) -> np.ndarray:

@@ -745,8 +745,8 @@ class Session:
     def _warm_up(self, asm, quiet: bool = False) -> None:
         """Compile a new kind of scene's kernels here, not in the middle of a Newton step.
 
-        The first scene with a new combination of element sets and capacity buckets
-        (the first pin, drag or cut) traces JAX kernels, which takes seconds; doing it
+        The first scene with a new element set or capacity bucket (the first pin, drag
+        or cut) traces that set's JAX kernels, which takes a second or two; doing it
         in the helper thread keeps the previous scene animating meanwhile. ``quiet``:
         ahead of an edit (:meth:`_warm_ahead`), so the page is not told "compiling".
         """
@@ -777,7 +777,8 @@ class Session:
     def _warm_ahead(self, scene: Scene, stop: threading.Event) -> None:
         """While the user looks at a settled scene: compile the kernels of the edits most
         likely next, a first drag and a first pin, if the scene has none (measured on
-        the glued tube at 20x30: a session's first drag waited 3.9 s for 12 kernels).
+        the glued tube at 20x30, cold compilation cache: a session's first drag waited
+        1.6 s for its 4 kernels).
         Models are built directly, not through the model cache, so no design the user
         made is evicted for a guess."""
         asm = scene.compile().assembler
