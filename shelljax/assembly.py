@@ -482,7 +482,7 @@ def _set_kernels(key: tuple):
     return _KERNELS[key]
 
 
-def _fused(sets: tuple[ElementSet, ...]):
+def _set_list_kernels(sets: tuple[ElementSet, ...]):
     """(energy, energy+gradient, energy+gradient+Hessian) of a set list, from each set's
     own kernels (:func:`_set_kernels`): scenes that share a term share its compiled
     code (shapes are bucketed by :func:`capacity`).
@@ -687,7 +687,7 @@ class Assembler:
                     slots,
                 )
             )
-        self._kernels = _fused(tuple(self.sets))
+        self._kernels = _set_list_kernels(tuple(self.sets))
         self._arrays = tuple((p.idx, p.scalars, p.params, p.mask) for p in self._padded)
         self._slot_arrays = tuple(p.slots for p in self._padded)
 
@@ -847,7 +847,7 @@ class Assembler:
         xp = self._pad_x(x)
         out = {}
         for p in self._padded:
-            e = _fused((p.es,))[0](xp, ((p.idx, p.scalars, p.params, p.mask),))
+            e = _set_list_kernels((p.es,))[0](xp, ((p.idx, p.scalars, p.params, p.mask),))
             out[p.es.name] = out.get(p.es.name, 0.0) + float(e)
         return out
 
