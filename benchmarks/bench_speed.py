@@ -100,7 +100,7 @@ def element_only(asm: Assembler, mode: str):
     return lambda xp: jax.block_until_ready(f(xp, arrays))
 
 
-def fused_only(asm: Assembler, mode: str):
+def kernels_only(asm: Assembler, mode: str):
     k = asm._kernels[2]
     return lambda xp: jax.block_until_ready(
         k(
@@ -149,7 +149,7 @@ def bench_size(nx, ny, repeats, solvers):
     row["gradient"] = timed(lambda: asm.energy_gradient(x), repeats)
     for mode in ("gauss-newton", "exact"):
         el = element_only(asm, mode)
-        fu = fused_only(asm, mode)
+        fu = kernels_only(asm, mode)
         row[f"{mode}:elements"] = timed(lambda el=el: el(xp), repeats)
         row[f"{mode}:kernel"] = timed(lambda fu=fu: fu(xp), repeats)
         row[f"{mode}:evaluate"] = timed(lambda mode=mode: asm.evaluate(x, mode), repeats)
@@ -201,8 +201,8 @@ def size_tables(rows, solvers):
     emit("### Assembly breakdown (ms: median wall / min wall / median CPU)")
     emit()
     emit(
-        "`elements` = jitted vmapped element derivatives alone; `kernel` = the fused kernel "
-        "(elements + gradient/Hessian scatter); `evaluate` = the public call (kernel + host "
+        "`elements` = jitted vmapped element derivatives alone; `kernel` = the element sets' "
+        "kernels in turn (elements + gradient/Hessian scatter); `evaluate` = the public call (kernel + host "
         "copy + CSR matrix + elimination)."
     )
     emit()

@@ -10,7 +10,7 @@ worker (the slowest is a worker's first task: it compiles), the steady rate ``60
 (process or cluster start-up, dispatch and idle workers, spread over the tasks). Load averages are printed beside each row:
 on a shared machine other processes take cores from the workers.
 
-``--vmap``: for equal-topology variants (B values of kb), the fused Gauss–Newton kernel
+``--vmap``: for equal-topology variants (B values of kb), the Gauss–Newton kernels (jitted together)
 (energy, gradient, Hessian values) called in a loop vs ``jax.vmap`` over the B parameter
 sets, next to the cost of one Newton iteration of a solve.
 
@@ -215,7 +215,7 @@ def main():
         data["vmap"] = vrows
         lines += [
             "",
-            "Batched evaluation (fused Gauss–Newton kernel: energy, gradient, Hessian values):",
+            "Batched evaluation (Gauss–Newton kernels jitted together: energy, gradient, Hessian values):",
             "",
             "| sheet | B | loop (ms/design) | vmap (ms/design) | one Newton iteration (ms) | load |",
             "|---|---|---|---|---|---|",

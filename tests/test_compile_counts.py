@@ -2,8 +2,8 @@
 
 Arrays are padded to capacity buckets (:func:`shelljax.assembly.capacity`, <= 12.5 %
 slack), so an edit recompiles only when a count crosses a bucket boundary; then the
-kernels of the element sets whose arrays changed bucket are traced once more (counted
-per set). A new term (a first drag or pin) traces its own kernels only.
+kernels of the element sets whose arrays (or the nodes) changed bucket are traced once
+more (counted per set). A new term (a first drag or pin) traces its own kernels only.
 """
 
 import numpy as np
